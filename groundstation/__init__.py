@@ -1,0 +1,1 @@
+"""Ground-station joystick app: gamepad -> MAVLink MANUAL_CONTROL, HUD, scripted sessions."""

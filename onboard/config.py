@@ -1,0 +1,150 @@
+"""Configuration as data: TOML validated once at load into typed, frozen dataclasses.
+
+Each layer owns the dataclass of its own section (``onboard/<layer>/config.py``); this module holds the one
+generic loader they all use, so every bad key or value gets the same kind of error, naming the key and the
+allowed range, e.g. ``safety.threshold_m = -1.0: must be in [0.001, 0.5]``.
+
+Ranges and choices are declared next to the field with :func:`rng` and :func:`choice`::
+
+    @dataclass(frozen=True)
+    class TeleopConfig:
+        max_speed_m_s: float = field(default=0.25, metadata=rng(0.0, 2.0))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+MODELS_DIR = REPO_ROOT / "models"
+DEFAULT_CONFIG_PATH = MODELS_DIR / "default.toml"
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration key or value is wrong; the message names the key and what is allowed."""
+
+
+def rng(lo: float | None = None, hi: float | None = None) -> dict[str, Any]:
+    """Field metadata: the value (or every element of a sequence value) must lie in [lo, hi]."""
+    return {"range": (lo, hi)}
+
+
+def choice(*options: str) -> dict[str, Any]:
+    """Field metadata: the value must be one of ``options``."""
+    return {"choices": tuple(options)}
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError as e:
+        raise ConfigError(f"configuration file {path} does not exist") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"configuration file {path} is not valid TOML: {e}") from e
+
+
+def _check_range(where: str, value: float, meta: dict[str, Any]) -> None:
+    lo, hi = meta.get("range", (None, None))
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where} = {value}: must be a finite number")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise ConfigError(f"{where} = {value}: must be in [{lo_s}, {hi_s}]")
+
+
+def _convert(where: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table, got {type(value).__name__}")
+        return load_section(tp, value, where)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        non_none = [a for a in args if a is not type(None)]
+        return _convert(where, non_none[0], value, meta)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: expected true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r}: expected an integer")
+        _check_range(where, value, meta)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r}: expected a number")
+        value = float(value)
+        _check_range(where, value, meta)
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r}: expected a string")
+        choices = meta.get("choices")
+        if choices and value not in choices:
+            raise ConfigError(f"{where} = {value!r}: must be one of {', '.join(choices)}")
+        return value
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} = {value!r}: expected a list")
+        if origin is tuple and args and args[-1] is not Ellipsis and len(args) != len(value):
+            raise ConfigError(f"{where}: expected {len(args)} elements, got {len(value)}")
+        elem_types = [args[0]] * len(value) if (not args or args[-1] is Ellipsis) else list(args)
+        out = [_convert(f"{where}[{i}]", et, v, meta) for i, (et, v) in enumerate(zip(elem_types, value, strict=True))]
+        return tuple(out) if origin is tuple else out
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table")
+        _, vt = args
+        return {k: _convert(f"{where}.{k}", vt, v, meta) for k, v in value.items()}
+    if tp is Any:
+        return value
+    raise ConfigError(f"{where}: unsupported field type {tp!r}")  # a programming error, named anyway
+
+
+def load_section(cls: type[T], data: dict[str, Any] | None, where: str) -> T:
+    """Build dataclass ``cls`` from a TOML table; unknown keys, wrong types and out-of-range values raise
+    :class:`ConfigError` naming ``where.key``. Missing keys take the dataclass default. The dataclass may
+    define ``validate(self)`` for cross-field rules (e.g. ``d0 < threshold``) raising ``ConfigError``."""
+    data = dict(data or {})
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(fields))}")
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        if name in data:
+            kwargs[name] = _convert(f"{where}.{name}" if where else name, hints[name], data[name], dict(f.metadata))
+    try:
+        obj = cls(**kwargs)
+    except TypeError as e:
+        raise ConfigError(f"{where}: {e}") from e
+    validate = getattr(obj, "validate", None)
+    if callable(validate):
+        validate()
+    return obj
+
+
+def to_dict(obj: Any) -> Any:
+    """Dataclass tree -> plain dict (for logging the effective configuration)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj

@@ -1,0 +1,38 @@
+"""What the operator asks for, in SI-free normalised units, as the link hands it to the control loop.
+
+The link (``onboard/link``) turns a MAVLink ``MANUAL_CONTROL`` packet into an :class:`OperatorInput`: axes
+scaled from [-1000, 1000] to [-1, 1] (an invalid axis, INT16_MAX on the wire, becomes 0.0 and is listed in
+``invalid_axes``), button bits mapped through the ``BTNn_FN`` parameters to named functions. ``held`` is the
+set of functions whose button is down in the latest packet; ``pressed`` the rising edges since the control
+loop last took an input (edges are accumulated, never lost between ticks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+# Button functions (values of the BTNn_FN parameters, by name). "held" functions act while down,
+# the others act on the rising edge.
+HELD_FUNCTIONS = ("deadman", "track_forward", "track_backward", "track_left", "track_right",
+                  "flipper_front_up", "flipper_front_down", "flipper_rear_up", "flipper_rear_down",
+                  "gripper_open", "gripper_close")
+EDGE_FUNCTIONS = ("estop", "estop_reset", "arm_toggle", "mode_cartesian", "mode_joint", "mode_base",
+                  "preset_folded", "preset_extended", "select_other_arm", "fault_reset")
+BUTTON_FUNCTIONS = ("none",) + HELD_FUNCTIONS + EDGE_FUNCTIONS
+
+
+@dataclass(frozen=True)
+class OperatorInput:
+    stamp_s: float                      # monotonic receive time of the packet (time.monotonic())
+    source_sysid: int = 255             # MAVLink system id of the ground station that sent it
+    x: float = 0.0                      # stick: forward (+) / back, in [-1, 1]
+    y: float = 0.0                      # stick: right (+) / left
+    z: float = 0.0                      # stick: up (+) / down
+    r: float = 0.0                      # stick: tool yaw (Cartesian) / turn rate (base), clockwise +
+    held: frozenset[str] = field(default_factory=frozenset)
+    pressed: frozenset[str] = field(default_factory=frozenset)
+    invalid_axes: frozenset[str] = field(default_factory=frozenset)
+    seq: int = 0                        # count of valid inputs received from the link so far
+
+    def sticks_neutral(self, tol: float = 0.05) -> bool:
+        return max(abs(self.x), abs(self.y), abs(self.z), abs(self.r)) <= tol

@@ -1,0 +1,1 @@
+"""Simulated hardware: pybullet physics behind CiA 402 drive emulators on a CAN bus."""
