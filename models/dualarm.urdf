@@ -200,21 +200,21 @@
   </link>
   <joint name="long_arm_wrist2" type="revolute">
     <parent link="long_arm_wrist1_link"/><child link="long_arm_wrist2_link"/>
-    <origin xyz="0 0 0.0771" rpy="0 0 0"/>
+    <origin xyz="0 0 0.10104" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-2" upper="2" effort="30" velocity="2"/>
     <dynamics damping="0.5" friction="0.0"/>
   </joint>
   <link name="long_arm_hand_link">
     <inertial>
-      <origin xyz="0 0 0.0592" rpy="0 0 0"/>
+      <origin xyz="0 0 0.0892" rpy="0 0 0"/>
       <mass value="0.8"/>
       <inertia ixx="0.00112667" ixy="0" ixz="0" iyy="0.000593333" iyz="0" izz="0.00138667"/>
     </inertial>
-    <visual><origin xyz="0 0 0.0592" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 -0.054 0.1342" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.0592" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry></collision>
-    <collision><origin xyz="0 -0.054 0.1342" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry></collision>
+    <visual><origin xyz="0 0 0.0892" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 -0.054 0.1642" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.0892" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry></collision>
+    <collision><origin xyz="0 -0.054 0.1642" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry></collision>
   </link>
   <joint name="long_arm_wrist3" type="revolute">
     <parent link="long_arm_wrist2_link"/><child link="long_arm_hand_link"/>
@@ -234,7 +234,7 @@
   </link>
   <joint name="long_arm_gripper" type="prismatic">
     <parent link="long_arm_hand_link"/><child link="long_arm_finger_link"/>
-    <origin xyz="0 0.054 0.0842" rpy="0 0 0"/>
+    <origin xyz="0 0.054 0.1142" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="0.08" effort="60" velocity="0.1"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -244,7 +244,7 @@
   </link>
   <joint name="long_arm_tool_joint" type="fixed">
     <parent link="long_arm_hand_link"/><child link="long_arm_tool"/>
-    <origin xyz="0 0 0.1592" rpy="0 0 0"/>
+    <origin xyz="0 0 0.1892" rpy="0 0 0"/>
   </joint>
   <link name="short_arm_base">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-07" ixy="0" ixz="0" iyy="1e-07" iyz="0" izz="1e-07"/></inertial>
@@ -282,7 +282,7 @@
   </link>
   <joint name="short_arm_shoulder" type="revolute">
     <parent link="short_arm_yaw_link"/><child link="short_arm_upper_arm_link"/>
-    <origin xyz="0 0 0.1" rpy="0 0 0"/>
+    <origin xyz="0 0 0.12" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-2.2" upper="2.2" effort="60" velocity="1.5"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -332,21 +332,21 @@
   </link>
   <joint name="short_arm_wrist2" type="revolute">
     <parent link="short_arm_wrist1_link"/><child link="short_arm_wrist2_link"/>
-    <origin xyz="0 0 0.0526" rpy="0 0 0"/>
+    <origin xyz="0 0 0.07024" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-2.1" upper="2.1" effort="10" velocity="2.5"/>
     <dynamics damping="0.5" friction="0.0"/>
   </joint>
   <link name="short_arm_hand_link">
     <inertial>
-      <origin xyz="0 0 0.0452" rpy="0 0 0"/>
+      <origin xyz="0 0 0.0752" rpy="0 0 0"/>
       <mass value="0.32"/>
       <inertia ixx="0.000258667" ixy="0" ixz="0" iyy="0.000138667" iyz="0" izz="0.000312"/>
     </inertial>
-    <visual><origin xyz="0 0 0.0452" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.04"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 -0.039 0.1052" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.0452" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.04"/></geometry></collision>
-    <collision><origin xyz="0 -0.039 0.1052" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry></collision>
+    <visual><origin xyz="0 0 0.0752" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.04"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 -0.039 0.1352" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.0752" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.04"/></geometry></collision>
+    <collision><origin xyz="0 -0.039 0.1352" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry></collision>
   </link>
   <joint name="short_arm_wrist3" type="revolute">
     <parent link="short_arm_wrist2_link"/><child link="short_arm_hand_link"/>
@@ -366,7 +366,7 @@
   </link>
   <joint name="short_arm_gripper" type="prismatic">
     <parent link="short_arm_hand_link"/><child link="short_arm_finger_link"/>
-    <origin xyz="0 0.039 0.0652" rpy="0 0 0"/>
+    <origin xyz="0 0.039 0.0952" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="0.06" effort="30" velocity="0.1"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -376,6 +376,6 @@
   </link>
   <joint name="short_arm_tool_joint" type="fixed">
     <parent link="short_arm_hand_link"/><child link="short_arm_tool"/>
-    <origin xyz="0 0 0.1252" rpy="0 0 0"/>
+    <origin xyz="0 0 0.1552" rpy="0 0 0"/>
   </joint>
 </robot>

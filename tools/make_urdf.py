@@ -176,8 +176,9 @@ def arm(
             (0, 0, fore_l), axis=Z_AXIS, limits=limits["wrist1"])
     u.link(f"{prefix}_wrist2_link", [("sphere", (0, 0, 0), ORIGIN, (wr * 1.05,))], 0.6 * mass_scale, "joint")
     u.joint(f"{prefix}_wrist2", "revolute", f"{prefix}_wrist1_link", f"{prefix}_wrist2_link",
-            (0, 0, wrist_l + wr * 0.5), axis=Y_AXIS, limits=limits["wrist2"])
+            (0, 0, wrist_l + wr * 1.2), axis=Y_AXIS, limits=limits["wrist2"])
     hx, hy, hz = hand
+    wr = wr + 0.03  # the palm starts 3 cm beyond the wrist-pitch sphere: room for the self-collision margin
     # hand: a palm box; the fixed jaw is part of it; the moving jaw is the gripper link
     u.link(f"{prefix}_hand_link", [
         ("box", (0, 0, wr + hz / 2), ORIGIN, hand),
@@ -218,7 +219,7 @@ def build() -> str:
                 "wrist1": (-math.pi, math.pi, 30.0, 2.0), "wrist2": (-2.0, 2.0, 30.0, 2.0),
                 "wrist3": (-math.pi, math.pi, 20.0, 2.5), "gripper": (0.0, 0.08, 60.0, 0.1)})
     # --- short dexterous arm at the front (reach ~0.62 m from the shoulder)
-    arm(u, "short_arm", (0.28, 0, 0.30), "short", base_r=0.07, base_h=0.08, shoulder_z=0.10,
+    arm(u, "short_arm", (0.28, 0, 0.30), "short", base_r=0.07, base_h=0.08, shoulder_z=0.12,
         upper_l=0.25, upper_r=0.032, fore_l=0.22, fore_r=0.028, wrist_l=0.04, hand=(0.06, 0.09, 0.04),
         tool_l=0.08, yaw_limit=2.8, mass_scale=0.4, yaw_name="yaw",
         limits={"yaw": (40.0, 1.5), "shoulder": (-2.2, 2.2, 60.0, 1.5), "elbow": (-2.6, 2.6, 40.0, 1.8),

@@ -1,0 +1,130 @@
+<?xml version="1.0"?>
+<!-- Project dialect of the dual-arm tracked robot. The single source of the generated Python code
+     (onboard/link/dialect_loader.py runs pymavlink's mavgen on this file at first use).
+     Message ids 53200..53299 are reserved for this project; tests/test_link_dialect.py proves none of them
+     collides with pymavlink's `all` dialect. Commands use the MAV_CMD_USER_* range (31010..31014). -->
+<mavlink>
+  <include>common.xml</include>
+  <version>1</version>
+  <dialect>53</dialect>
+  <enums>
+    <enum name="DUALARM_CUSTOM_MODE">
+      <description>Teleop mode, sent in HEARTBEAT.custom_mode and set with MAV_CMD_DO_SET_MODE param2.</description>
+      <entry value="0" name="DUALARM_CUSTOM_MODE_CARTESIAN"><description>Sticks move the selected arm's tool on straight lines.</description></entry>
+      <entry value="1" name="DUALARM_CUSTOM_MODE_JOINT"><description>Joint moves towards presets (paper eq. 1).</description></entry>
+      <entry value="2" name="DUALARM_CUSTOM_MODE_BASE"><description>Sticks drive the tracked base: x forward speed, r turn rate.</description></entry>
+    </enum>
+    <enum name="DUALARM_CMD">
+      <description>Project commands (COMMAND_LONG.command), in the MAV_CMD_USER_* range.</description>
+      <entry value="31010" name="DUALARM_CMD_PRESET_SWITCH">
+        <description>Plan and move to a preset configuration. Answered IN_PROGRESS with progress, then ACCEPTED or FAILED (reason in STATUSTEXT).</description>
+        <param index="1">Arm (DUALARM_ARM).</param>
+        <param index="2">Preset (DUALARM_PRESET, or index of a configured preset).</param>
+      </entry>
+      <entry value="31011" name="DUALARM_CMD_FAULT_RESET">
+        <description>Clear latched faults (drive faults, e-stop latch once the e-stop is released).</description>
+      </entry>
+    </enum>
+    <enum name="DUALARM_ARM">
+      <entry value="0" name="DUALARM_ARM_LONG"><description>The long arm on the turret.</description></entry>
+      <entry value="1" name="DUALARM_ARM_SHORT"><description>The short arm at the front.</description></entry>
+      <entry value="2" name="DUALARM_ARM_BOTH"><description>Both arms.</description></entry>
+    </enum>
+    <enum name="DUALARM_PRESET">
+      <entry value="0" name="DUALARM_PRESET_FOLDED"><description>Folded for driving.</description></entry>
+      <entry value="1" name="DUALARM_PRESET_EXTENDED"><description>Extended for ground work.</description></entry>
+    </enum>
+    <enum name="DUALARM_SAFETY_CODE" bitmask="true">
+      <description>Every reason motion is slowed or halted (bits of DUALARM_SAFETY_STATUS.active_codes).</description>
+      <entry value="1" name="DUALARM_SAFETY_CODE_NOT_ARMED"><description>Disarmed: motion held.</description></entry>
+      <entry value="2" name="DUALARM_SAFETY_CODE_ESTOP"><description>Emergency stop active or latched.</description></entry>
+      <entry value="4" name="DUALARM_SAFETY_CODE_DEADMAN_RELEASED"><description>Deadman not held: motion held.</description></entry>
+      <entry value="8" name="DUALARM_SAFETY_CODE_WATCHDOG_TIMEOUT"><description>Operator input too old: motion held.</description></entry>
+      <entry value="16" name="DUALARM_SAFETY_CODE_LINK_LOST"><description>Operator heartbeat lost.</description></entry>
+      <entry value="32" name="DUALARM_SAFETY_CODE_WALL_CONTACT"><description>A tool is at a virtual wall; the outward component is cleared.</description></entry>
+      <entry value="64" name="DUALARM_SAFETY_CODE_COLLISION_LIMITED"><description>Self-collision distance below threshold: motion limited.</description></entry>
+      <entry value="128" name="DUALARM_SAFETY_CODE_COLLISION_INPUT_WHILE_LIMITED"><description>Operator input while limited (state 2).</description></entry>
+      <entry value="256" name="DUALARM_SAFETY_CODE_JOINT_POSITION_LIMIT"><description>A joint at its position limit.</description></entry>
+      <entry value="512" name="DUALARM_SAFETY_CODE_JOINT_VELOCITY_LIMIT"><description>A joint velocity clamped.</description></entry>
+      <entry value="1024" name="DUALARM_SAFETY_CODE_JOINT_ACCELERATION_LIMIT"><description>A joint acceleration clamped.</description></entry>
+      <entry value="2048" name="DUALARM_SAFETY_CODE_IK_SINGULAR"><description>IK near a singularity: motion slowed.</description></entry>
+      <entry value="4096" name="DUALARM_SAFETY_CODE_PLANNER_BUSY"><description>A planned move owns the arms; teleop ignored.</description></entry>
+      <entry value="8192" name="DUALARM_SAFETY_CODE_PLANNER_FAILED"><description>The last preset switch failed.</description></entry>
+      <entry value="16384" name="DUALARM_SAFETY_CODE_CAN_FAULT"><description>CAN bus or node fault.</description></entry>
+      <entry value="32768" name="DUALARM_SAFETY_CODE_DRIVE_FAULT"><description>A drive reports a fault (CiA 402).</description></entry>
+      <entry value="65536" name="DUALARM_SAFETY_CODE_FAULT_LATCHED"><description>A latched fault waits for a fault reset.</description></entry>
+      <entry value="2147483648" name="DUALARM_SAFETY_CODE_OTHER"><description>A code this dialect does not name; see STATUSTEXT.</description></entry>
+    </enum>
+    <enum name="DUALARM_WALL" bitmask="true">
+      <description>The six virtual walls of an arm's box (paper eq. 2-4), in the arm base frame.</description>
+      <entry value="1" name="DUALARM_WALL_X_MIN"/>
+      <entry value="2" name="DUALARM_WALL_X_MAX"/>
+      <entry value="4" name="DUALARM_WALL_Y_MIN"/>
+      <entry value="8" name="DUALARM_WALL_Y_MAX"/>
+      <entry value="16" name="DUALARM_WALL_Z_MIN"/>
+      <entry value="32" name="DUALARM_WALL_Z_MAX"/>
+    </enum>
+    <enum name="DUALARM_COLLISION_STATE">
+      <description>Self-collision protection state (paper: 0 normal, 1 limited, 2 operator input while limited).</description>
+      <entry value="0" name="DUALARM_COLLISION_STATE_NORMAL"/>
+      <entry value="1" name="DUALARM_COLLISION_STATE_LIMITED"/>
+      <entry value="2" name="DUALARM_COLLISION_STATE_INPUT_WHILE_LIMITED"/>
+    </enum>
+    <enum name="DUALARM_PLANNER_STATE">
+      <entry value="0" name="DUALARM_PLANNER_STATE_IDLE"/>
+      <entry value="1" name="DUALARM_PLANNER_STATE_PLANNING"/>
+      <entry value="2" name="DUALARM_PLANNER_STATE_MOVING"/>
+      <entry value="3" name="DUALARM_PLANNER_STATE_SUCCEEDED"/>
+      <entry value="4" name="DUALARM_PLANNER_STATE_FAILED"/>
+    </enum>
+    <enum name="DUALARM_CAN_STATE">
+      <entry value="0" name="DUALARM_CAN_STATE_OK"/>
+      <entry value="1" name="DUALARM_CAN_STATE_DEGRADED"><description>Missed heartbeats or high bus load.</description></entry>
+      <entry value="2" name="DUALARM_CAN_STATE_FAULT"><description>A node lost or in fault.</description></entry>
+      <entry value="3" name="DUALARM_CAN_STATE_OFFLINE"><description>Bus down.</description></entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="53200" name="DUALARM_JOINT_STATE">
+      <description>All 18 joints in the fixed order of onboard/link/telemetry.py JOINT_NAMES (long arm 7, short arm 7, base 4).</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="float[18]" name="position">Joint positions (rad, m for grippers; track angles wrapped).</field>
+      <field type="float[18]" name="velocity">Joint velocities (rad/s, m/s for grippers).</field>
+    </message>
+    <message id="53201" name="DUALARM_TOOL_STATE">
+      <description>Tool frame positions of both arms in base_link, and the selected arm.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="float[3]" name="long_tool_m" units="m">long_arm_tool position x, y, z in base_link.</field>
+      <field type="float[3]" name="short_tool_m" units="m">short_arm_tool position x, y, z in base_link.</field>
+      <field type="uint8_t" name="selected_arm" enum="DUALARM_ARM">Arm the sticks move.</field>
+    </message>
+    <message id="53202" name="DUALARM_SAFETY_STATUS">
+      <description>The supervisor's status of the latest tick.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint32_t" name="active_codes" enum="DUALARM_SAFETY_CODE" display="bitmask">Active safety codes.</field>
+      <field type="float[2]" name="min_distance_m" units="m">Minimum self-collision distance of the long, short arm (NaN: unknown).</field>
+      <field type="float" name="threshold_m" units="m">Self-collision threshold.</field>
+      <field type="float" name="input_age_s" units="s">Age of the latest operator input.</field>
+      <field type="uint8_t[2]" name="wall_contacts" enum="DUALARM_WALL" display="bitmask">Walls touched by the long, short arm.</field>
+      <field type="uint8_t[2]" name="collision_state" enum="DUALARM_COLLISION_STATE">Collision state of the long, short arm.</field>
+      <field type="uint8_t" name="watchdog_ok">1: operator input fresh.</field>
+      <field type="uint8_t" name="estop">1: e-stop active or latched.</field>
+      <field type="uint8_t" name="deadman">1: deadman held.</field>
+      <field type="char[40]" name="min_pair">Closest pair of the overall minimum distance, "linkA|linkB".</field>
+    </message>
+    <message id="53203" name="DUALARM_SYSTEM_STATUS">
+      <description>Planner progress and CAN health.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="float" name="planner_progress">Progress of the running preset switch, 0..1.</field>
+      <field type="float" name="can_bus_load">CAN bus load, 0..1.</field>
+      <field type="uint32_t" name="can_error_frames">CAN error frames since start.</field>
+      <field type="uint32_t" name="can_emcy_count">EMCY messages since start.</field>
+      <field type="uint32_t" name="can_nodes_ok_mask" display="bitmask">Bit i: drive i of the configured node list is operational.</field>
+      <field type="uint8_t" name="can_nodes_expected">Number of configured drives.</field>
+      <field type="uint8_t" name="can_state" enum="DUALARM_CAN_STATE">CAN health.</field>
+      <field type="uint8_t" name="planner_state" enum="DUALARM_PLANNER_STATE">Planner state.</field>
+      <field type="uint8_t" name="planner_preset">Preset being switched to (DUALARM_PRESET or index).</field>
+      <field type="uint8_t" name="planner_arm" enum="DUALARM_ARM">Arm(s) being switched.</field>
+    </message>
+  </messages>
+</mavlink>

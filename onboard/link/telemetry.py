@@ -1,0 +1,121 @@
+"""What the service reports each telemetry period, and its encoding as MAVLink messages.
+
+The service fills a :class:`TelemetrySnapshot` (any rate; the endpoint keeps the latest and sends it at
+``telemetry_rate_hz``). Encoding: standard ``SYS_STATUS`` (MOTOR_OUTPUTS = CAN drives, RC_RECEIVER = operator
+input; ``drop_rate_comm`` / ``errors_comm`` = the link's own receive figures) and the project dialect messages
+DUALARM_JOINT_STATE, DUALARM_TOOL_STATE, DUALARM_SAFETY_STATUS and DUALARM_SYSTEM_STATUS (dialect/dualarm.xml).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+JOINT_NAMES = (
+    "long_arm_turret", "long_arm_shoulder", "long_arm_elbow", "long_arm_wrist1", "long_arm_wrist2",
+    "long_arm_wrist3", "long_arm_gripper",
+    "short_arm_yaw", "short_arm_shoulder", "short_arm_elbow", "short_arm_wrist1", "short_arm_wrist2",
+    "short_arm_wrist3", "short_arm_gripper",
+    "front_flipper", "rear_flipper", "left_track", "right_track",
+)
+WALL_NAMES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")       # bit order of DUALARM_WALL
+PLANNER_STATES = ("idle", "planning", "moving", "succeeded", "failed")   # DUALARM_PLANNER_STATE
+CAN_STATES = ("ok", "degraded", "fault", "offline")                      # DUALARM_CAN_STATE
+OTHER_CODE_BIT = 1 << 31
+
+
+@dataclass(frozen=True)
+class TelemetrySnapshot:
+    joint_positions: Mapping[str, float] = field(default_factory=dict)     # rad / m, by joint name
+    joint_velocities: Mapping[str, float] = field(default_factory=dict)    # rad/s / m/s
+    long_tool_m: Sequence[float] = (math.nan, math.nan, math.nan)          # in base_link
+    short_tool_m: Sequence[float] = (math.nan, math.nan, math.nan)
+    selected_arm: int = 0                                                  # 0 long, 1 short
+    mode: int = 0                                                          # onboard.link.modes
+    active_codes: tuple[str, ...] = ()                                     # safety code names
+    long_walls: frozenset[str] = frozenset()                               # subset of WALL_NAMES
+    short_walls: frozenset[str] = frozenset()
+    min_distance_m: tuple[float, float] = (math.nan, math.nan)             # long arm, short arm
+    min_pair: str = ""                                                     # "linkA|linkB"
+    threshold_m: float = math.nan
+    collision_state: tuple[int, int] = (0, 0)                              # 0 normal, 1 limited, 2 input
+    watchdog_ok: bool = False
+    input_age_s: float = math.inf
+    estop: bool = False
+    deadman: bool = False
+    planner_state: str = "idle"                                            # PLANNER_STATES
+    planner_progress: float = 0.0                                          # 0..1
+    planner_preset: int = 0
+    planner_arm: int = 0
+    can_state: str = "ok"                                                  # CAN_STATES
+    can_bus_load: float = 0.0                                              # 0..1
+    can_error_frames: int = 0
+    can_emcy_count: int = 0
+    can_nodes_ok_mask: int = 0
+    can_nodes_expected: int = 0
+    cpu_load: float = 0.0                                                  # 0..1 of the control loop budget
+
+
+def code_bits(dialect: object, codes: Sequence[str]) -> tuple[int, list[str]]:
+    """Bitmask of DUALARM_SAFETY_CODE for code names (case-insensitive); unknown names set OTHER and are
+    returned so they can be spelled out in STATUSTEXT."""
+    bits, unknown = 0, []
+    for code in codes:
+        value = getattr(dialect, f"DUALARM_SAFETY_CODE_{code.upper()}", None)
+        if value is None:
+            bits |= OTHER_CODE_BIT
+            unknown.append(code)
+        else:
+            bits |= int(value)
+    return bits, unknown
+
+
+def code_names(dialect: object, bits: int) -> list[str]:
+    names = []
+    for value, entry in dialect.enums["DUALARM_SAFETY_CODE"].items():
+        if value and bits & value == value and entry.name.startswith("DUALARM_SAFETY_CODE_"):
+            names.append(entry.name.removeprefix("DUALARM_SAFETY_CODE_"))
+    return names
+
+
+def wall_bits(walls: frozenset[str]) -> int:
+    return sum(1 << i for i, w in enumerate(WALL_NAMES) if w in walls)
+
+
+def _f(v: float) -> float:
+    return float(v) if v is not None else math.nan
+
+
+def _u(v: int, hi: int) -> int:
+    return max(0, min(hi, int(v)))
+
+
+def encode_snapshot(dialect: object, s: TelemetrySnapshot, time_boot_ms: int, drop_rate_comm: int,
+                    errors_comm: int) -> list[object]:
+    d = dialect
+    t = time_boot_ms & 0xFFFFFFFF
+    pos = [_f(s.joint_positions.get(n, math.nan)) for n in JOINT_NAMES]
+    vel = [_f(s.joint_velocities.get(n, math.nan)) for n in JOINT_NAMES]
+    codes, _ = code_bits(d, s.active_codes)
+    motors = d.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    rc = d.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    healthy = (motors if s.can_state == "ok" else 0) | (rc if s.watchdog_ok else 0)
+    sys_status = d.MAVLink_sys_status_message(
+        motors | rc, motors | rc, healthy, _u(s.cpu_load * 1000, 1000), 0xFFFF, -1, -1,
+        _u(drop_rate_comm, 10000), _u(errors_comm, 0xFFFF), 0, 0, 0, 0)
+    joints = d.MAVLink_dualarm_joint_state_message(t, pos, vel)
+    tools = d.MAVLink_dualarm_tool_state_message(t, [_f(v) for v in s.long_tool_m], [_f(v) for v in s.short_tool_m],
+                                                 _u(s.selected_arm, 2))
+    safety = d.MAVLink_dualarm_safety_status_message(
+        t, codes, [_f(v) for v in s.min_distance_m], _f(s.threshold_m),
+        min(_f(s.input_age_s), 1e9), [wall_bits(s.long_walls), wall_bits(s.short_walls)],
+        [_u(v, 2) for v in s.collision_state], int(bool(s.watchdog_ok)), int(bool(s.estop)),
+        int(bool(s.deadman)), s.min_pair.encode("ascii", "replace")[:40])
+    planner_state = PLANNER_STATES.index(s.planner_state) if s.planner_state in PLANNER_STATES else 0
+    can_state = CAN_STATES.index(s.can_state) if s.can_state in CAN_STATES else 3
+    system = d.MAVLink_dualarm_system_status_message(
+        t, min(max(_f(s.planner_progress), 0.0), 1.0), _f(s.can_bus_load), _u(s.can_error_frames, 2**32 - 1),
+        _u(s.can_emcy_count, 2**32 - 1), _u(s.can_nodes_ok_mask, 2**32 - 1), _u(s.can_nodes_expected, 255),
+        can_state, planner_state, _u(s.planner_preset, 255), _u(s.planner_arm, 2))
+    return [sys_status, joints, tools, safety, system]

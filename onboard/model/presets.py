@@ -1,0 +1,64 @@
+"""Named arm configurations from ``models/presets.toml`` (paper 4.4: folded for driving, extended for ground
+work), validated against the model at load: right joint count, within limits."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from onboard.config import MODELS_DIR, ConfigError, read_toml
+from onboard.model.robot_model import ARM_JOINTS, ARMS, RobotModel
+
+PRESETS_PATH = MODELS_DIR / "presets.toml"
+
+
+class UnknownPresetError(KeyError):
+    """A preset name that ``models/presets.toml`` does not define for that arm."""
+
+
+class Presets:
+    def __init__(self, model: RobotModel, path: Path = PRESETS_PATH) -> None:
+        data = read_toml(path)
+        self.model = model
+        self.by_arm: dict[str, dict[str, np.ndarray]] = {}
+        for arm in ARMS:
+            table = data.get(arm, {})
+            if not isinstance(table, dict) or not table:
+                raise ConfigError(f"{path}: [{arm}] has no presets")
+            idx = model.arm_q_indices[arm]
+            self.by_arm[arm] = {}
+            for name, values in table.items():
+                where = f"{path.name}: {arm}.{name}"
+                if not isinstance(values, list) or len(values) != len(ARM_JOINTS[arm]):
+                    raise ConfigError(f"{where}: expected {len(ARM_JOINTS[arm])} joint values")
+                v = np.array(values, dtype=float)
+                lo, hi = model.lower[idx], model.upper[idx]
+                bad = np.nonzero((v < lo) | (v > hi))[0]
+                if bad.size:
+                    j = bad[0]
+                    raise ConfigError(f"{where}: {ARM_JOINTS[arm][j]} = {v[j]} outside [{lo[j]:.3f}, {hi[j]:.3f}]")
+                self.by_arm[arm][name] = v
+        self.gripper_open_m = float(data.get("gripper", {}).get("open", 0.04))
+
+    def names(self, arm: str) -> list[str]:
+        return sorted(self.by_arm[arm])
+
+    def get(self, arm: str, name: str) -> np.ndarray:
+        """The preset's values for ``arm``'s six joints."""
+        try:
+            return self.by_arm[arm][name].copy()
+        except KeyError:
+            known = ", ".join(self.names(arm)) if arm in self.by_arm else ""
+            raise UnknownPresetError(f"no preset {name!r} for {arm}; known: {known}") from None
+
+    def apply(self, q: np.ndarray, arm: str, name: str) -> np.ndarray:
+        """``q`` with ``arm``'s joints set to the preset (other joints unchanged)."""
+        out = np.array(q, dtype=float)
+        out[self.model.arm_q_indices[arm]] = self.get(arm, name)
+        return out
+
+    def configuration(self, long_arm: str, short_arm: str, base: np.ndarray | None = None) -> np.ndarray:
+        q = self.model.neutral() if base is None else np.array(base, dtype=float)
+        q = self.apply(q, "long_arm", long_arm)
+        return self.apply(q, "short_arm", short_arm)

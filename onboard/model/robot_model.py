@@ -1,0 +1,323 @@
+"""The robot model: Pinocchio kinematics + coal collision geometry of ``models/dualarm.urdf``.
+
+One object answers every geometric question the other layers ask: forward kinematics of named frames, frame
+and point Jacobians, per-arm groups, and the minimum distance between one arm and everything else (the other
+arm, the base, tracks, flippers, its own non-adjacent links, and the ground plane) with witness points and the
+names of the closest pair (paper 4.3: "the shortest distance between the manipulator and the other parts of the
+robot"). Pairs listed in ``models/dualarm.srdf`` (adjacent, always or never in contact) are skipped, as MoveIt
+does.
+
+The track joints are continuous (nq = 2 each in Pinocchio) and do not change the geometry (the sprockets are
+cylinders on their axis), so they are locked at 0 and the model's configuration vector ``q`` holds the 16
+joints in :attr:`RobotModel.joint_names`: both arms, both grippers and both flippers.
+
+No I/O beyond reading the model files at construction, no time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from onboard.config import MODELS_DIR
+
+URDF_PATH = MODELS_DIR / "dualarm.urdf"
+SRDF_PATH = MODELS_DIR / "dualarm.srdf"
+
+ARMS = ("long_arm", "short_arm")
+ARM_JOINTS = {
+    "long_arm": ("long_arm_turret", "long_arm_shoulder", "long_arm_elbow",
+                 "long_arm_wrist1", "long_arm_wrist2", "long_arm_wrist3"),
+    "short_arm": ("short_arm_yaw", "short_arm_shoulder", "short_arm_elbow",
+                  "short_arm_wrist1", "short_arm_wrist2", "short_arm_wrist3"),
+}
+GRIPPER_JOINTS = {"long_arm": "long_arm_gripper", "short_arm": "short_arm_gripper"}
+FLIPPER_JOINTS = ("front_flipper", "rear_flipper")
+TRACK_JOINTS = ("left_track", "right_track")
+GROUND_NAME = "ground"
+GROUND_HALF_THICKNESS_M = 0.5
+GROUND_HALF_SIZE_M = 20.0
+
+
+class ModelError(RuntimeError):
+    """The model files are missing or inconsistent (e.g. a link that should collide has no geometry)."""
+
+
+@dataclass(frozen=True)
+class DistanceResult:
+    """Closest pair between an arm and the rest. Points are in ``base_link`` coordinates."""
+
+    distance_m: float
+    body_arm: str           # link of the queried arm
+    body_other: str         # link of the other body (or "ground")
+    point_arm: np.ndarray   # witness point on the arm body, shape (3,)
+    point_other: np.ndarray
+    pair_index: int         # index into the geometry model's collision pairs
+    geom_arm: int = -1      # geometry object ids (for point Jacobians)
+    geom_other: int = -1
+
+    @property
+    def pair(self) -> tuple[str, str]:
+        return (self.body_arm, self.body_other)
+
+
+def _geom_link(name: str) -> str:
+    """Pinocchio names collision objects ``<link>_<k>``; the ground is ours."""
+    return name.rsplit("_", 1)[0] if name != GROUND_NAME else name
+
+
+def read_disabled_pairs(srdf_path: Path) -> set[frozenset[str]]:
+    import xml.etree.ElementTree as ET
+
+    if not srdf_path.exists():
+        return set()
+    root = ET.parse(srdf_path).getroot()
+    return {frozenset((e.get("link1"), e.get("link2"))) for e in root.iter("disable_collisions")}
+
+
+class RobotModel:
+    """Kinematics and collision geometry of the dual-arm robot (see module docstring)."""
+
+    def __init__(self, urdf_path: Path = URDF_PATH, srdf_path: Path | None = SRDF_PATH) -> None:
+        urdf_path = Path(urdf_path)
+        if not urdf_path.exists():
+            raise ModelError(f"URDF {urdf_path} not found; run `python tools/make_urdf.py`")
+        self.urdf_path = urdf_path
+        self.urdf_text = urdf_path.read_text()
+        full = pin.buildModelFromUrdf(str(urdf_path))
+        full_geom = pin.buildGeomFromUrdf(full, str(urdf_path), pin.GeometryType.COLLISION, package_dirs=[])
+        lock = [full.getJointId(j) for j in TRACK_JOINTS]
+        q_lock = pin.neutral(full)
+        self.model, self.geom = pin.buildReducedModel(full, full_geom, lock, q_lock)
+        self.data = self.model.createData()
+        self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
+        self.nq = self.model.nq
+        assert self.nq == self.model.nv == len(self.joint_names)
+        self.lower = np.array(self.model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(self.model.upperPositionLimit, dtype=float)
+        self.velocity_limit = np.array(self.model.velocityLimit, dtype=float)
+        self.effort_limit = np.array(self.model.effortLimit, dtype=float)
+        self._q_index = {n: self.model.joints[self.model.getJointId(n)].idx_q for n in self.joint_names}
+        self.arm_q_indices = {a: np.array([self._q_index[j] for j in ARM_JOINTS[a]]) for a in ARMS}
+        self.planning_q_indices = np.concatenate([self.arm_q_indices[a] for a in ARMS])
+        self.frame_ids = {f.name: i for i, f in enumerate(self.model.frames)}
+        self.link_names = tuple(f.name for f in self.model.frames if f.type == pin.FrameType.BODY)
+        for arm in ARMS:
+            for fr in (f"{arm}_tool", f"{arm}_base"):
+                if fr not in self.frame_ids:
+                    raise ModelError(f"frame {fr} missing from {urdf_path}")
+
+        # Elongated cylinders (the arm links) become capsules of the same radius and axis length: a capsule
+        # contains its cylinder, so this is conservative by one radius at each end, and coal's capsule distance
+        # is analytic (~30% faster than GJK on cylinders). Squat cylinders (turret, hubs, wrist roll) stay
+        # cylinders, where a capsule would grow them too much. The URDF keeps cylinders: urdfdom drops <capsule>.
+        for g in self.geom.geometryObjects:
+            if isinstance(g.geometry, coal.Cylinder) and g.geometry.halfLength > 2.0 * g.geometry.radius:
+                g.geometry = coal.Capsule(g.geometry.radius, 2.0 * g.geometry.halfLength)
+        # ground plane z = 0 of base_link: a coal half-space (analytic distance to every primitive)
+        ground = pin.GeometryObject(GROUND_NAME, 0, 0, pin.SE3.Identity(),
+                                    coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0))
+        self.ground_geom_id = self.geom.addGeometryObject(ground)
+        self.geom_link = [_geom_link(g.name) for g in self.geom.geometryObjects]
+        self._link_arm = {}
+        for link in self.geom_link:
+            for arm in ARMS:
+                if link.startswith(arm + "_"):
+                    self._link_arm[link] = arm
+        self.disabled_pairs = read_disabled_pairs(Path(srdf_path)) if srdf_path is not None else set()
+        self._check_collision_geometry()
+        self._build_pairs()
+        # One GeometryData per (arm, robot|ground) whose active pairs are exactly that subset, so a single
+        # C++ call (computeDistances / computeCollisions) covers it and returns the closest pair.
+        self._data_robot = {a: self._masked_data(self.robot_pairs[a]) for a in ARMS}
+        self._data_ground = {a: self._masked_data(self.group_ground_pairs[a]) for a in ARMS}
+        self._horizon: dict[int, float] = {}
+
+    def _masked_data(self, pairs: list[int]) -> pin.GeometryData:
+        gd = self.geom.createData()
+        active = set(pairs)
+        for k in range(len(self.geom.collisionPairs)):
+            if k in active:
+                gd.activateCollisionPair(k)
+            else:
+                gd.deactivateCollisionPair(k)
+        return gd
+
+    # ------------------------------------------------------------------ set-up
+    def _check_collision_geometry(self) -> None:
+        links_with_geom = set(self.geom_link)
+        for f in self.model.frames:
+            if f.type != pin.FrameType.BODY:
+                continue
+            if f.name.endswith("_base") or f.name.endswith("_tool"):
+                continue  # frame-only links
+            if f.name not in links_with_geom:
+                raise ModelError(f"link {f.name} has no collision geometry after loading {self.urdf_path} "
+                                 "(urdfdom drops <capsule>; use box, cylinder or sphere)")
+
+    def _build_pairs(self) -> None:
+        """Pairs = (arm link, anything not in the same link) minus SRDF-disabled pairs; one list per arm."""
+        n = len(self.geom.geometryObjects)
+        self.group_pairs: dict[str, list[int]] = {a: [] for a in ARMS}
+        self.group_ground_pairs: dict[str, list[int]] = {a: [] for a in ARMS}
+        seen = set()
+        for i in range(n):
+            for j in range(i + 1, n):
+                li, lj = self.geom_link[i], self.geom_link[j]
+                if li == lj or frozenset((li, lj)) in self.disabled_pairs:
+                    continue
+                ai, aj = self._link_arm.get(li), self._link_arm.get(lj)
+                if ai is None and aj is None:
+                    continue  # base vs base, base vs ground: not a concern of the arms
+                key = (i, j)
+                if key not in seen:
+                    seen.add(key)
+                    self.geom.addCollisionPair(pin.CollisionPair(i, j))
+                k = self.geom.findCollisionPair(pin.CollisionPair(i, j))
+                for arm in {ai, aj} - {None}:
+                    self.group_pairs[arm].append(k)
+                    if GROUND_NAME in (li, lj):
+                        self.group_ground_pairs[arm].append(k)
+        self.pair_links = [(self.geom_link[p.first], self.geom_link[p.second]) for p in self.geom.collisionPairs]
+        self.robot_pairs = {a: [k for k in self.group_pairs[a] if k not in set(self.group_ground_pairs[a])]
+                            for a in ARMS}
+        self._group_pairs_np = {a: np.array(v, dtype=int) for a, v in self.group_pairs.items()}
+        self._is_ground_pair = np.array([GROUND_NAME in pl for pl in self.pair_links])
+
+    # ------------------------------------------------------------------ configuration helpers
+    def q_index(self, joint: str) -> int:
+        try:
+            return self._q_index[joint]
+        except KeyError:
+            raise KeyError(f"unknown joint {joint!r}; joints are {', '.join(self.joint_names)}") from None
+
+    def neutral(self) -> np.ndarray:
+        return np.zeros(self.nq)
+
+    def q_from_dict(self, values: dict[str, float], base: np.ndarray | None = None) -> np.ndarray:
+        q = self.neutral() if base is None else np.array(base, dtype=float)
+        for name, v in values.items():
+            q[self.q_index(name)] = float(v)
+        return q
+
+    def within_limits(self, q: np.ndarray, margin: float = 0.0) -> bool:
+        return bool(np.all(q >= self.lower + margin) and np.all(q <= self.upper - margin))
+
+    def random_q(self, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(self.lower, self.upper)
+
+    # ------------------------------------------------------------------ kinematics
+    def forward(self, q: np.ndarray) -> None:
+        """FK of all joints and frames into ``self.data`` (call once per tick, then query)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+
+    def frame_pose(self, frame: str, q: np.ndarray | None = None) -> pin.SE3:
+        if q is not None:
+            self.forward(q)
+        return self.data.oMf[self.frame_ids[frame]]
+
+    def frame_position(self, frame: str, q: np.ndarray | None = None) -> np.ndarray:
+        return np.array(self.frame_pose(frame, q).translation)
+
+    def tool_position_in_arm_base(self, arm: str, q: np.ndarray | None = None) -> np.ndarray:
+        """Tool-frame position in the arm's base frame (where the walls are, paper eq. 2)."""
+        if q is not None:
+            self.forward(q)
+        base = self.data.oMf[self.frame_ids[f"{arm}_base"]]
+        tool = self.data.oMf[self.frame_ids[f"{arm}_tool"]]
+        return base.rotation.T @ (tool.translation - base.translation)
+
+    def frame_jacobian(self, frame: str, q: np.ndarray, reference=pin.LOCAL_WORLD_ALIGNED) -> np.ndarray:
+        """6 x nq Jacobian [v; w] of ``frame`` (linear velocity of its origin, in base_link axes)."""
+        return pin.computeFrameJacobian(self.model, self.data, q, self.frame_ids[frame], reference)
+
+    def point_jacobian(self, geom_id: int, point: np.ndarray) -> np.ndarray:
+        """3 x nq Jacobian of the linear velocity of a point rigidly attached to geometry ``geom_id``'s parent
+        joint, at the configuration of the last :meth:`forward` / distance call: v_p = v_o + w x (p - o)."""
+        joint = self.geom.geometryObjects[geom_id].parentJoint
+        if joint == 0:
+            return np.zeros((3, self.nq))
+        pin.computeJointJacobians(self.model, self.data)
+        J = pin.getJointJacobian(self.model, self.data, joint, pin.LOCAL_WORLD_ALIGNED)
+        r = np.asarray(point) - self.data.oMi[joint].translation
+        # w x r = -r x w = -[r]x w
+        rx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+        return J[:3] - rx @ J[3:]
+
+    # ------------------------------------------------------------------ distances
+    def group_distances(self, q: np.ndarray, arm: str) -> np.ndarray:
+        """Distances (m) of every pair of ``arm`` in the order of ``group_pairs[arm]`` (slow: reads every
+        result from Python; for tools and tests, not for the control loop)."""
+        out = []
+        for gd, pairs in ((self._data_robot[arm], self.robot_pairs[arm]),
+                          (self._data_ground[arm], self.group_ground_pairs[arm])):
+            pin.computeDistances(self.model, self.data, self.geom, gd, q)
+            out += [(k, gd.distanceResults[k].min_distance) for k in pairs]
+        index = {k: d for k, d in out}
+        return np.array([index[k] for k in self.group_pairs[arm]])
+
+    def _result(self, arm: str, gd: pin.GeometryData, pair_index: int) -> DistanceResult:
+        r = gd.distanceResults[pair_index]
+        p = self.geom.collisionPairs[pair_index]
+        i, j = p.first, p.second
+        pi, pj = np.array(r.getNearestPoint1()), np.array(r.getNearestPoint2())
+        if self._link_arm.get(self.geom_link[i]) != arm:  # put the arm body first
+            i, j, pi, pj = j, i, pj, pi
+        return DistanceResult(float(r.min_distance), self.geom_link[i], self.geom_link[j], pi, pj, pair_index,
+                              i, j)
+
+    def min_distance(self, q: np.ndarray, arm: str, ground: bool = False) -> DistanceResult:
+        """Exact closest pair of ``arm`` against the rest of the robot (``ground=False``: other arm, base,
+        tracks, flippers, its own non-adjacent links) or against the ground plane (``ground=True``).
+        Runs FK for ``q``; one C++ call over all the subset's pairs."""
+        gd = self._data_ground[arm] if ground else self._data_robot[arm]
+        k = pin.computeDistances(self.model, self.data, self.geom, gd, q)
+        return self._result(arm, gd, int(k))
+
+    def near_pairs(self, q: np.ndarray, arm: str, horizon_m: float, ground: bool = False) -> list[DistanceResult]:
+        """Every pair of ``arm`` closer than ``horizon_m``, closest first, with exact distances and witness
+        points. A collision query with ``security_margin = horizon_m`` (early-exit GJK) finds the pairs in one
+        C++ call; only those get an exact distance. Pairs beyond the horizon are not reported."""
+        gd = self._data_ground[arm] if ground else self._data_robot[arm]
+        pairs = self.group_ground_pairs[arm] if ground else self.robot_pairs[arm]
+        if self._horizon.get(id(gd)) != horizon_m:
+            for k in pairs:
+                gd.collisionRequests[k].security_margin = horizon_m
+            self._horizon[id(gd)] = horizon_m
+        pin.computeCollisions(self.model, self.data, self.geom, gd, q, False)
+        out = []
+        for k in pairs:
+            if gd.collisionResults[k].isCollision():
+                pin.computeDistance(self.geom, gd, k)
+                out.append(self._result(arm, gd, k))
+        out.sort(key=lambda r: r.distance_m)
+        return out
+
+    def is_ground_pair(self, pair_index: int) -> bool:
+        return bool(self._is_ground_pair[pair_index])
+
+    def in_collision(self, q: np.ndarray, margin_m: float = 0.0, ground_margin_m: float | None = None) -> bool:
+        """True if any arm pair is closer than ``margin_m`` (ground pairs: ``ground_margin_m``, default the same)."""
+        gm = margin_m if ground_margin_m is None else ground_margin_m
+        for arm in ARMS:
+            if self.min_distance(q, arm).distance_m < margin_m:
+                return True
+            if self.min_distance(q, arm, ground=True).distance_m < gm:
+                return True
+        return False
+
+    def closest_pairs(self, q: np.ndarray, margin_m: float = 0.0) -> list[DistanceResult]:
+        """Every arm pair (robot and ground) closer than ``margin_m``, closest first (for error messages)."""
+        out = []
+        for arm in ARMS:
+            out += self.near_pairs(q, arm, margin_m) + self.near_pairs(q, arm, margin_m, ground=True)
+        return sorted(out, key=lambda r: r.distance_m)
+
+    def link_poses(self, q: np.ndarray) -> dict[str, pin.SE3]:
+        """Pose of every link in base_link (for /tf)."""
+        self.forward(q)
+        return {f.name: self.data.oMf[i] for i, f in enumerate(self.model.frames) if f.type == pin.FrameType.BODY}

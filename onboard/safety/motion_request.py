@@ -1,0 +1,25 @@
+"""What a motion source asks the supervisor for, one tick at a time.
+
+Every source of motion (Cartesian teleop, joint mode, a planned trajectory, base driving) produces a
+:class:`MotionRequest`; the supervisor (``onboard/safety/supervisor.py``) is the only thing that turns it into
+setpoints. A source never writes setpoints itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SOURCES = ("hold", "cartesian", "joint", "trajectory", "base")
+
+
+@dataclass
+class MotionRequest:
+    source: str                             # one of SOURCES
+    q_desired: np.ndarray                   # desired joint positions this tick, RobotModel.joint_names order
+    track_velocity_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(2))  # left, right sprocket
+    arm: str | None = None                  # the arm a teleop source moves (None: trajectory/both/none)
+    tool_velocity_m_s: np.ndarray | None = None  # Cartesian source: requested linear tool velocity, arm base frame
+    condition_number: float = 1.0           # of the arm Jacobian used by a Cartesian source (1 = isotropic)
+    codes: tuple[str, ...] = ()             # statuses the source itself raises (e.g. DECELERATE_FOR_SINGULARITY)
