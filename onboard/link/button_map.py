@@ -1,9 +1,10 @@
 """Button bit -> function, through ArduSub-style ``BTNn_FN`` parameters.
 
-Bits follow SDL's game-controller button order (SDL_GameControllerButton): 0 A, 1 B, 2 X, 3 Y, 4 BACK, 5 GUIDE,
-6 START, 7 left stick, 8 right stick, 9 LB, 10 RB, 11-14 d-pad up/down/left/right, 15 MISC1; bits 16 and 17 (in
-MANUAL_CONTROL ``buttons2``) carry the left and right trigger pulled past half way. The value of ``BTNn_FN`` is
-the index of the function in ``onboard.teleop.operator_input.BUTTON_FUNCTIONS`` (0 = none).
+Bits follow SDL's game-controller button order (SDL_GameControllerButton): 0 A, 1 B, 2 X, 3 Y, 4 BACK,
+5 GUIDE, 6 START, 7 left stick, 8 right stick, 9 LB, 10 RB, 11-14 d-pad up/down/left/right, 15 MISC1;
+bits 16 and 17 (in MANUAL_CONTROL ``buttons2``) carry the left and right trigger pulled past half way.
+The value of ``BTNn_FN`` is the index of the function in ``onboard.teleop.operator_input.BUTTON_FUNCTIONS``
+(0 = none).
 """
 
 from __future__ import annotations

@@ -1,18 +1,18 @@
 """The project MAVLink dialect, generated from ``dialect/dualarm.xml`` (the single source) at first use.
 
-pymavlink's ``mavgen`` turns the XML (which includes common.xml) into a Python module. The module is cached as
-``generated/dualarm_<hash>.py`` where the hash covers the XML text and the pymavlink version, so an edit of the
-XML or an upgrade of pymavlink regenerates it; the cache is written atomically (temp file + ``os.replace``) so
-parallel processes never import a half-written file. If the package folder is read-only the cache goes to
-``$XDG_CACHE_HOME/dualarm-teleop``.
+pymavlink's ``mavgen`` turns the XML (which includes common.xml) into a Python module. The module is cached
+as ``generated/dualarm_<hash>.py`` where the hash covers the XML text and the pymavlink version, so an edit of
+the XML or an upgrade of pymavlink regenerates it; the cache is written atomically (temp file +
+``os.replace``) so parallel processes never import a half-written file. If the package folder is read-only
+the cache goes to ``$XDG_CACHE_HOME/dualarm-teleop``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
-import io
 import importlib.util
+import io
 import os
 import shutil
 import sys

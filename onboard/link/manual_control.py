@@ -1,10 +1,10 @@
 """MANUAL_CONTROL (#69) -> axes and button bits (https://mavlink.io/en/messages/common.html#MANUAL_CONTROL).
 
-Axes x, y, z, r are int16 in [-1000, 1000] (z centred at 0 here) scaled to [-1, 1]; INT16_MAX (32767) marks an
-axis as invalid: it becomes 0.0 and is listed in ``invalid_axes``. Any other value outside [-1000, 1000] rejects
-the whole packet (:class:`ManualControlRejected`). ``buttons`` are bits 0-15, ``buttons2`` bits 16-31. The
-extension axes ``s``, ``t``, ``aux1..aux6`` count only when their bit in ``enabled_extensions`` is set and are
-checked by the same rule.
+Axes x, y, z, r are int16 in [-1000, 1000] (z centred at 0 here) scaled to [-1, 1]; INT16_MAX (32767) marks
+an axis as invalid: it becomes 0.0 and is listed in ``invalid_axes``. Any other value outside [-1000, 1000]
+rejects the whole packet (:class:`ManualControlRejected`). ``buttons`` are bits 0-15, ``buttons2`` bits
+16-31. The extension axes ``s``, ``t``, ``aux1..aux6`` count only when their bit in ``enabled_extensions``
+is set and are checked by the same rule.
 """
 
 from __future__ import annotations

@@ -14,10 +14,11 @@ Rules (what a ground station sees):
 - names are 1..16 characters of ``A-Z 0-9 _`` (the PARAM_VALUE ``param_id`` is char[16]);
 - ``ptype=int`` parameters travel as MAV_PARAM_TYPE_INT32 with C-cast float encoding (the value is exactly
   representable below 2**24); a non-integral value for an int parameter is refused as the wrong type;
-- a value outside [minimum, maximum], a NaN/inf, a failing per-parameter ``validator(value) -> reason | None`` or a
-  failing cross-check ``check(proposed_values) -> reason | None`` refuses the change; the old value stays;
-- accepted changes are persisted atomically (JSON written to a temp file, fsync, ``os.replace``) so a crash never
-  leaves a half-written file; persisted values are re-applied (and validated again) when a parameter registers.
+- a value outside [minimum, maximum], a NaN/inf, a failing per-parameter ``validator(value) -> reason | None``
+  or a failing cross-check ``check(proposed_values) -> reason | None`` refuses the change; the old value
+  stays;
+- accepted changes are persisted atomically (JSON written to a temp file, fsync, ``os.replace``) so a crash
+  never leaves a half-written file; persisted values are re-applied (and validated again) at registration.
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ class ParamSpec:
             value = int(value)
         else:
             value = float(value)
-        if (self.minimum is not None and value < self.minimum) or (self.maximum is not None and value > self.maximum):
+        too_low = self.minimum is not None and value < self.minimum
+        if too_low or (self.maximum is not None and value > self.maximum):
             return None, f"{self.name}={value:g} out of range [{self.minimum:g}, {self.maximum:g}]"
         if self.validator is not None:
             reason = self.validator(value)
@@ -119,8 +121,9 @@ class ParamStore:
             self._persisted = self._read_file(self.path)
 
     # --- registration (by the layers, before the loop starts) ---
-    def register(self, name: str, default: Value, *, ptype: type | None = None, minimum: float | None = None,
-                 maximum: float | None = None, description: str = "", validator: Validator | None = None) -> ParamSpec:
+    def register(self, name: str, default: Value, *, ptype: type | None = None,
+                 minimum: float | None = None, maximum: float | None = None, description: str = "",
+                 validator: Validator | None = None) -> ParamSpec:
         if ptype is None:
             ptype = int if isinstance(default, int) and not isinstance(default, bool) else float
         if ptype not in (int, float):
@@ -151,7 +154,7 @@ class ParamStore:
         with self._lock:
             for n in names:
                 if n not in self._specs:
-                    raise ParamRegistrationError(f"cross-check names unknown parameter {n!r}; register it first")
+                    raise ParamRegistrationError(f"cross-check on unknown parameter {n!r}; register it first")
             self._checks.append(_Check(names, fn))
             reason = fn(dict(self._values))
             if reason:  # persisted values may together violate the rule: fall back to the defaults
@@ -161,7 +164,7 @@ class ParamStore:
                 self.last_load_error = f"persisted values failed cross-check ({reason}); defaults kept"
                 reason = fn(dict(self._values))
                 if reason:
-                    raise ParamRegistrationError(f"defaults of {', '.join(names)} fail their own check: {reason}")
+                    raise ParamRegistrationError(f"defaults of {', '.join(names)} fail their check: {reason}")
 
     # --- reading ---
     def names(self) -> list[str]:

@@ -7,9 +7,9 @@ stream (link_id, sysid, compid); a stream seen for the first time must not be mo
 local timestamp.
 
 Why not pymavlink's own ``MAVLink.check_signature``: it stores the stream timestamp *before* it compares the
-signature, so one forged packet with a timestamp near 2**48 makes every later genuine packet of that stream look
-like a replay, locking the real operator out. :class:`SignatureVerifier` checks the signature first and only
-then advances the stream; it replaces ``check_signature`` on each parser instance.
+signature, so one forged packet with a timestamp near 2**48 makes every later genuine packet of that stream
+look like a replay, locking the real operator out. :class:`SignatureVerifier` checks the signature first
+and only then advances the stream; it replaces ``check_signature`` on each parser instance.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def read_key_file(path: str | Path) -> bytes:
             return bytes.fromhex(text.decode("ascii"))
         except (UnicodeDecodeError, ValueError):
             pass
-    raise SigningKeyError(f"signing key {path} must hold 32 raw bytes or 64 hex characters, not {len(data)} bytes")
+    raise SigningKeyError(f"signing key {path} must hold 32 raw bytes or 64 hex digits, not {len(data)}")
 
 
 def write_key_file(path: str | Path, key: bytes | None = None, overwrite: bool = False) -> bytes:
@@ -72,8 +72,8 @@ def write_key_file(path: str | Path, key: bytes | None = None, overwrite: bool =
 class SignatureVerifier:
     """Replacement for ``MAVLink.check_signature`` shared by all parsers of one endpoint.
 
-    ``last_result`` after a call: "ok", "bad_signature", "replayed" or "stale_stream" (a new stream more than a
-    minute behind our clock)."""
+    ``last_result`` after a call: "ok", "bad_signature", "replayed" or "stale_stream" (a new stream more than
+    a minute behind our clock)."""
 
     def __init__(self, key: bytes) -> None:
         if len(key) != KEY_LEN:

@@ -3,7 +3,8 @@
 The service fills a :class:`TelemetrySnapshot` (any rate; the endpoint keeps the latest and sends it at
 ``telemetry_rate_hz``). Encoding: standard ``SYS_STATUS`` (MOTOR_OUTPUTS = CAN drives, RC_RECEIVER = operator
 input; ``drop_rate_comm`` / ``errors_comm`` = the link's own receive figures) and the project dialect messages
-DUALARM_JOINT_STATE, DUALARM_TOOL_STATE, DUALARM_SAFETY_STATUS and DUALARM_SYSTEM_STATUS (dialect/dualarm.xml).
+DUALARM_JOINT_STATE, DUALARM_TOOL_STATE, DUALARM_SAFETY_STATUS and DUALARM_SYSTEM_STATUS
+(dialect/dualarm.xml).
 """
 
 from __future__ import annotations
@@ -105,8 +106,8 @@ def encode_snapshot(dialect: object, s: TelemetrySnapshot, time_boot_ms: int, dr
         motors | rc, motors | rc, healthy, _u(s.cpu_load * 1000, 1000), 0xFFFF, -1, -1,
         _u(drop_rate_comm, 10000), _u(errors_comm, 0xFFFF), 0, 0, 0, 0)
     joints = d.MAVLink_dualarm_joint_state_message(t, pos, vel)
-    tools = d.MAVLink_dualarm_tool_state_message(t, [_f(v) for v in s.long_tool_m], [_f(v) for v in s.short_tool_m],
-                                                 _u(s.selected_arm, 2))
+    tools = d.MAVLink_dualarm_tool_state_message(t, [_f(v) for v in s.long_tool_m],
+                                                 [_f(v) for v in s.short_tool_m], _u(s.selected_arm, 2))
     safety = d.MAVLink_dualarm_safety_status_message(
         t, codes, [_f(v) for v in s.min_distance_m], _f(s.threshold_m),
         min(_f(s.input_age_s), 1e9), [wall_bits(s.long_walls), wall_bits(s.short_walls)],

@@ -1,9 +1,9 @@
 """Byte transports under the MAVLink parser: UDP (listen or send-first) and serial, all non-blocking fds.
 
 URLs as pymavlink writes them: ``udpin:HOST:PORT`` listens and replies to every peer heard from in the last
-``peer_timeout_s`` (at most ``max_peers``, oldest evicted), ``udpout:HOST:PORT`` sends to one address and accepts
-replies, ``serial:/dev/ttyUSB0:57600`` (or ``/dev/ttyX:BAUD``) opens a tty in raw mode. Port 0 binds a free
-port (tests); ``local_address`` tells which.
+``peer_timeout_s`` (at most ``max_peers``, oldest evicted), ``udpout:HOST:PORT`` sends to one address and
+accepts replies, ``serial:/dev/ttyUSB0:57600`` (or ``/dev/ttyX:BAUD``) opens a tty in raw mode. Port 0
+binds a free port (tests); ``local_address`` tells which.
 """
 
 from __future__ import annotations
@@ -46,7 +46,8 @@ class Transport(ABC):
 
 
 class UdpTransport(Transport):
-    def __init__(self, host: str, port: int, listen: bool, max_peers: int = 8, peer_timeout_s: float = 10.0) -> None:
+    def __init__(self, host: str, port: int, listen: bool, max_peers: int = 8,
+                 peer_timeout_s: float = 10.0) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -112,7 +113,7 @@ class SerialTransport(Transport):
         try:
             self.fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as e:
-            raise TransportError(f"cannot open serial {device}: {e.strerror}; check the device and permissions") from e
+            raise TransportError(f"cannot open serial {device}: {e.strerror}; check the device") from e
         self.device = device
         self.send_errors = 0
         if os.isatty(self.fd):
