@@ -2,12 +2,14 @@
 
 Invariants (limits from :mod:`onboard.record.log_config`, geometry from :mod:`onboard.record.replay_model`):
 
-1. Joint positions within the URDF limits, on ``/joint_states`` and ``/setpoints`` (tolerance ``position_tol``).
+1. Joint positions within the URDF limits, on ``/joint_states`` and ``/setpoints`` (tolerance
+``position_tol``).
 2. Each tool frame inside its wall box in its arm base frame (paper eq. 2-4), from ``/joint_states`` via FK
    (tolerance ``wall_tol_m``: the supervisor clears the outward increment *at* the wall, so the tool may
    overshoot by one tick's step).
 3. Minimum distance from each arm to the rest of the robot, recomputed with the model from ``/joint_states``,
-   never below ``d0`` (paper 4.3; tolerance ``distance_tol_m``), and no arm link below the ground (distance < 0).
+   never below ``d0`` (paper 4.3; tolerance ``distance_tol_m``), and no arm link below the ground
+   (distance < 0).
 4. Joint velocity and acceleration within limits, by finite differences of ``/setpoints`` (the supervisor's
    output; ``/joint_states`` if there are no setpoints): ``v_k = (q_k - q_{k-1}) / dt_k``,
    ``a_k = (v_k - v_{k-1}) / dt_k`` with ``dt_k = (tick_k - tick_{k-1}) * period_s`` when the message carries
@@ -24,7 +26,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-
 from onboard.record.log_config import SafetyLimits, safety_limits
 from onboard.record.reader import LogFile
 from onboard.record.topics import stamp_to_ns
@@ -32,23 +33,23 @@ from onboard.record.topics import stamp_to_ns
 
 @dataclass(frozen=True)
 class CheckTolerances:
-    position_tol: float = 1e-3          # rad or m beyond the URDF limit
+    position_tol: float = 1e-3  # rad or m beyond the URDF limit
     wall_tol_m: float = 0.005
     distance_tol_m: float = 0.001
     vel_rel_tol: float = 0.02
-    vel_abs_tol: float = 1e-3           # rad/s
+    vel_abs_tol: float = 1e-3  # rad/s
     acc_rel_tol: float = 0.05
-    acc_abs_tol: float = 0.05           # rad/s^2
-    stride: int = 1                     # check every n-th joint state for walls and distance (FK cost)
+    acc_abs_tol: float = 0.05  # rad/s^2
+    stride: int = 1  # check every n-th joint state for walls and distance (FK cost)
 
 
 @dataclass
 class Violation:
-    kind: str            # position, wall, distance, ground, velocity, acceleration, track_velocity
-    subject: str         # joint, arm:axis:side, arm (pair)
+    kind: str  # position, wall, distance, ground, velocity, acceleration, track_velocity
+    subject: str  # joint, arm:axis:side, arm (pair)
     start_ns: int
     end_ns: int
-    worst: float         # the worst value seen
+    worst: float  # the worst value seen
     limit: float
     count: int = 1
     detail: str = ""
@@ -58,7 +59,7 @@ class Violation:
 class CheckReport:
     violations: list[Violation] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
-    checked: dict[str, int] = field(default_factory=dict)     # invariant -> samples checked
+    checked: dict[str, int] = field(default_factory=dict)  # invariant -> samples checked
     t0_ns: int = 0
 
     @property
@@ -73,8 +74,17 @@ class _Episodes:
         self.open: dict[tuple[str, str], Violation] = {}
         self.done: list[Violation] = []
 
-    def sample(self, kind: str, subject: str, t_ns: int, bad: bool, value: float, limit: float, worse,
-               detail: str = "") -> None:
+    def sample(
+        self,
+        kind: str,
+        subject: str,
+        t_ns: int,
+        bad: bool,
+        value: float,
+        limit: float,
+        worse,
+        detail: str = "",
+    ) -> None:
         key = (kind, subject)
         v = self.open.get(key)
         if bad:
@@ -138,17 +148,26 @@ def check_log(log: LogFile, tol: CheckTolerances | None = None, model: Any = Non
     for topic, rows in (("/joint_states", states), ("/setpoints", sps)):
         for t_log, msg in rows:
             t = _msg_time(t_log, msg)
-            names, pos = _joint_state_arrays(msg) if topic == "/joint_states" else (
-                msg.get("joint_names", []), msg.get("positions", []))
+            names, pos = (
+                _joint_state_arrays(msg)
+                if topic == "/joint_states"
+                else (msg.get("joint_names", []), msg.get("positions", []))
+            )
             for name, p in zip(names, pos, strict=False):
                 jl = lim.joint_limits.get(name)
                 if jl is None or p is None:
                     continue
                 n += 1
                 below, above = p < jl.lower - tol.position_tol, p > jl.upper + tol.position_tol
-                ep.sample("position", f"{name} ({topic})", t, below or above, p,
-                          jl.lower if below else jl.upper, lambda a, b, lo=jl.lower, hi=jl.upper:
-                          max(lo - a, a - hi) > max(lo - b, b - hi))
+                ep.sample(
+                    "position",
+                    f"{name} ({topic})",
+                    t,
+                    below or above,
+                    p,
+                    jl.lower if below else jl.upper,
+                    lambda a, b, lo=jl.lower, hi=jl.upper: max(lo - a, a - hi) > max(lo - b, b - hi),
+                )
     rep.checked["position"] = n
 
     # 2 + 3. walls and distance from joint states, via the model
@@ -170,17 +189,46 @@ def check_log(log: LogFile, tol: CheckTolerances | None = None, model: Any = Non
                         continue
                     nw += 1
                     for k, axis in enumerate("xyz"):
-                        ep.sample("wall", f"{arm}:{axis}:min", t, p[k] < lo[k] - tol.wall_tol_m, float(p[k]),
-                                  lo[k], _lt)
-                        ep.sample("wall", f"{arm}:{axis}:max", t, p[k] > hi[k] + tol.wall_tol_m, float(p[k]),
-                                  hi[k], _gt)
+                        ep.sample(
+                            "wall",
+                            f"{arm}:{axis}:min",
+                            t,
+                            p[k] < lo[k] - tol.wall_tol_m,
+                            float(p[k]),
+                            lo[k],
+                            _lt,
+                        )
+                        ep.sample(
+                            "wall",
+                            f"{arm}:{axis}:max",
+                            t,
+                            p[k] > hi[k] + tol.wall_tol_m,
+                            float(p[k]),
+                            hi[k],
+                            _gt,
+                        )
             if lim.d0_m is not None:
                 for arm, d in model.distances(q).items():
                     nd += 1
-                    ep.sample("distance", arm, t, d.distance_m < lim.d0_m - tol.distance_tol_m, d.distance_m,
-                              lim.d0_m, _lt, detail=f"{d.pair[0]} - {d.pair[1]}")
-                    ep.sample("ground", arm, t, d.ground_distance_m < -tol.distance_tol_m, d.ground_distance_m,
-                              0.0, _lt)
+                    ep.sample(
+                        "distance",
+                        arm,
+                        t,
+                        d.distance_m < lim.d0_m - tol.distance_tol_m,
+                        d.distance_m,
+                        lim.d0_m,
+                        _lt,
+                        detail=f"{d.pair[0]} - {d.pair[1]}",
+                    )
+                    ep.sample(
+                        "ground",
+                        arm,
+                        t,
+                        d.ground_distance_m < -tol.distance_tol_m,
+                        d.ground_distance_m,
+                        0.0,
+                        _lt,
+                    )
         rep.checked["wall"], rep.checked["distance"] = nw, nd
     elif need_model:
         rep.notes.append("no /joint_states in the log: walls and distance not checked")
@@ -191,8 +239,14 @@ def check_log(log: LogFile, tol: CheckTolerances | None = None, model: Any = Non
     return rep
 
 
-def _check_derivatives(rows: list[tuple[int, dict[str, Any]]], topic: str, lim: SafetyLimits,
-                       tol: CheckTolerances, ep: _Episodes, rep: CheckReport) -> None:
+def _check_derivatives(
+    rows: list[tuple[int, dict[str, Any]]],
+    topic: str,
+    lim: SafetyLimits,
+    tol: CheckTolerances,
+    ep: _Episodes,
+    rep: CheckReport,
+) -> None:
     prev_t: int | None = None
     prev_tick: int | None = None
     prev_q: dict[str, float] = {}
@@ -209,7 +263,9 @@ def _check_derivatives(rows: list[tuple[int, dict[str, Any]]], topic: str, lim: 
                     continue
                 nt += 1
                 bound = jl.velocity * (1 + tol.vel_rel_tol) + tol.vel_abs_tol
-                ep.sample("track_velocity", name, t, abs(v) > bound, v, jl.velocity, lambda a, b: abs(a) > abs(b))
+                ep.sample(
+                    "track_velocity", name, t, abs(v) > bound, v, jl.velocity, lambda a, b: abs(a) > abs(b)
+                )
         else:
             names, pos = _joint_state_arrays(msg)
             tick, period = None, None
@@ -231,15 +287,29 @@ def _check_derivatives(rows: list[tuple[int, dict[str, Any]]], topic: str, lim: 
                 if jl is not None and math.isfinite(jl.velocity):
                     nv += 1
                     bound = jl.velocity * (1 + tol.vel_rel_tol) + tol.vel_abs_tol
-                    ep.sample("velocity", f"{name} ({topic})", t, abs(v) > bound, v, jl.velocity,
-                              lambda a, b: abs(a) > abs(b))
+                    ep.sample(
+                        "velocity",
+                        f"{name} ({topic})",
+                        t,
+                        abs(v) > bound,
+                        v,
+                        jl.velocity,
+                        lambda a, b: abs(a) > abs(b),
+                    )
                 amax = lim.max_accel.get(name)
                 if amax is not None and name in prev_v:
                     na += 1
                     a = (v - prev_v[name]) / dt
                     bound = amax * (1 + tol.acc_rel_tol) + tol.acc_abs_tol
-                    ep.sample("acceleration", f"{name} ({topic})", t, abs(a) > bound, a, amax,
-                              lambda x, y: abs(x) > abs(y))
+                    ep.sample(
+                        "acceleration",
+                        f"{name} ({topic})",
+                        t,
+                        abs(a) > bound,
+                        a,
+                        amax,
+                        lambda x, y: abs(x) > abs(y),
+                    )
         prev_t, prev_tick, prev_q, prev_v = t, tick, q, v_now
     rep.checked["velocity"], rep.checked["acceleration"], rep.checked["track_velocity"] = nv, na, nt
 
@@ -255,8 +325,8 @@ def format_report(rep: CheckReport) -> str:
         t1 = (v.end_ns - rep.t0_ns) * 1e-9
         when = f"t={t0:.3f} s" if v.count == 1 else f"t={t0:.3f}..{t1:.3f} s ({v.count} samples)"
         extra = f" [{v.detail}]" if v.detail else ""
-        lines.append(f"VIOLATION {v.kind} {v.subject} at {when}: worst {v.worst:.6g}, limit {v.limit:.6g}{extra}")
+        lines.append(
+            f"VIOLATION {v.kind} {v.subject} at {when}: worst {v.worst:.6g}, limit {v.limit:.6g}{extra}"
+        )
     lines.append("OK: no violations" if rep.ok else f"FAILED: {len(rep.violations)} violation(s)")
     return "\n".join(lines)
-
-

@@ -6,7 +6,8 @@ configuration in this shape):
 - ``safety.walls.<arm>.min_m`` and ``safety.walls.<arm>.max_m``: ``[x, y, z]`` bounds of the tool frame in the
   arm base frame (paper eq. 2-4: ``a <= x-x0 <= b``, ``c <= y-y0 <= d``, ``e <= z-z0 <= f``). Also accepted:
   ``lower_m``/``upper_m``, or the paper's ``a, b, c, d, e, f``.
-- ``safety.threshold_m`` (self-collision threshold, paper 4.3: 0.05 m) and ``safety.d0_m`` (the fine-adjustment
+- ``safety.threshold_m`` (self-collision threshold, paper 4.3: 0.05 m) and ``safety.d0_m`` (the
+fine-adjustment
   distance just below it: the minimum distance must never go below it).
 - optional ``safety.max_joint_vel_rad_s`` and ``safety.max_joint_accel_rad_s2``: a number for every joint or a
   table joint -> number. Velocities default to the URDF ``<limit velocity>``; without accelerations the
@@ -25,14 +26,16 @@ from typing import Any
 
 @dataclass(frozen=True)
 class JointLimit:
-    lower: float      # rad or m; -inf for continuous joints
+    lower: float  # rad or m; -inf for continuous joints
     upper: float
-    velocity: float   # rad/s or m/s
+    velocity: float  # rad/s or m/s
 
 
 @dataclass
 class SafetyLimits:
-    walls: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(default_factory=dict)
+    walls: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(
+        default_factory=dict
+    )
     threshold_m: float | None = None
     d0_m: float | None = None
     joint_limits: dict[str, JointLimit] = field(default_factory=dict)
@@ -41,7 +44,8 @@ class SafetyLimits:
 
 
 def urdf_joint_limits(urdf_text: str) -> dict[str, JointLimit]:
-    """Position and velocity limits of every moving joint of a URDF (continuous joints: unbounded position)."""
+    """Position and velocity limits of every moving joint of a URDF (continuous joints: unbounded
+    position)."""
     root = ET.fromstring(urdf_text)
     out = {}
     for j in root.iter("joint"):
@@ -91,7 +95,8 @@ def _per_joint(v: Any, joints: list[str], where: str) -> dict[str, float]:
 
 
 def safety_limits(config: dict[str, Any] | None, urdf_text: str | None) -> SafetyLimits:
-    """Everything the checks need; what is missing is listed in ``notes`` (the check that needs it is skipped)."""
+    """Everything the checks need; what is missing is listed in ``notes`` (the check that needs it
+    is skipped)."""
     lim = SafetyLimits()
     if urdf_text:
         lim.joint_limits = urdf_joint_limits(urdf_text)
@@ -99,7 +104,9 @@ def safety_limits(config: dict[str, Any] | None, urdf_text: str | None) -> Safet
         lim.notes.append("no /robot_description in the log: joint limits not checked")
     safety = (config or {}).get("safety") if isinstance(config, dict) else None
     if not isinstance(safety, dict):
-        lim.notes.append("no safety section in the logged /config: walls, distance and acceleration not checked")
+        lim.notes.append(
+            "no safety section in the logged /config: walls, distance and acceleration not checked"
+        )
         return lim
     walls = safety.get("walls")
     if isinstance(walls, dict):
@@ -119,12 +126,16 @@ def safety_limits(config: dict[str, Any] | None, urdf_text: str | None) -> Safet
     joints = list(lim.joint_limits)
     try:
         if "max_joint_vel_rad_s" in safety:
-            for j, v in _per_joint(safety["max_joint_vel_rad_s"], joints, "safety.max_joint_vel_rad_s").items():
+            for j, v in _per_joint(
+                safety["max_joint_vel_rad_s"], joints, "safety.max_joint_vel_rad_s"
+            ).items():
                 old = lim.joint_limits.get(j)
                 if old is not None:
                     lim.joint_limits[j] = JointLimit(old.lower, old.upper, min(old.velocity, v))
         if "max_joint_accel_rad_s2" in safety:
-            lim.max_accel = _per_joint(safety["max_joint_accel_rad_s2"], joints, "safety.max_joint_accel_rad_s2")
+            lim.max_accel = _per_joint(
+                safety["max_joint_accel_rad_s2"], joints, "safety.max_joint_accel_rad_s2"
+            )
     except ValueError as e:
         lim.notes.append(f"joint velocity/acceleration limits not read: {e}")
     if not lim.max_accel:

@@ -3,7 +3,8 @@
 The file is walked record by record (MCAP spec, mcap.dev/spec: magic, then ``opcode u8, length u64, body``
 records, data section then summary, then footer and magic). Records are parsed with the ``mcap`` package's
 record classes; chunks are decompressed and their CRC checked. Reading stops at the first record that is
-incomplete or corrupt, so a file cut off by ``kill -9`` or power loss yields everything up to its last complete
+incomplete or corrupt, so a file cut off by ``kill -9`` or power loss yields everything up to its
+last complete
 chunk, and :class:`LogFile` says what was lost: whether the footer/summary is missing, how many bytes at the
 end are unreadable, and (if the header of a torn chunk survived) the time span it covered.
 """
@@ -36,15 +37,15 @@ class LogReadError(RuntimeError):
 class LogFile:
     path: Path
     size_bytes: int
-    messages: dict[str, list[tuple[int, dict[str, Any]]]]    # topic -> [(log_time_ns, message)], file order
-    schema_names: dict[str, str]                              # topic -> schema name
-    complete: bool = False            # footer and closing magic present (closed properly)
-    readable_bytes: int = 0           # bytes up to the end of the last complete record
-    truncation: str = ""              # why reading stopped early, "" if it did not
-    torn_chunk_span_ns: tuple[int, int] | None = None          # time span of an incomplete trailing chunk
-    last_chunk_end_ns: int | None = None                        # end time of the last complete chunk
+    messages: dict[str, list[tuple[int, dict[str, Any]]]]  # topic -> [(log_time_ns, message)], file order
+    schema_names: dict[str, str]  # topic -> schema name
+    complete: bool = False  # footer and closing magic present (closed properly)
+    readable_bytes: int = 0  # bytes up to the end of the last complete record
+    truncation: str = ""  # why reading stopped early, "" if it did not
+    torn_chunk_span_ns: tuple[int, int] | None = None  # time span of an incomplete trailing chunk
+    last_chunk_end_ns: int | None = None  # end time of the last complete chunk
     chunks: int = 0
-    bad_messages: list[str] = field(default_factory=list)     # undecodable JSON, unknown channel
+    bad_messages: list[str] = field(default_factory=list)  # undecodable JSON, unknown channel
 
     @property
     def unreadable_bytes(self) -> int:
@@ -117,7 +118,9 @@ def _walk(path: Path, buf: Any, size: int, topics: set[str] | None) -> LogFile:
 
     while True:
         if pos == size:
-            log.truncation = "file ends without a footer: the recorder did not close it (crash, kill -9 or power loss)"
+            log.truncation = (
+                "file ends without a footer: the recorder did not close it (crash, kill -9 or power loss)"
+            )
             break
         if pos + 9 > size:
             log.truncation = f"file cut inside a record header at byte {pos}"
@@ -127,10 +130,14 @@ def _walk(path: Path, buf: Any, size: int, topics: set[str] | None) -> LogFile:
         body_start, body_end = pos + 9, pos + 9 + length
         if body_end > size:
             name = Opcode(opcode).name if opcode in Opcode._value2member_map_ else f"opcode {opcode}"
-            log.truncation = (f"file cut inside a {name} record at byte {pos} "
-                              f"({size - body_start} of {length} bytes present)")
+            log.truncation = (
+                f"file cut inside a {name} record at byte {pos} "
+                f"({size - body_start} of {length} bytes present)"
+            )
             if opcode == Opcode.CHUNK:
-                log.torn_chunk_span_ns = _chunk_header_span(bytes(buf[body_start:min(size, body_start + 16)]))
+                log.torn_chunk_span_ns = _chunk_header_span(
+                    bytes(buf[body_start : min(size, body_start + 16)])
+                )
             break
         body = bytes(buf[body_start:body_end])
         stream = ReadDataStream(io.BytesIO(body))
@@ -149,7 +156,7 @@ def _walk(path: Path, buf: Any, size: int, topics: set[str] | None) -> LogFile:
                 log.last_chunk_end_ns = chunk.message_end_time
             elif opcode == Opcode.FOOTER:
                 Footer.read(stream)
-                if buf[body_end:body_end + 8] == MAGIC:
+                if buf[body_end : body_end + 8] == MAGIC:
                     log.complete = True
                     body_end += 8
                 else:

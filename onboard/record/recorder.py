@@ -1,9 +1,11 @@
 """The MCAP flight recorder: one writer thread fed by a bounded queue; the caller never blocks.
 
 ``write(topic, msg)`` costs a dict lookup, a length check and a ``deque.append`` (atomic under the GIL); JSON
-serialisation, schema/channel registration, chunking, compression and disk I/O all happen in the writer thread.
+serialisation, schema/channel registration, chunking, compression and disk I/O all happen in the
+writer thread.
 When the queue holds ``queue_size`` items the message is dropped, counted per topic, and ``write`` returns
-False; the writer logs every batch of drops into the file itself (``/events`` WARNING and ``/recorder/stats``),
+False; the writer logs every batch of drops into the file itself (``/events`` WARNING and
+``/recorder/stats``),
 so an incident is never silent.
 
 Crash safety (MCAP spec, mcap.dev/spec: a reader can stop at any record boundary): the writer closes the chunk
@@ -42,7 +44,8 @@ _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none"
 
 
 class RecorderError(RuntimeError):
-    """The recorder cannot do what was asked (e.g. the file cannot be created); the message says what to do."""
+    """The recorder cannot do what was asked (e.g. the file cannot be created); the message says
+    what to do."""
 
 
 @dataclass
@@ -53,7 +56,7 @@ class RecorderStats:
     written: int = 0
     dropped: int = 0
     rejected: int = 0
-    flushes: int = 0                  # chunks closed by the flush timer (size-triggered ones not counted)
+    flushes: int = 0  # chunks closed by the flush timer (size-triggered ones not counted)
     dropped_by_topic: dict[str, int] = field(default_factory=dict)
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
 
@@ -81,7 +84,7 @@ class Recorder:
         self._queue: collections.deque[tuple[str, Any, int]] = collections.deque()
         self._maxlen = self.config.queue_size
         self._known_topics: set[str] = set()
-        self._lock = threading.Lock()          # taken only on the rare paths: drops, rejects, start/close
+        self._lock = threading.Lock()  # taken only on the rare paths: drops, rejects, start/close
         self._stats = RecorderStats()
         self._running = False
         self._stop = threading.Event()
@@ -107,10 +110,15 @@ class Recorder:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
                 self._file = open(self.path, "wb")  # noqa: SIM115 - closed by the writer thread
             except OSError as e:
-                raise RecorderError(f"cannot create log file {self.path}: {e}; check the directory and "
-                                    "permissions or pass another --log path") from e
-            self._writer = Writer(self._file, chunk_size=self.config.chunk_size_bytes,
-                                  compression=_COMPRESSION[self.config.compression])
+                raise RecorderError(
+                    f"cannot create log file {self.path}: {e}; check the directory and "
+                    "permissions or pass another --log path"
+                ) from e
+            self._writer = Writer(
+                self._file,
+                chunk_size=self.config.chunk_size_bytes,
+                compression=_COMPRESSION[self.config.compression],
+            )
             self._writer.start(profile=PROFILE, library=LIBRARY)
             self._running = True
             self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
@@ -152,8 +160,14 @@ class Recorder:
     def stats(self) -> RecorderStats:
         with self._lock:
             s = self._stats
-            return RecorderStats(s.written, s.dropped, s.rejected, s.flushes, dict(s.dropped_by_topic),
-                                 dict(s.rejected_by_reason))
+            return RecorderStats(
+                s.written,
+                s.dropped,
+                s.rejected,
+                s.flushes,
+                dict(s.dropped_by_topic),
+                dict(s.rejected_by_reason),
+            )
 
     def close(self, timeout_s: float = 10.0) -> RecorderStats:
         """Drain the queue, write the summary and index, close the file. Idempotent."""
@@ -162,8 +176,10 @@ class Recorder:
             self._stop.set()
             thread.join(timeout_s)
             if thread.is_alive():
-                raise RecorderError(f"writer thread of {self.path} did not finish within {timeout_s} s "
-                                    f"({len(self._queue)} messages queued); the disk may be stalled")
+                raise RecorderError(
+                    f"writer thread of {self.path} did not finish within {timeout_s} s "
+                    f"({len(self._queue)} messages queued); the disk may be stalled"
+                )
         self._running = False
         return self.stats()
 
@@ -263,19 +279,45 @@ class Recorder:
         if s.dropped > self._reported_drops:
             n = s.dropped - self._reported_drops
             topics = ", ".join(f"{t} {c}" for t, c in sorted(s.dropped_by_topic.items()))
-            self._write_item(TOPIC_EVENTS, log_event(
-                now, "WARNING", f"recorder queue full: dropped {n} messages since the last report "
-                f"(total {s.dropped}: {topics}); the disk or the writer thread is too slow", name="recorder"), now)
+            self._write_item(
+                TOPIC_EVENTS,
+                log_event(
+                    now,
+                    "WARNING",
+                    f"recorder queue full: dropped {n} messages since the last report "
+                    f"(total {s.dropped}: {topics}); the disk or the writer thread is too slow",
+                    name="recorder",
+                ),
+                now,
+            )
             self._reported_drops = s.dropped
         if s.rejected > self._reported_rejects:
             n = s.rejected - self._reported_rejects
             reasons = ", ".join(f"{r} {c}" for r, c in sorted(s.rejected_by_reason.items()))
-            self._write_item(TOPIC_EVENTS, log_event(
-                now, "WARNING", f"recorder rejected {n} messages since the last report (total {s.rejected}: "
-                f"{reasons})", name="recorder"), now)
+            self._write_item(
+                TOPIC_EVENTS,
+                log_event(
+                    now,
+                    "WARNING",
+                    f"recorder rejected {n} messages since the last report (total {s.rejected}: {reasons})",
+                    name="recorder",
+                ),
+                now,
+            )
             self._reported_rejects = s.rejected
         if final or s.written:
-            self._write_item(TOPIC_RECORDER_STATS, {
-                "timestamp": stamp(now), "written": s.written, "dropped": s.dropped, "rejected": s.rejected,
-                "queue_depth": len(self._queue), "dropped_by_topic": s.dropped_by_topic,
-                "rejected_by_reason": s.rejected_by_reason, "flushes": s.flushes, "final": final}, now)
+            self._write_item(
+                TOPIC_RECORDER_STATS,
+                {
+                    "timestamp": stamp(now),
+                    "written": s.written,
+                    "dropped": s.dropped,
+                    "rejected": s.rejected,
+                    "queue_depth": len(self._queue),
+                    "dropped_by_topic": s.dropped_by_topic,
+                    "rejected_by_reason": s.rejected_by_reason,
+                    "flushes": s.flushes,
+                    "final": final,
+                },
+                now,
+            )

@@ -20,9 +20,9 @@ from onboard.model.robot_model import ARMS, SRDF_PATH, URDF_PATH, RobotModel
 
 @dataclass(frozen=True)
 class ArmDistance:
-    distance_m: float           # to the rest of the robot (ground excluded)
+    distance_m: float  # to the rest of the robot (ground excluded)
     pair: tuple[str, str]
-    ground_distance_m: float    # to the ground plane
+    ground_distance_m: float  # to the ground plane
 
 
 class ReplayModel:

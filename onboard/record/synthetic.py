@@ -30,9 +30,16 @@ from onboard.record.replay_model import ReplayModel
 
 PLANTS = ("wall", "distance", "position", "velocity", "acceleration")
 TRACKS = ("left_track", "right_track")
-CENTER = {"long_arm_shoulder": 0.5, "long_arm_elbow": 0.9, "long_arm_wrist2": 0.4,
-          "short_arm_shoulder": 0.4, "short_arm_elbow": 0.8, "short_arm_wrist2": 0.3,
-          "long_arm_gripper": 0.04, "short_arm_gripper": 0.03}
+CENTER = {
+    "long_arm_shoulder": 0.5,
+    "long_arm_elbow": 0.9,
+    "long_arm_wrist2": 0.4,
+    "short_arm_shoulder": 0.4,
+    "short_arm_elbow": 0.8,
+    "short_arm_wrist2": 0.3,
+    "long_arm_gripper": 0.04,
+    "short_arm_gripper": 0.03,
+}
 AMPLITUDE_RAD = 0.2
 FREQ_HZ = 0.2
 THRESHOLD_M = 0.05
@@ -42,7 +49,7 @@ WALL_MARGIN_M = 0.05
 
 
 def _moving(name: str) -> bool:
-    return ("_arm_" in name and not name.endswith("gripper"))
+    return "_arm_" in name and not name.endswith("gripper")
 
 
 def joint_positions(names: tuple[str, ...], t_s: float) -> np.ndarray:
@@ -59,22 +66,34 @@ def synthetic_config(model: ReplayModel, duration_s: float, rate_hz: float) -> d
     for t in np.arange(0.0, duration_s + 1.0 / rate_hz, 0.05):
         for a, p in model.tool_positions(joint_positions(model.joint_names, float(t))).items():
             pts[a].append(p)
-    walls = {a: {"min_m": (np.min(v, axis=0) - WALL_MARGIN_M).round(4).tolist(),
-                 "max_m": (np.max(v, axis=0) + WALL_MARGIN_M).round(4).tolist()} for a, v in pts.items()}
-    return {"safety": {"walls": walls, "threshold_m": THRESHOLD_M, "d0_m": D0_M,
-                       "max_joint_accel_rad_s2": MAX_ACCEL_RAD_S2},
-            "service": {"rate_hz": rate_hz}, "record": {"flush_interval_s": RecordConfig().flush_interval_s}}
+    walls = {
+        a: {
+            "min_m": (np.min(v, axis=0) - WALL_MARGIN_M).round(4).tolist(),
+            "max_m": (np.max(v, axis=0) + WALL_MARGIN_M).round(4).tolist(),
+        }
+        for a, v in pts.items()
+    }
+    return {
+        "safety": {
+            "walls": walls,
+            "threshold_m": THRESHOLD_M,
+            "d0_m": D0_M,
+            "max_joint_accel_rad_s2": MAX_ACCEL_RAD_S2,
+        },
+        "service": {"rate_hz": rate_hz},
+        "record": {"flush_interval_s": RecordConfig().flush_interval_s},
+    }
 
 
 def _plant_measured(plant: str | None, names: tuple[str, ...], q: np.ndarray) -> np.ndarray:
     q = q.copy()
     idx = {n: i for i, n in enumerate(names)}
     if plant == "wall":
-        q[idx["long_arm_shoulder"]] += 0.6          # tool swings ~0.7 m forward, out of its box
+        q[idx["long_arm_shoulder"]] += 0.6  # tool swings ~0.7 m forward, out of its box
     elif plant == "distance":
-        q[idx["short_arm_shoulder"]], q[idx["short_arm_elbow"]] = 0.3, 2.6   # hand ~1 cm from the chassis
+        q[idx["short_arm_shoulder"]], q[idx["short_arm_elbow"]] = 0.3, 2.6  # hand ~1 cm from the chassis
     elif plant == "position":
-        q[idx["short_arm_wrist2"]] = 2.25           # URDF limit 2.1
+        q[idx["short_arm_wrist2"]] = 2.25  # URDF limit 2.1
     return q
 
 
@@ -102,15 +121,27 @@ class _Mavlink:
 
     def heartbeat(self) -> Any:
         c = self.common
-        m = self.veh.heartbeat_encode(c.MAV_TYPE_GROUND_ROVER, c.MAV_AUTOPILOT_GENERIC,
-                                      c.MAV_MODE_FLAG_SAFETY_ARMED, 0, c.MAV_STATE_ACTIVE)
+        m = self.veh.heartbeat_encode(
+            c.MAV_TYPE_GROUND_ROVER,
+            c.MAV_AUTOPILOT_GENERIC,
+            c.MAV_MODE_FLAG_SAFETY_ARMED,
+            0,
+            c.MAV_STATE_ACTIVE,
+        )
         m.pack(self.veh)
         return m
 
 
-def write_synthetic_run(rec: Recorder, duration_s: float = 5.0, rate_hz: float = 200.0, plant: str | None = None,
-                        realtime: bool = False, t0_ns: int | None = None, tf_every: int = 4,
-                        stop: Any = None) -> int:
+def write_synthetic_run(
+    rec: Recorder,
+    duration_s: float = 5.0,
+    rate_hz: float = 200.0,
+    plant: str | None = None,
+    realtime: bool = False,
+    t0_ns: int | None = None,
+    tf_every: int = 4,
+    stop: Any = None,
+) -> int:
     """Write a run; returns the number of ticks. ``stop()`` (if given) ends a realtime run early."""
     if plant is not None and plant not in PLANTS:
         raise ValueError(f"plant {plant!r}: use one of {', '.join(PLANTS)}")
@@ -146,9 +177,9 @@ def write_synthetic_run(rec: Recorder, duration_s: float = 5.0, rate_hz: float =
         in_window = plant_window[0] <= k < plant_window[1]
         if plant == "velocity" and k == plant_window[0]:
             q_cmd = q_cmd.copy()
-            q_cmd[names.index("long_arm_wrist1")] += 0.05          # 10 rad/s for one tick
+            q_cmd[names.index("long_arm_wrist1")] += 0.05  # 10 rad/s for one tick
         if plant == "acceleration" and k >= plant_window[0]:
-            accel_offset += 0.3 * period                              # +0.3 rad/s step at one tick
+            accel_offset += 0.3 * period  # +0.3 rad/s step at one tick
             q_cmd = q_cmd.copy()
             q_cmd[names.index("long_arm_wrist1")] += accel_offset
         q_meas = _plant_measured(plant if in_window else None, names, q_cmd)
@@ -165,19 +196,46 @@ def write_synthetic_run(rec: Recorder, duration_s: float = 5.0, rate_hz: float =
                     contacts.append(T.wall_contact(arm, axis, "max"))
         d = dist[arm_min].distance_m
         cstate = 0 if d >= THRESHOLD_M else 1
-        codes = tuple(sorted(({"WALL_CONTACT"} if contacts else set()) | ({"NEAR_COLLISION"} if cstate else set())))
-        rec.write(T.TOPIC_SUPERVISOR_STATUS, T.supervisor_status(
-            t_ns, k, codes, d, dist[arm_min].pair, contacts, cstate, condition_number=12.0 + math.sin(ts),
-            arms={a: {"min_distance_m": v.distance_m, "pair": v.pair} for a, v in dist.items()},
-            mode="cartesian", armed=True, estop=False), t_ns)
+        codes = tuple(
+            sorted(({"WALL_CONTACT"} if contacts else set()) | ({"NEAR_COLLISION"} if cstate else set()))
+        )
+        rec.write(
+            T.TOPIC_SUPERVISOR_STATUS,
+            T.supervisor_status(
+                t_ns,
+                k,
+                codes,
+                d,
+                dist[arm_min].pair,
+                contacts,
+                cstate,
+                condition_number=12.0 + math.sin(ts),
+                arms={a: {"min_distance_m": v.distance_m, "pair": v.pair} for a, v in dist.items()},
+                mode="cartesian",
+                armed=True,
+                estop=False,
+            ),
+            t_ns,
+        )
         if codes != prev_codes:
-            rec.write(T.TOPIC_EVENTS, T.log_event(t_ns, "WARNING" if codes else "INFO",
-                                                  f"status {', '.join(codes) or 'OK'}", name="supervisor"), t_ns)
+            rec.write(
+                T.TOPIC_EVENTS,
+                T.log_event(
+                    t_ns,
+                    "WARNING" if codes else "INFO",
+                    f"status {', '.join(codes) or 'OK'}",
+                    name="supervisor",
+                ),
+                t_ns,
+            )
             prev_codes = codes
         tv = [0.5 * math.sin(ts), 0.5 * math.sin(ts)]
         rec.write(T.TOPIC_SETPOINTS, T.setpoints(t_ns, k, period, names, q_cmd, TRACKS, tv, "teleop"), t_ns)
-        rec.write(T.TOPIC_JOINT_STATES, T.joint_states(t_ns, names + TRACKS, list(q_meas) + [0.0, 0.0],
-                                                       list(np.zeros(len(names))) + tv), t_ns)
+        rec.write(
+            T.TOPIC_JOINT_STATES,
+            T.joint_states(t_ns, names + TRACKS, list(q_meas) + [0.0, 0.0], list(np.zeros(len(names))) + tv),
+            t_ns,
+        )
         if k % tf_every == 0:
             rec.write(T.TOPIC_TF, T.frame_transforms(t_ns, model.link_poses(q_meas)), t_ns)
         if k % 4 == 0:
@@ -185,14 +243,22 @@ def write_synthetic_run(rec: Recorder, duration_s: float = 5.0, rate_hz: float =
 
             inp = OperatorInput(stamp_s=ts, x=0.5 * math.sin(ts), held=frozenset({"deadman"}), seq=k // 4)
             rec.write(T.TOPIC_OPERATOR_INPUT, T.operator_input(t_ns, inp), t_ns)
-            rec.write(T.TOPIC_MAVLINK_IN, T.mavlink_packet_from_message(t_ns, mav.manual_control(ts), "unsigned",
-                                                                        "127.0.0.1:14550"), t_ns)
+            rec.write(
+                T.TOPIC_MAVLINK_IN,
+                T.mavlink_packet_from_message(t_ns, mav.manual_control(ts), "unsigned", "127.0.0.1:14550"),
+                t_ns,
+            )
         if k % int(rate_hz) == 0:
-            rec.write(T.TOPIC_MAVLINK_OUT, T.mavlink_packet_from_message(t_ns, mav.heartbeat(), "unsigned"), t_ns)
+            rec.write(
+                T.TOPIC_MAVLINK_OUT, T.mavlink_packet_from_message(t_ns, mav.heartbeat(), "unsigned"), t_ns
+            )
             rec.write(T.TOPIC_PLANNER, T.planner_event(t_ns, k, "request", goal="folded"), t_ns)
-        rec.write(T.can_topic("arm", "tx"), T.can_frame(t_ns, "arm", 0x80, b""), t_ns)   # SYNC
-        rec.write(T.can_topic("arm", "rx"), T.can_frame(t_ns, "arm", 0x183, bytes(8), description="TPDO1 node 3"),
-                  t_ns)
+        rec.write(T.can_topic("arm", "tx"), T.can_frame(t_ns, "arm", 0x80, b""), t_ns)  # SYNC
+        rec.write(
+            T.can_topic("arm", "rx"),
+            T.can_frame(t_ns, "arm", 0x183, bytes(8), description="TPDO1 node 3"),
+            t_ns,
+        )
     rec.write(T.TOPIC_EVENTS, T.log_event(t_ns, "INFO", "synthetic run finished", name="synthetic"), t_ns)
     return n_ticks
 

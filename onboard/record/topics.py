@@ -1,6 +1,7 @@
 """Builders of every recorder message: the service calls these so every writer produces the same shapes.
 
-Each returns a fresh plain ``dict`` matching :mod:`onboard.record.schemas` (floats, ints, strings, lists), ready
+Each returns a fresh plain ``dict`` matching :mod:`onboard.record.schemas` (floats, ints, strings,
+lists), ready
 for :meth:`Recorder.write`. Times are ``stamp_ns`` (Unix epoch nanoseconds, ``time.time_ns()``); the builders
 turn them into Foxglove ``{sec, nsec}``. Nothing here does I/O or keeps state.
 """
@@ -59,25 +60,53 @@ def _floats(xs: Iterable[Any]) -> list[float | None]:
 
 
 # ---------------------------------------------------------------- MAVLink
-def mavlink_packet(stamp_ns: int, raw: bytes, msg_id: int, msg_name: str, sysid: int, compid: int, seq: int,
-                   fields: Mapping[str, Any], signing: str, peer: str = "") -> dict[str, Any]:
+def mavlink_packet(
+    stamp_ns: int,
+    raw: bytes,
+    msg_id: int,
+    msg_name: str,
+    sysid: int,
+    compid: int,
+    seq: int,
+    fields: Mapping[str, Any],
+    signing: str,
+    peer: str = "",
+) -> dict[str, Any]:
     """One packet for ``/mavlink/in`` or ``/mavlink/out``. ``signing`` is one of
     ``unsigned``, ``valid``, ``invalid``, ``not_checked`` (MAVLink 2 message signing, mavlink.io/en/guide/
     message_signing.html)."""
     if signing not in SIGNING_RESULTS:
         raise ValueError(f"signing result {signing!r}: use one of {', '.join(SIGNING_RESULTS)}")
-    return {"timestamp": stamp(stamp_ns), "msg_id": int(msg_id), "msg_name": str(msg_name), "sysid": int(sysid),
-            "compid": int(compid), "seq": int(seq), "length": len(raw),
-            "raw_b64": base64.b64encode(bytes(raw)).decode("ascii"),
-            "fields": {k: _jsonable(v) for k, v in fields.items() if k != "mavpackettype"},
-            "signing": signing, "peer": peer}
+    return {
+        "timestamp": stamp(stamp_ns),
+        "msg_id": int(msg_id),
+        "msg_name": str(msg_name),
+        "sysid": int(sysid),
+        "compid": int(compid),
+        "seq": int(seq),
+        "length": len(raw),
+        "raw_b64": base64.b64encode(bytes(raw)).decode("ascii"),
+        "fields": {k: _jsonable(v) for k, v in fields.items() if k != "mavpackettype"},
+        "signing": signing,
+        "peer": peer,
+    }
 
 
 def mavlink_packet_from_message(stamp_ns: int, msg: Any, signing: str, peer: str = "") -> dict[str, Any]:
     """Same, from a pymavlink ``MAVLink_message`` (uses get_msgbuf, get_msgId, get_type, get_srcSystem,
     get_srcComponent, get_seq, to_dict)."""
-    return mavlink_packet(stamp_ns, bytes(msg.get_msgbuf()), msg.get_msgId(), msg.get_type(), msg.get_srcSystem(),
-                          msg.get_srcComponent(), msg.get_seq(), msg.to_dict(), signing, peer)
+    return mavlink_packet(
+        stamp_ns,
+        bytes(msg.get_msgbuf()),
+        msg.get_msgId(),
+        msg.get_type(),
+        msg.get_srcSystem(),
+        msg.get_srcComponent(),
+        msg.get_seq(),
+        msg.to_dict(),
+        signing,
+        peer,
+    )
 
 
 def _jsonable(v: Any) -> Any:
@@ -95,10 +124,19 @@ def _jsonable(v: Any) -> Any:
 # ---------------------------------------------------------------- operator and supervisor
 def operator_input(stamp_ns: int, inp: Any) -> dict[str, Any]:
     """From an ``onboard.teleop.operator_input.OperatorInput``."""
-    return {"timestamp": stamp(stamp_ns), "stamp_s": float(inp.stamp_s), "source_sysid": int(inp.source_sysid),
-            "x": float(inp.x), "y": float(inp.y), "z": float(inp.z), "r": float(inp.r),
-            "held": sorted(inp.held), "pressed": sorted(inp.pressed), "invalid_axes": sorted(inp.invalid_axes),
-            "seq": int(inp.seq)}
+    return {
+        "timestamp": stamp(stamp_ns),
+        "stamp_s": float(inp.stamp_s),
+        "source_sysid": int(inp.source_sysid),
+        "x": float(inp.x),
+        "y": float(inp.y),
+        "z": float(inp.z),
+        "r": float(inp.r),
+        "held": sorted(inp.held),
+        "pressed": sorted(inp.pressed),
+        "invalid_axes": sorted(inp.invalid_axes),
+        "seq": int(inp.seq),
+    }
 
 
 def wall_contact(arm: str, axis: str, side: str) -> dict[str, str]:
@@ -108,43 +146,78 @@ def wall_contact(arm: str, axis: str, side: str) -> dict[str, str]:
     return {"arm": arm, "axis": axis, "side": side}
 
 
-def supervisor_status(stamp_ns: int, tick: int, active_codes: Iterable[str], min_distance_m: float | None,
-                      pair: Sequence[str] | None, wall_contacts: Iterable[Mapping[str, str]],
-                      collision_state: int, condition_number: float | None = None,
-                      arms: Mapping[str, Mapping[str, Any]] | None = None, **extra: Any) -> dict[str, Any]:
+def supervisor_status(
+    stamp_ns: int,
+    tick: int,
+    active_codes: Iterable[str],
+    min_distance_m: float | None,
+    pair: Sequence[str] | None,
+    wall_contacts: Iterable[Mapping[str, str]],
+    collision_state: int,
+    condition_number: float | None = None,
+    arms: Mapping[str, Mapping[str, Any]] | None = None,
+    **extra: Any,
+) -> dict[str, Any]:
     """The supervisor's status for this tick. ``arms`` maps an arm to ``{min_distance_m, pair,
     collision_state}``; ``extra`` adds fields such as ``mode``, ``armed``, ``estop`` (plain JSON values)."""
     out: dict[str, Any] = {
-        "timestamp": stamp(stamp_ns), "tick": int(tick), "active_codes": list(active_codes),
+        "timestamp": stamp(stamp_ns),
+        "tick": int(tick),
+        "active_codes": list(active_codes),
         "min_distance_m": None if min_distance_m is None else _f(min_distance_m),
         "pair": None if pair is None else [str(p) for p in pair],
-        "wall_contacts": [dict(w) for w in wall_contacts], "collision_state": int(collision_state),
+        "wall_contacts": [dict(w) for w in wall_contacts],
+        "collision_state": int(collision_state),
         "condition_number": None if condition_number is None else _f(condition_number),
     }
     if arms is not None:
-        out["arms"] = {a: {"min_distance_m": None if v.get("min_distance_m") is None else _f(v["min_distance_m"]),
-                           "pair": None if v.get("pair") is None else [str(p) for p in v["pair"]],
-                           **({"collision_state": int(v["collision_state"])} if "collision_state" in v else {})}
-                       for a, v in arms.items()}
+        out["arms"] = {
+            a: {
+                "min_distance_m": None if v.get("min_distance_m") is None else _f(v["min_distance_m"]),
+                "pair": None if v.get("pair") is None else [str(p) for p in v["pair"]],
+                **({"collision_state": int(v["collision_state"])} if "collision_state" in v else {}),
+            }
+            for a, v in arms.items()
+        }
     out.update({k: _jsonable(v) for k, v in extra.items()})
     return out
 
 
-def setpoints(stamp_ns: int, tick: int, period_s: float, joint_names: Sequence[str], positions: Sequence[float],
-              track_names: Sequence[str] = (), track_velocities: Sequence[float] = (),
-              source: str = "") -> dict[str, Any]:
+def setpoints(
+    stamp_ns: int,
+    tick: int,
+    period_s: float,
+    joint_names: Sequence[str],
+    positions: Sequence[float],
+    track_names: Sequence[str] = (),
+    track_velocities: Sequence[float] = (),
+    source: str = "",
+) -> dict[str, Any]:
     """Position setpoints (rad, m) of the CSP joints and velocity setpoints (rad/s) of the CSV tracks."""
     if len(joint_names) != len(positions) or len(track_names) != len(track_velocities):
-        raise ValueError(f"setpoints: {len(joint_names)} joint names for {len(positions)} positions, "
-                         f"{len(track_names)} track names for {len(track_velocities)} velocities")
-    return {"timestamp": stamp(stamp_ns), "tick": int(tick), "period_s": float(period_s),
-            "joint_names": list(joint_names), "positions": _floats(positions),
-            "track_names": list(track_names), "track_velocities": _floats(track_velocities), "source": source}
+        raise ValueError(
+            f"setpoints: {len(joint_names)} joint names for {len(positions)} positions, "
+            f"{len(track_names)} track names for {len(track_velocities)} velocities"
+        )
+    return {
+        "timestamp": stamp(stamp_ns),
+        "tick": int(tick),
+        "period_s": float(period_s),
+        "joint_names": list(joint_names),
+        "positions": _floats(positions),
+        "track_names": list(track_names),
+        "track_velocities": _floats(track_velocities),
+        "source": source,
+    }
 
 
-def joint_states(stamp_ns: int, names: Sequence[str], positions: Sequence[float],
-                 velocities: Sequence[float] | None = None, efforts: Sequence[float] | None = None
-                 ) -> dict[str, Any]:
+def joint_states(
+    stamp_ns: int,
+    names: Sequence[str],
+    positions: Sequence[float],
+    velocities: Sequence[float] | None = None,
+    efforts: Sequence[float] | None = None,
+) -> dict[str, Any]:
     """``foxglove.JointStates``: measured positions (rad, m), velocities, efforts (N m, N) per joint."""
     joints = []
     for i, n in enumerate(names):
@@ -194,8 +267,9 @@ def _pose_parts(pose: Any) -> tuple[Sequence[float], tuple[float, float, float, 
     return m[:3, 3], quaternion_xyzw(m[:3, :3])
 
 
-def frame_transforms(stamp_ns: int, link_poses: Mapping[str, Any], parent_frame: str = "base_link"
-                     ) -> dict[str, Any]:
+def frame_transforms(
+    stamp_ns: int, link_poses: Mapping[str, Any], parent_frame: str = "base_link"
+) -> dict[str, Any]:
     """``foxglove.FrameTransforms`` with one transform ``parent_frame -> link`` per link pose given in
     ``parent_frame`` coordinates (the frame named ``parent_frame`` itself is skipped). With the URDF on
     ``/robot_description`` this is what Foxglove's 3D panel needs to draw the robot moving."""
@@ -205,9 +279,15 @@ def frame_transforms(stamp_ns: int, link_poses: Mapping[str, Any], parent_frame:
         if name == parent_frame:
             continue
         xyz, (qx, qy, qz, qw) = _pose_parts(pose)
-        out.append({"timestamp": t, "parent_frame_id": parent_frame, "child_frame_id": name,
-                    "translation": {"x": float(xyz[0]), "y": float(xyz[1]), "z": float(xyz[2])},
-                    "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}})
+        out.append(
+            {
+                "timestamp": t,
+                "parent_frame_id": parent_frame,
+                "child_frame_id": name,
+                "translation": {"x": float(xyz[0]), "y": float(xyz[1]), "z": float(xyz[2])},
+                "rotation": {"x": qx, "y": qy, "z": qz, "w": qw},
+            }
+        )
     return {"transforms": out}
 
 
@@ -216,19 +296,43 @@ def robot_description(urdf_text: str, srdf_text: str = "") -> dict[str, Any]:
     return {"data": urdf_text, "srdf": srdf_text}
 
 
-def can_frame(stamp_ns: int, bus: str, arbitration_id: int, data: bytes, is_extended_id: bool = False,
-              is_remote_frame: bool = False, is_error_frame: bool = False, description: str = "",
-              dlc: int | None = None) -> dict[str, Any]:
-    return {"timestamp": stamp(stamp_ns), "bus": bus, "arbitration_id": int(arbitration_id),
-            "is_extended_id": bool(is_extended_id), "is_remote_frame": bool(is_remote_frame),
-            "is_error_frame": bool(is_error_frame), "dlc": len(data) if dlc is None else int(dlc),
-            "data_hex": bytes(data).hex(), "description": description}
+def can_frame(
+    stamp_ns: int,
+    bus: str,
+    arbitration_id: int,
+    data: bytes,
+    is_extended_id: bool = False,
+    is_remote_frame: bool = False,
+    is_error_frame: bool = False,
+    description: str = "",
+    dlc: int | None = None,
+) -> dict[str, Any]:
+    return {
+        "timestamp": stamp(stamp_ns),
+        "bus": bus,
+        "arbitration_id": int(arbitration_id),
+        "is_extended_id": bool(is_extended_id),
+        "is_remote_frame": bool(is_remote_frame),
+        "is_error_frame": bool(is_error_frame),
+        "dlc": len(data) if dlc is None else int(dlc),
+        "data_hex": bytes(data).hex(),
+        "description": description,
+    }
 
 
 def can_frame_from_message(stamp_ns: int, bus: str, msg: Any, description: str = "") -> dict[str, Any]:
     """From a python-can ``can.Message``."""
-    return can_frame(stamp_ns, bus, msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame,
-                     msg.is_error_frame, description, msg.dlc)
+    return can_frame(
+        stamp_ns,
+        bus,
+        msg.arbitration_id,
+        bytes(msg.data),
+        msg.is_extended_id,
+        msg.is_remote_frame,
+        msg.is_error_frame,
+        description,
+        msg.dlc,
+    )
 
 
 def planner_event(stamp_ns: int, request_id: int, kind: str, **fields: Any) -> dict[str, Any]:
@@ -242,19 +346,31 @@ def planner_event(stamp_ns: int, request_id: int, kind: str, **fields: Any) -> d
     return out
 
 
-def log_event(stamp_ns: int, level: str | int, message: str, name: str = "onboard", file: str = "",
-              line: int = 0) -> dict[str, Any]:
+def log_event(
+    stamp_ns: int, level: str | int, message: str, name: str = "onboard", file: str = "", line: int = 0
+) -> dict[str, Any]:
     """``foxglove.Log`` for ``/events``; ``level`` DEBUG, INFO, WARNING, ERROR, FATAL (or 0..5)."""
     lv = LOG_LEVELS.get(level.upper()) if isinstance(level, str) else int(level)
     if lv is None or lv not in LOG_LEVELS.values():
         raise ValueError(f"log level {level!r}: use one of {', '.join(LOG_LEVELS)}")
-    return {"timestamp": stamp(stamp_ns), "level": lv, "message": str(message), "name": name, "file": file,
-            "line": int(line)}
+    return {
+        "timestamp": stamp(stamp_ns),
+        "level": lv,
+        "message": str(message),
+        "name": name,
+        "file": file,
+        "line": int(line),
+    }
 
 
-def params(stamp_ns: int, values: Mapping[str, float | int | str], changed: Iterable[str] = ()) -> dict[str, Any]:
-    return {"timestamp": stamp(stamp_ns), "values": {k: _jsonable(v) for k, v in values.items()},
-            "changed": list(changed)}
+def params(
+    stamp_ns: int, values: Mapping[str, float | int | str], changed: Iterable[str] = ()
+) -> dict[str, Any]:
+    return {
+        "timestamp": stamp(stamp_ns),
+        "values": {k: _jsonable(v) for k, v in values.items()},
+        "changed": list(changed),
+    }
 
 
 def config_message(stamp_ns: int, config: Mapping[str, Any], source: str = "") -> dict[str, Any]:
