@@ -157,13 +157,13 @@
   </joint>
   <link name="long_arm_forearm_link">
     <inertial>
-      <origin xyz="0 0 0.275" rpy="0 0 0"/>
+      <origin xyz="0 0 0.26" rpy="0 0 0"/>
       <mass value="3"/>
-      <inertia ixx="0.076708" ixy="0" ixz="0" iyy="0.076708" iyz="0" izz="0.002166"/>
+      <inertia ixx="0.068683" ixy="0" ixz="0" iyy="0.068683" iyz="0" izz="0.002166"/>
     </inertial>
-    <visual><origin xyz="0 0 0.275" rpy="0 0 0"/><geometry><cylinder radius="0.038" length="0.55"/></geometry><material name="long"/></visual>
+    <visual><origin xyz="0 0 0.26" rpy="0 0 0"/><geometry><cylinder radius="0.038" length="0.52"/></geometry><material name="long"/></visual>
     <visual><origin xyz="0 0 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.0494" length="0.0988"/></geometry><material name="long"/></visual>
-    <collision><origin xyz="0 0 0.275" rpy="0 0 0"/><geometry><cylinder radius="0.038" length="0.55"/></geometry></collision>
+    <collision><origin xyz="0 0 0.26" rpy="0 0 0"/><geometry><cylinder radius="0.038" length="0.52"/></geometry></collision>
     <collision><origin xyz="0 0 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.0494" length="0.0988"/></geometry></collision>
   </link>
   <joint name="long_arm_elbow" type="revolute">
@@ -175,16 +175,16 @@
   </joint>
   <link name="long_arm_wrist1_link">
     <inertial>
-      <origin xyz="0 0 0.03" rpy="0 0 0"/>
+      <origin xyz="0 0 0.05" rpy="0 0 0"/>
       <mass value="0.8"/>
-      <inertia ixx="0.000473928" ixy="0" ixz="0" iyy="0.000473928" iyz="0" izz="0.000467856"/>
+      <inertia ixx="0.000900595" ixy="0" ixz="0" iyy="0.000900595" iyz="0" izz="0.000467856"/>
     </inertial>
-    <visual><origin xyz="0 0 0.03" rpy="0 0 0"/><geometry><cylinder radius="0.0342" length="0.06"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.03" rpy="0 0 0"/><geometry><cylinder radius="0.0342" length="0.06"/></geometry></collision>
+    <visual><origin xyz="0 0 0.05" rpy="0 0 0"/><geometry><cylinder radius="0.0342" length="0.1"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.05" rpy="0 0 0"/><geometry><cylinder radius="0.0342" length="0.1"/></geometry></collision>
   </link>
   <joint name="long_arm_wrist1" type="revolute">
     <parent link="long_arm_forearm_link"/><child link="long_arm_wrist1_link"/>
-    <origin xyz="0 0 0.55" rpy="0 0 0"/>
+    <origin xyz="0 0 0.52" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-3.14159" upper="3.14159" effort="30" velocity="2"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -196,11 +196,13 @@
       <inertia ixx="0.000309487" ixy="0" ixz="0" iyy="0.000309487" iyz="0" izz="0.000309487"/>
     </inertial>
     <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.03591"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.04749" rpy="0 0 0"/><geometry><cylinder radius="0.01539" length="0.03342"/></geometry><material name="joint"/></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.03591"/></geometry></collision>
+    <collision><origin xyz="0 0 0.04749" rpy="0 0 0"/><geometry><cylinder radius="0.01539" length="0.03342"/></geometry></collision>
   </link>
   <joint name="long_arm_wrist2" type="revolute">
     <parent link="long_arm_wrist1_link"/><child link="long_arm_wrist2_link"/>
-    <origin xyz="0 0 0.10104" rpy="0 0 0"/>
+    <origin xyz="0 0 0.14104" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-2" upper="2" effort="30" velocity="2"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -289,13 +291,13 @@
   </joint>
   <link name="short_arm_forearm_link">
     <inertial>
-      <origin xyz="0 0 0.11" rpy="0 0 0"/>
+      <origin xyz="0 0 0.095" rpy="0 0 0"/>
       <mass value="1.2"/>
-      <inertia ixx="0.0050752" ixy="0" ixz="0" iyy="0.0050752" iyz="0" izz="0.0004704"/>
+      <inertia ixx="0.0038452" ixy="0" ixz="0" iyy="0.0038452" iyz="0" izz="0.0004704"/>
     </inertial>
-    <visual><origin xyz="0 0 0.11" rpy="0 0 0"/><geometry><cylinder radius="0.028" length="0.22"/></geometry><material name="short"/></visual>
+    <visual><origin xyz="0 0 0.095" rpy="0 0 0"/><geometry><cylinder radius="0.028" length="0.19"/></geometry><material name="short"/></visual>
     <visual><origin xyz="0 0 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.0364" length="0.0728"/></geometry><material name="short"/></visual>
-    <collision><origin xyz="0 0 0.11" rpy="0 0 0"/><geometry><cylinder radius="0.028" length="0.22"/></geometry></collision>
+    <collision><origin xyz="0 0 0.095" rpy="0 0 0"/><geometry><cylinder radius="0.028" length="0.19"/></geometry></collision>
     <collision><origin xyz="0 0 0" rpy="1.5708 0 0"/><geometry><cylinder radius="0.0364" length="0.0728"/></geometry></collision>
   </link>
   <joint name="short_arm_elbow" type="revolute">
@@ -307,16 +309,16 @@
   </joint>
   <link name="short_arm_wrist1_link">
     <inertial>
-      <origin xyz="0 0 0.02" rpy="0 0 0"/>
+      <origin xyz="0 0 0.04" rpy="0 0 0"/>
       <mass value="0.32"/>
-      <inertia ixx="9.34699e-05" ixy="0" ixz="0" iyy="9.34699e-05" iyz="0" izz="0.000101606"/>
+      <inertia ixx="0.00022147" ixy="0" ixz="0" iyy="0.00022147" iyz="0" izz="0.000101606"/>
     </inertial>
-    <visual><origin xyz="0 0 0.02" rpy="0 0 0"/><geometry><cylinder radius="0.0252" length="0.04"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.02" rpy="0 0 0"/><geometry><cylinder radius="0.0252" length="0.04"/></geometry></collision>
+    <visual><origin xyz="0 0 0.04" rpy="0 0 0"/><geometry><cylinder radius="0.0252" length="0.08"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.04" rpy="0 0 0"/><geometry><cylinder radius="0.0252" length="0.08"/></geometry></collision>
   </link>
   <joint name="short_arm_wrist1" type="revolute">
     <parent link="short_arm_forearm_link"/><child link="short_arm_wrist1_link"/>
-    <origin xyz="0 0 0.22" rpy="0 0 0"/>
+    <origin xyz="0 0 0.19" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-3.14159" upper="3.14159" effort="10" velocity="2.5"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -328,25 +330,27 @@
       <inertia ixx="6.72126e-05" ixy="0" ixz="0" iyy="6.72126e-05" iyz="0" izz="6.72126e-05"/>
     </inertial>
     <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02646"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.03894" rpy="0 0 0"/><geometry><cylinder radius="0.01134" length="0.03252"/></geometry><material name="joint"/></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02646"/></geometry></collision>
+    <collision><origin xyz="0 0 0.03894" rpy="0 0 0"/><geometry><cylinder radius="0.01134" length="0.03252"/></geometry></collision>
   </link>
   <joint name="short_arm_wrist2" type="revolute">
     <parent link="short_arm_wrist1_link"/><child link="short_arm_wrist2_link"/>
-    <origin xyz="0 0 0.07024" rpy="0 0 0"/>
+    <origin xyz="0 0 0.11024" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-2.1" upper="2.1" effort="10" velocity="2.5"/>
     <dynamics damping="0.5" friction="0.0"/>
   </joint>
   <link name="short_arm_hand_link">
     <inertial>
-      <origin xyz="0 0 0.0752" rpy="0 0 0"/>
+      <origin xyz="0 0 0.0852" rpy="0 0 0"/>
       <mass value="0.32"/>
-      <inertia ixx="0.000258667" ixy="0" ixz="0" iyy="0.000138667" iyz="0" izz="0.000312"/>
+      <inertia ixx="0.000312" ixy="0" ixz="0" iyy="0.000192" iyz="0" izz="0.000312"/>
     </inertial>
-    <visual><origin xyz="0 0 0.0752" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.04"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 -0.039 0.1352" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.0752" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.04"/></geometry></collision>
-    <collision><origin xyz="0 -0.039 0.1352" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry></collision>
+    <visual><origin xyz="0 0 0.0852" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.06"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 -0.039 0.1552" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.0852" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.06"/></geometry></collision>
+    <collision><origin xyz="0 -0.039 0.1552" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry></collision>
   </link>
   <joint name="short_arm_wrist3" type="revolute">
     <parent link="short_arm_wrist2_link"/><child link="short_arm_hand_link"/>
@@ -366,7 +370,7 @@
   </link>
   <joint name="short_arm_gripper" type="prismatic">
     <parent link="short_arm_hand_link"/><child link="short_arm_finger_link"/>
-    <origin xyz="0 0.039 0.0952" rpy="0 0 0"/>
+    <origin xyz="0 0.039 0.1152" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="0.06" effort="30" velocity="0.1"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -376,6 +380,6 @@
   </link>
   <joint name="short_arm_tool_joint" type="fixed">
     <parent link="short_arm_hand_link"/><child link="short_arm_tool"/>
-    <origin xyz="0 0 0.1552" rpy="0 0 0"/>
+    <origin xyz="0 0 0.1752" rpy="0 0 0"/>
   </joint>
 </robot>

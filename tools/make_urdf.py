@@ -174,12 +174,15 @@ def arm(
            0.8 * mass_scale, "joint")
     u.joint(f"{prefix}_wrist1", "revolute", f"{prefix}_forearm_link", f"{prefix}_wrist1_link",
             (0, 0, fore_l), axis=Z_AXIS, limits=limits["wrist1"])
-    u.link(f"{prefix}_wrist2_link", [("sphere", (0, 0, 0), ORIGIN, (wr * 1.05,))], 0.6 * mass_scale, "joint")
+    # wrist pitch: a sphere, and the roll flange (a neck along the roll axis, symmetric under wrist3) that
+    # carries the palm 3 cm beyond the sphere: room for the self-collision margin against the wrist roll link
+    neck = ("cylinder", (0, 0, (0.9 * wr + wr + 0.03) / 2), ORIGIN, (0.45 * wr, wr + 0.03 - 0.9 * wr))
+    u.link(f"{prefix}_wrist2_link", [("sphere", (0, 0, 0), ORIGIN, (wr * 1.05,)), neck], 0.6 * mass_scale, "joint")
     u.joint(f"{prefix}_wrist2", "revolute", f"{prefix}_wrist1_link", f"{prefix}_wrist2_link",
             (0, 0, wrist_l + wr * 1.2), axis=Y_AXIS, limits=limits["wrist2"])
     hx, hy, hz = hand
-    wr = wr + 0.03  # the palm starts 3 cm beyond the wrist-pitch sphere: room for the self-collision margin
-    # hand: a palm box; the fixed jaw is part of it; the moving jaw is the gripper link
+    # hand: a palm box and the fixed jaw; the moving jaw is the gripper link
+    wr = wr + 0.03
     u.link(f"{prefix}_hand_link", [
         ("box", (0, 0, wr + hz / 2), ORIGIN, hand),
         ("box", (0, -hy / 2 + 0.006, wr + hz + tool_l / 2), ORIGIN, (hx * 0.8, 0.012, tool_l)),
@@ -213,14 +216,14 @@ def build() -> str:
                 axis=Y_AXIS, limits=(-1.75, 1.75, 150.0, 1.0))
     # --- long arm on a turret at the top rear of the base (reach ~1.55 m from the shoulder)
     arm(u, "long_arm", (-0.15, 0, 0.30), "long", base_r=0.12, base_h=0.12, shoulder_z=0.16,
-        upper_l=0.75, upper_r=0.045, fore_l=0.55, fore_r=0.038, wrist_l=0.06, hand=(0.08, 0.12, 0.05),
+        upper_l=0.75, upper_r=0.045, fore_l=0.52, fore_r=0.038, wrist_l=0.10, hand=(0.08, 0.12, 0.05),
         tool_l=0.10, yaw_limit=math.pi, mass_scale=1.0, yaw_name="turret",
         limits={"yaw": (150.0, 1.0), "shoulder": (-2.0, 2.0, 200.0, 0.8), "elbow": (-2.6, 2.6, 120.0, 1.0),
                 "wrist1": (-math.pi, math.pi, 30.0, 2.0), "wrist2": (-2.0, 2.0, 30.0, 2.0),
                 "wrist3": (-math.pi, math.pi, 20.0, 2.5), "gripper": (0.0, 0.08, 60.0, 0.1)})
     # --- short dexterous arm at the front (reach ~0.62 m from the shoulder)
     arm(u, "short_arm", (0.28, 0, 0.30), "short", base_r=0.07, base_h=0.08, shoulder_z=0.12,
-        upper_l=0.25, upper_r=0.032, fore_l=0.22, fore_r=0.028, wrist_l=0.04, hand=(0.06, 0.09, 0.04),
+        upper_l=0.25, upper_r=0.032, fore_l=0.19, fore_r=0.028, wrist_l=0.08, hand=(0.06, 0.09, 0.06),
         tool_l=0.08, yaw_limit=2.8, mass_scale=0.4, yaw_name="yaw",
         limits={"yaw": (40.0, 1.5), "shoulder": (-2.2, 2.2, 60.0, 1.5), "elbow": (-2.6, 2.6, 40.0, 1.8),
                 "wrist1": (-math.pi, math.pi, 10.0, 2.5), "wrist2": (-2.1, 2.1, 10.0, 2.5),

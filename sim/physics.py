@@ -1,0 +1,130 @@
+"""pybullet physics of the robot behind the drive emulators: the URDF on a fixed base, one motor per joint.
+
+The joints are driven with pybullet's constraint motors (POSITION_CONTROL for CSP, VELOCITY_CONTROL for CSV)
+whose force is limited to the URDF ``effort`` and whose speed to the URDF ``velocity``; CSP targets are clamped
+to the URDF position limits, as a drive's software position limits (CiA 402 0x607D) would. A disabled or
+faulted drive's holding brake is a position hold at the position where it was switched off.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+
+from onboard.config import MODELS_DIR
+
+DEFAULT_URDF = MODELS_DIR / "dualarm.urdf"
+
+# Motor loop gains of pybullet's POSITION_CONTROL (error = kp (q* - q) + kd (dq* - dq), per step); chosen so that
+# a 1 kHz step tracks the drives' interpolated CSP setpoints within a few milliradians (see tests/test_sim_*).
+POSITION_GAIN = 0.3
+VELOCITY_GAIN = 1.0
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    lower: float
+    upper: float
+    velocity: float     # rad/s or m/s
+    effort: float       # N m or N
+    continuous: bool
+
+
+class UnknownUrdfJoint(KeyError):
+    """A configured joint is not a movable joint of the URDF."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class JointPhysics:
+    """One pybullet DIRECT client with the robot; all calls from one thread."""
+
+    def __init__(self, joint_names: Sequence[str], initial_positions: Mapping[str, float] | None = None,
+                 dt_s: float = 0.001, urdf_path: str | Path = DEFAULT_URDF, gravity: bool = True) -> None:
+        self.client = pb.connect(pb.DIRECT)
+        c = self.client
+        pb.setTimeStep(dt_s, physicsClientId=c)
+        pb.setGravity(0, 0, -9.81 if gravity else 0.0, physicsClientId=c)
+        self.robot = pb.loadURDF(str(urdf_path), useFixedBase=True, physicsClientId=c)
+        by_name: dict[str, int] = {}
+        info: dict[str, tuple] = {}
+        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
+            ji = pb.getJointInfo(self.robot, j, physicsClientId=c)
+            if ji[2] != pb.JOINT_FIXED:
+                by_name[ji[1].decode()] = j
+                info[ji[1].decode()] = ji
+        self.joint_names = tuple(joint_names)
+        missing = [n for n in self.joint_names if n not in by_name]
+        if missing:
+            pb.disconnect(c)
+            raise UnknownUrdfJoint(f"joint(s) {', '.join(missing)} not movable in {urdf_path}; "
+                                   f"movable: {', '.join(by_name)}")
+        self.indices = [by_name[n] for n in self.joint_names]
+        self.limits: list[JointLimits] = []
+        for n in self.joint_names:
+            ji = info[n]
+            lower, upper, effort, vel = ji[8], ji[9], ji[10], ji[11]
+            continuous = ji[2] == pb.JOINT_REVOLUTE and lower > upper  # pybullet: continuous -> lower 0, upper -1
+            if continuous:
+                lower, upper = -np.inf, np.inf
+            self.limits.append(JointLimits(lower, upper, vel, effort, continuous))
+        init = dict(initial_positions or {})
+        unknown = sorted(set(init) - set(self.joint_names))
+        if unknown:
+            pb.disconnect(c)
+            raise UnknownUrdfJoint(f"initial position for unknown joint(s) {', '.join(unknown)}")
+        for k, n in enumerate(self.joint_names):
+            lim = self.limits[k]
+            q0 = float(np.clip(init.get(n, 0.0), lim.lower, lim.upper))
+            pb.resetJointState(self.robot, self.indices[k], q0, 0.0, physicsClientId=c)
+        n = len(self.joint_names)
+        self.q = np.zeros(n)
+        self.dq = np.zeros(n)
+        self.tau = np.zeros(n)
+        self._last_cmd: list[tuple | None] = [None] * n
+        self.read()
+
+    def clamp_position(self, k: int, q: float) -> float:
+        lim = self.limits[k]
+        return q if lim.continuous else min(max(q, lim.lower), lim.upper)
+
+    def command_position(self, k: int, q: float, dq_ff: float = 0.0) -> None:
+        lim = self.limits[k]
+        q = self.clamp_position(k, q)
+        dq_ff = min(max(dq_ff, -lim.velocity), lim.velocity)
+        cmd = ("p", q, dq_ff)
+        if cmd == self._last_cmd[k]:
+            return
+        self._last_cmd[k] = cmd
+        pb.setJointMotorControl2(self.robot, self.indices[k], pb.POSITION_CONTROL, targetPosition=q,
+                                 targetVelocity=dq_ff, force=lim.effort, maxVelocity=lim.velocity,
+                                 positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
+                                 physicsClientId=self.client)
+
+    def command_velocity(self, k: int, dq: float) -> None:
+        lim = self.limits[k]
+        dq = min(max(dq, -lim.velocity), lim.velocity)
+        cmd = ("v", dq)
+        if cmd == self._last_cmd[k]:
+            return
+        self._last_cmd[k] = cmd
+        pb.setJointMotorControl2(self.robot, self.indices[k], pb.VELOCITY_CONTROL, targetVelocity=dq,
+                                 force=lim.effort, physicsClientId=self.client)
+
+    def step(self) -> None:
+        pb.stepSimulation(physicsClientId=self.client)
+        self.read()
+
+    def read(self) -> None:
+        for k, (q, dq, _, tau) in enumerate(pb.getJointStates(self.robot, self.indices, physicsClientId=self.client)):
+            self.q[k], self.dq[k], self.tau[k] = q, dq, tau
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None  # type: ignore[assignment]
