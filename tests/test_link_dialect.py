@@ -15,7 +15,7 @@ def own_messages():
 
 def test_project_message_ids_collide_with_nothing_in_pymavlink_all_dialect():
     xml = own_messages()
-    ids = [m.id for m in xml.message]
+    ids = [m.id for m in xml.message if m.name != "PROTOCOL_VERSION"]
     assert ids and all(53200 <= i < 53300 for i in ids)
     assert not set(ids) & set(all_dialect.mavlink_map)
     names = {m.name for m in xml.message}
@@ -35,6 +35,7 @@ def test_generated_module_matches_the_xml():
             if not entry.autovalue and not entry.name.endswith("_ENUM_END"):
                 assert getattr(d, entry.name) == entry.value
     assert d.MAVLINK_MSG_ID_MANUAL_CONTROL == 69          # common.xml is included
+    assert d.MAVLink_protocol_version_message.crc_extra == 217   # standard PROTOCOL_VERSION, redeclared
 
 
 def test_regenerating_from_the_xml_gives_the_cached_module_byte_for_byte(tmp_path):
@@ -50,4 +51,5 @@ def test_dialect_messages_round_trip():
     msg = d.MAVLink_dualarm_safety_status_message(7, 2 | 32, [0.1, 0.2], 0.05, 0.01, [3, 0], [1, 0], 1, 0, 1,
                                                   b"long_arm_link4|base_link")
     back = d.MAVLink(None, 0, 0).decode(bytearray(msg.pack(mav)))
-    assert back.active_codes == 34 and back.wall_contacts == [3, 0] and back.min_pair == "long_arm_link4|base_link"
+    assert back.active_codes == 34 and back.wall_contacts == [3, 0]
+    assert back.min_pair == "long_arm_link4|base_link"

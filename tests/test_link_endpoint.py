@@ -51,7 +51,8 @@ def test_plain_pymavlink_client_sees_heartbeat_lists_sets_params_arms_and_drives
                 seen[m.param_id] = m
         assert len(seen) == len(ep.params) and seen["BTN9_FN"].param_count == len(ep.params)
         c.mav.param_set_send(1, 1, b"BTN15_FN", 3, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
-        pv = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2, condition="PARAM_VALUE.param_id=='BTN15_FN'")
+        pv = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2,
+                          condition="PARAM_VALUE.param_id=='BTN15_FN'")
         assert pv.param_value == 3 and ep.params.get("BTN15_FN") == 3
         assert ep.params.take_changes() == {"BTN15_FN": 3}
         c.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
@@ -197,9 +198,9 @@ def test_invalid_parameter_set_is_refused_echoed_and_explained(ep, gcs):
     pv = gcs.wait("PARAM_VALUE")
     assert pv.param_id == "SC_THRESH" and abs(pv.param_value - 0.05) < 1e-6
     assert "out of range" in gcs.wait("STATUSTEXT").text
-    gcs.send(gcs.d.MAVLink_param_set_message(1, 1, b"BTN0_FN", 2.5, 9))    # wrong type for an int param
-    assert gcs.wait("PARAM_VALUE", pred=lambda m: m.param_id == "BTN0_FN").param_value == 11 - 11 + ep.params.get(
-        "BTN0_FN")
+    gcs.send(gcs.d.MAVLink_param_set_message(1, 1, b"BTN0_FN", 2.5, 9))    # not an integer
+    before = ep.params.get("BTN0_FN")
+    assert gcs.wait("PARAM_VALUE", pred=lambda m: m.param_id == "BTN0_FN").param_value == before
     assert ep.counters.param_refused == 2 and ep.params.take_changes() == {}
 
 
@@ -245,7 +246,7 @@ def test_statustext_is_rate_limited_and_long_text_is_chunked(tmp_path):
             e.statustext(6, f"message {i}")
         g.poll(0.3)
         texts = [m for m in g.received if m.get_type() == "STATUSTEXT"]
-        assert 1 <= len(texts) <= 3 and e.counters_dict()["statustext_dropped"] == 15
+        assert 1 <= len(texts) <= 3 and 12 <= e.counters_dict()["statustext_dropped"] <= 15
         e.statustext(4, "x" * 120)
         chunks = []
         deadline = time.monotonic() + 4

@@ -22,7 +22,8 @@ def walls_store(path=None) -> ParamStore:
                 lambda v: None if v["WALL_L_XMIN"] < v["WALL_L_XMAX"] else "wall x min must be below x max")
     s.register("SC_THRESH", 0.05, minimum=0.01, maximum=0.5)
     s.register("SC_D0", 0.045, minimum=0.0, maximum=0.5)
-    s.add_check(("SC_D0", "SC_THRESH"), lambda v: None if v["SC_D0"] < v["SC_THRESH"] else "d0 must be < threshold")
+    s.add_check(("SC_D0", "SC_THRESH"),
+                lambda v: None if v["SC_D0"] < v["SC_THRESH"] else "d0 must be < threshold")
     s.register("WD_TIMEOUT_MS", 300, minimum=50, maximum=5000)
     return s
 

@@ -78,12 +78,13 @@ class RawGcs:
         self.backlog.extend(new)
         return new
 
-    def wait(self, mtype: str, timeout_s: float = 3.0, pred: Callable[[object], bool] | None = None) -> object:
+    def wait(self, mtype: str, timeout_s: float = 3.0,
+             pred: Callable[[object], bool] | None = None) -> object:
         deadline = time.monotonic() + timeout_s
         while True:
             for i, m in enumerate(self.backlog):
                 if m.get_type() == mtype and (pred is None or pred(m)):
-                    del self.backlog[: i + 1]
+                    del self.backlog[i]
                     return m
             if time.monotonic() > deadline:
                 break

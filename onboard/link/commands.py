@@ -52,11 +52,23 @@ class Command:
     arm: int | None = None         # preset: 0 long, 1 short, 2 both
     preset: int | None = None      # preset: 0 folded, 1 extended, >= 2 index of a configured preset
     force: bool = False            # arm/disarm with param2 = 21196
+    params: tuple[float, ...] = ()  # param1..param7 as received (for retry detection)
     token: int = field(default_factory=lambda: next(_tokens))
 
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+def command_params(msg: object) -> tuple[float, ...]:
+    if msg.get_type() == "COMMAND_INT":
+        return (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+    return (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+
+
+def retry_key(sysid: int, compid: int, command_id: int, params: tuple[float, ...]) -> tuple:
+    """Same sender, command and parameters: a retry of the same command, not a new one."""
+    return (sysid, compid, command_id, tuple(round(p, 6) if p == p else "nan" for p in params))
 
 
 def parse_command(msg: object, now_s: float) -> Command:
@@ -66,7 +78,7 @@ def parse_command(msg: object, now_s: float) -> Command:
     if not _finite(p1, p2):
         raise CommandRejected(f"command {cmd}: param1/param2 must be finite")
     common = dict(command_id=cmd, source_sysid=msg.get_srcSystem(), source_compid=msg.get_srcComponent(),
-                  received_s=now_s)
+                  received_s=now_s, params=command_params(msg))
     if cmd == CMD_ARM_DISARM:
         if p1 not in (0.0, 1.0):
             raise CommandRejected(f"arm/disarm: param1 must be 0 or 1, got {p1:g}")

@@ -52,6 +52,7 @@ EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO, DEBUG = range(8)
 
 PacketHook = Callable[[str, object, bytes, str], None]
 PARSERS_MAX = 64
+PENDING_MAX_S = 30.0     # a command the service has not answered for this long no longer blocks its retries
 
 
 @dataclass
@@ -128,8 +129,8 @@ class MavlinkEndpoint:
         self._prev_bits: dict[int, int] = {}
         self._heartbeats: dict[int, float] = {}
         self._seq: dict[tuple[int, int], int] = {}
-        self._pending: dict[tuple[int, int, int], _Pending] = {}
-        self._recent_acks: dict[tuple[int, int, int], tuple[float, object]] = {}
+        self._pending: dict[tuple, _Pending] = {}
+        self._recent_acks: dict[tuple, tuple[float, object]] = {}
         self._reported_codes: frozenset[str] = frozenset()
         self._window = [0, 0, 0]   # received, lost, drop rate in 1e-4
         self._texts = statustext.StatusTextQueue(config.statustext_rate_hz, config.statustext_burst,
@@ -446,7 +447,7 @@ class MavlinkEndpoint:
         self.counters.commands_received += 1
         cmd_id = int(msg.command)
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        key = (src, comp, cmd_id)
+        key = commands.retry_key(src, comp, cmd_id, commands.command_params(msg))
         if cmd_id in commands.ENDPOINT_COMMANDS:
             self._endpoint_command(msg, cmd_id)
             return
@@ -455,6 +456,9 @@ class MavlinkEndpoint:
             self._send_ack(cmd_id, UNSUPPORTED, src, comp)
             return
         pending = self._pending.get(key)
+        if pending is not None and now - pending.command.received_s > PENDING_MAX_S:
+            del self._pending[key]          # the service never answered: let the retry through
+            pending = None
         if pending is not None:
             self.counters.command_duplicate += 1
             if pending.last_ack is not None:
@@ -621,7 +625,8 @@ class MavlinkEndpoint:
                     return
                 item = self._outbox.popleft()
             _, command, result, progress = item
-            key = (command.source_sysid, command.source_compid, command.command_id)
+            key = commands.retry_key(command.source_sysid, command.source_compid, command.command_id,
+                                     command.params)
             pct = 255 if progress is None else int(round(100 * min(max(progress, 0.0), 1.0)))
             msg = self._send_ack(command.command_id, result, command.source_sysid, command.source_compid,
                                  pct if result == IN_PROGRESS else 0)

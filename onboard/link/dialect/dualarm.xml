@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!-- Project dialect of the dual-arm tracked robot. The single source of the generated Python code
      (onboard/link/dialect_loader.py runs pymavlink's mavgen on this file at first use).
-     Message ids 53200..53299 are reserved for this project; tests/test_link_dialect.py proves none of them
+     Message ids 53200..53299 are reserved for this project (plus the standard PROTOCOL_VERSION, see below); tests/test_link_dialect.py proves none of them
      collides with pymavlink's `all` dialect. Commands use the MAV_CMD_USER_* range (31010..31014). -->
 <mavlink>
   <include>common.xml</include>
@@ -85,6 +85,17 @@
     </enum>
   </enums>
   <messages>
+    <!-- PROTOCOL_VERSION (#300) is answered to MAV_CMD_REQUEST_MESSAGE / MAV_CMD_REQUEST_PROTOCOL_VERSION, but the
+         common.xml shipped with pymavlink 2.4.50 no longer defines it; this is the standard definition verbatim
+         (CRC extra 217), the one message of this file outside the private id range. -->
+    <message id="300" name="PROTOCOL_VERSION">
+      <description>Version and capability of protocol version.</description>
+      <field type="uint16_t" name="version">Currently active MAVLink version number * 100: v1.0 is 100, v2.0 is 200, etc.</field>
+      <field type="uint16_t" name="min_version">Minimum MAVLink version supported</field>
+      <field type="uint16_t" name="max_version">Maximum MAVLink version supported (set to the same value as version by default)</field>
+      <field type="uint8_t[8]" name="spec_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
+      <field type="uint8_t[8]" name="library_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
+    </message>
     <message id="53200" name="DUALARM_JOINT_STATE">
       <description>All 18 joints in the fixed order of onboard/link/telemetry.py JOINT_NAMES (long arm 7, short arm 7, base 4).</description>
       <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
