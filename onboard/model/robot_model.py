@@ -278,6 +278,13 @@ class RobotModel:
         k = pin.computeDistances(self.model, self.data, self.geom, gd, q)
         return self._result(arm, gd, int(k))
 
+    def last_pair_results(self, arm: str, pair_indices: list[int], ground: bool = False) -> list[DistanceResult]:
+        """Results of the given pairs from the last :meth:`min_distance` call for the same ``arm`` and
+        ``ground`` (that call computes every pair of the subset; this reads a few of them without recomputing).
+        Added for the safety supervisor (issue 3), which watches the few pairs that were recently closest."""
+        gd = self._data_ground[arm] if ground else self._data_robot[arm]
+        return [self._result(arm, gd, int(k)) for k in pair_indices]
+
     def near_pairs(self, q: np.ndarray, arm: str, horizon_m: float, ground: bool = False) -> list[DistanceResult]:
         """Every pair of ``arm`` closer than ``horizon_m``, closest first, with exact distances and witness
         points. A collision query with ``security_margin = horizon_m`` (early-exit GJK) finds the pairs in one
@@ -343,6 +350,48 @@ class RobotModel:
         as :meth:`min_distance` for each arm, so ``min_distance_all(q)[0].distance_m`` equals
         ``min(min_distance(q, arm).distance_m for arm in ARMS)`` (and likewise for the ground), with one FK and
         two C++ calls instead of four."""
+        gd_robot, gd_ground, _, _ = self._all_arms_data()
+        k_robot = int(pin.computeDistances(self.model, self.data, self.geom, gd_robot, q))
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, gd_ground)
+        k_ground = int(pin.computeDistances(self.geom, gd_ground))
+        return self._result_any_arm(gd_robot, k_robot), self._result_any_arm(gd_ground, k_ground)
+
+    def is_clear(self, q: np.ndarray, margin_m: float, ground_margin_m: float) -> bool:
+        """True if every arm pair is at least ``margin_m`` apart and every arm body at least ``ground_margin_m``
+        above the ground: :meth:`in_collision` negated, as one early-exit collision query (coal's
+        ``security_margin`` per pair) that stops at the first pair closer than its margin."""
+        gd = getattr(self, "_clear_data", None)
+        if gd is None or self._clear_margins != (margin_m, ground_margin_m):
+            _, _, robot, ground = self._all_arms_data()
+            gd = self._masked_data(robot + ground)
+            for k in robot:
+                gd.collisionRequests[k].security_margin = margin_m
+            for k in ground:
+                gd.collisionRequests[k].security_margin = ground_margin_m
+            self._clear_data, self._clear_margins = gd, (margin_m, ground_margin_m)
+        return not pin.computeCollisions(self.model, self.data, self.geom, gd, q, True)
+
+    # ------------------------------------------------------------------ whole-robot queries (planning, issue 4)
+    def _all_arms_data(self) -> tuple[pin.GeometryData, pin.GeometryData, list[int], list[int]]:
+        """GeometryData with every robot pair of both arms active, one with every ground pair (built once)."""
+        cached = getattr(self, "_all_arms_cache", None)
+        if cached is None:
+            robot = sorted(set(self.robot_pairs["long_arm"]) | set(self.robot_pairs["short_arm"]))
+            ground = sorted(set(self.group_ground_pairs["long_arm"]) | set(self.group_ground_pairs["short_arm"]))
+            cached = (self._masked_data(robot), self._masked_data(ground), robot, ground)
+            self._all_arms_cache = cached
+        return cached
+
+    def _result_any_arm(self, gd: pin.GeometryData, pair_index: int) -> DistanceResult:
+        p = self.geom.collisionPairs[pair_index]
+        arm = self._link_arm.get(self.geom_link[p.first]) or self._link_arm[self.geom_link[p.second]]
+        return self._result(arm, gd, pair_index)
+
+    def min_distance_all(self, q: np.ndarray) -> tuple[DistanceResult, DistanceResult]:
+        """(closest robot pair, closest ground pair) over both arms: the same pairs and the same coal distance
+        as :meth:`min_distance` for each arm, so ``min_distance_all(q)[0].distance_m`` equals
+        ``min(min_distance(q, arm).distance_m for arm in ARMS)`` (likewise for the ground; equal within GJK's
+        tolerance, ~1e-9 m), with one FK and two C++ calls instead of four."""
         gd_robot, gd_ground, _, _ = self._all_arms_data()
         k_robot = int(pin.computeDistances(self.model, self.data, self.geom, gd_robot, q))
         pin.updateGeometryPlacements(self.model, self.data, self.geom, gd_ground)
