@@ -148,3 +148,25 @@ def to_dict(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: to_dict(v) for k, v in obj.items()}
     return obj
+
+
+# ---------------------------------------------------------------------------- the service's own sections
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """The fixed-rate control loop."""
+
+    rate_hz: float = dataclasses.field(default=200.0, metadata=rng(20.0, 1000.0))
+    overrun_report_s: float = dataclasses.field(default=5.0, metadata=rng(0.1, 600.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """Where the robot description lives (paths relative to the repository's ``models/``)."""
+
+    urdf: str = "dualarm.urdf"
+    srdf: str = "dualarm.srdf"
+    presets: str = "presets.toml"
+
+    def path(self, name: str) -> Path:
+        p = Path(name)
+        return p if p.is_absolute() else MODELS_DIR / p

@@ -19,11 +19,11 @@ BITS = {"u8": 8, "i8": 8, "u16": 16, "i16": 16, "u32": 32, "i32": 32}
 
 @dataclass
 class Entry:
-    kind: str                 # u8 i8 u16 i16 u32 i32
-    access: str               # "ro" | "rw"
+    kind: str  # u8 i8 u16 i16 u32 i32
+    access: str  # "ro" | "rw"
     default: int
     value: int = 0
-    mappable: str = ""        # "" | "rpdo" | "tpdo"
+    mappable: str = ""  # "" | "rpdo" | "tpdo"
 
     def encode(self) -> bytes:
         return struct.pack(_FMT[self.kind], self.value)
@@ -38,13 +38,13 @@ class ObjectDictionary:
         self.node_id = node_id
         self.entries: dict[tuple[int, int], Entry] = {}
         add = self._add
-        add(pdo.OD_DEVICE_TYPE, 0, "u32", "ro", 0x0002_0192)          # CiA 402 servo drive
+        add(pdo.OD_DEVICE_TYPE, 0, "u32", "ro", 0x0002_0192)  # CiA 402 servo drive
         add(pdo.OD_ERROR_REGISTER, 0, "u8", "ro", 0)
         add(pdo.OD_CONSUMER_HEARTBEAT, 0, "u8", "ro", 1)
         add(pdo.OD_CONSUMER_HEARTBEAT, 1, "u32", "rw", 0)
         add(pdo.OD_PRODUCER_HEARTBEAT, 0, "u16", "rw", 0)
         add(pdo.OD_IDENTITY, 0, "u8", "ro", 1)
-        add(pdo.OD_IDENTITY, 1, "u32", "ro", 0)                         # vendor id: none (emulator)
+        add(pdo.OD_IDENTITY, 1, "u32", "ro", 0)  # vendor id: none (emulator)
         # PDO communication and mapping parameters; predefined connection set, PDO1 and PDO2 valid by default
         for n in range(4):
             valid = 0 if n < 2 else cia301.PDO_COB_ID_INVALID
@@ -65,11 +65,11 @@ class ObjectDictionary:
         self._set_default(pdo.OD_TPDO_MAPPING, 1, pdo.mapping_entry(pdo.OD_STATUSWORD, 0, 16))
         self._set_default(pdo.OD_TPDO_MAPPING + 1, 0, 1)
         self._set_default(pdo.OD_TPDO_MAPPING + 1, 1, pdo.mapping_entry(pdo.OD_VELOCITY_ACTUAL, 0, 32))
-        add(pdo.OD_ABORT_CONNECTION_OPTION, 0, "i16", "rw", 1)          # 1 = fault signal (CiA 402-2 default)
+        add(pdo.OD_ABORT_CONNECTION_OPTION, 0, "i16", "rw", 1)  # 1 = fault signal (CiA 402-2 default)
         add(pdo.OD_ERROR_CODE, 0, "u16", "ro", 0)
         add(pdo.OD_CONTROLWORD, 0, "u16", "rw", 0, "rpdo")
         add(pdo.OD_STATUSWORD, 0, "u16", "ro", 0, "tpdo")
-        add(pdo.OD_QUICK_STOP_OPTION, 0, "i16", "ro", 6)                # stay in QUICK STOP ACTIVE
+        add(pdo.OD_QUICK_STOP_OPTION, 0, "i16", "ro", 6)  # stay in QUICK STOP ACTIVE
         add(pdo.OD_MODES_OF_OPERATION, 0, "i8", "rw", 0, "rpdo")
         add(pdo.OD_MODES_OF_OPERATION_DISPLAY, 0, "i8", "ro", 0, "tpdo")
         add(pdo.OD_POSITION_ACTUAL, 0, "i32", "ro", 0, "tpdo")
@@ -77,7 +77,7 @@ class ObjectDictionary:
         add(pdo.OD_TORQUE_ACTUAL, 0, "i16", "ro", 0, "tpdo")
         add(pdo.OD_TARGET_POSITION, 0, "i32", "rw", 0, "rpdo")
         add(pdo.OD_TARGET_VELOCITY, 0, "i32", "rw", 0, "rpdo")
-        add(pdo.OD_SUPPORTED_DRIVE_MODES, 0, "u32", "ro", (1 << 7) | (1 << 8))   # bit 7 CSP, bit 8 CSV
+        add(pdo.OD_SUPPORTED_DRIVE_MODES, 0, "u32", "ro", (1 << 7) | (1 << 8))  # bit 7 CSP, bit 8 CSV
 
     def _add(self, index: int, sub: int, kind: str, access: str, default: int, mappable: str = "") -> None:
         self.entries[(index, sub)] = Entry(kind, access, default, default, mappable)

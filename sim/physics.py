@@ -1,7 +1,8 @@
 """pybullet physics of the robot behind the drive emulators: the URDF on a fixed base, one motor per joint.
 
 The joints are driven with pybullet's constraint motors (POSITION_CONTROL for CSP, VELOCITY_CONTROL for CSV)
-whose force is limited to the URDF ``effort`` and whose speed to the URDF ``velocity``; CSP targets are clamped
+whose force is limited to the URDF ``effort`` and whose speed to the URDF ``velocity``; CSP targets are
+clamped
 to the URDF position limits, as a drive's software position limits (CiA 402 0x607D) would. A disabled or
 faulted drive's holding brake is a position hold at the position where it was switched off.
 """
@@ -19,7 +20,8 @@ from onboard.config import MODELS_DIR
 
 DEFAULT_URDF = MODELS_DIR / "dualarm.urdf"
 
-# Motor loop gains of pybullet's POSITION_CONTROL (error = kp (q* - q) + kd (dq* - dq), per step); chosen so that
+# Motor loop gains of pybullet's POSITION_CONTROL (error = kp (q* - q) + kd (dq* - dq), per step); chosen
+# so that
 # a 1 kHz step tracks the drives' interpolated CSP setpoints within a few milliradians (see tests/test_sim_*).
 POSITION_GAIN = 0.3
 VELOCITY_GAIN = 1.0
@@ -29,8 +31,8 @@ VELOCITY_GAIN = 1.0
 class JointLimits:
     lower: float
     upper: float
-    velocity: float     # rad/s or m/s
-    effort: float       # N m or N
+    velocity: float  # rad/s or m/s
+    effort: float  # N m or N
     continuous: bool
 
 
@@ -44,8 +46,14 @@ class UnknownUrdfJoint(KeyError):
 class JointPhysics:
     """One pybullet DIRECT client with the robot; all calls from one thread."""
 
-    def __init__(self, joint_names: Sequence[str], initial_positions: Mapping[str, float] | None = None,
-                 dt_s: float = 0.001, urdf_path: str | Path = DEFAULT_URDF, gravity: bool = True) -> None:
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        initial_positions: Mapping[str, float] | None = None,
+        dt_s: float = 0.001,
+        urdf_path: str | Path = DEFAULT_URDF,
+        gravity: bool = True,
+    ) -> None:
         self.client = pb.connect(pb.DIRECT)
         c = self.client
         pb.setTimeStep(dt_s, physicsClientId=c)
@@ -62,14 +70,17 @@ class JointPhysics:
         missing = [n for n in self.joint_names if n not in by_name]
         if missing:
             pb.disconnect(c)
-            raise UnknownUrdfJoint(f"joint(s) {', '.join(missing)} not movable in {urdf_path}; "
-                                   f"movable: {', '.join(by_name)}")
+            raise UnknownUrdfJoint(
+                f"joint(s) {', '.join(missing)} not movable in {urdf_path}; movable: {', '.join(by_name)}"
+            )
         self.indices = [by_name[n] for n in self.joint_names]
         self.limits: list[JointLimits] = []
         for n in self.joint_names:
             ji = info[n]
             lower, upper, effort, vel = ji[8], ji[9], ji[10], ji[11]
-            continuous = ji[2] == pb.JOINT_REVOLUTE and lower > upper  # pybullet: continuous -> lower 0, upper -1
+            continuous = (
+                ji[2] == pb.JOINT_REVOLUTE and lower > upper
+            )  # pybullet: continuous -> lower 0, upper -1
             if continuous:
                 lower, upper = -np.inf, np.inf
             self.limits.append(JointLimits(lower, upper, vel, effort, continuous))
@@ -101,10 +112,18 @@ class JointPhysics:
         if cmd == self._last_cmd[k]:
             return
         self._last_cmd[k] = cmd
-        pb.setJointMotorControl2(self.robot, self.indices[k], pb.POSITION_CONTROL, targetPosition=q,
-                                 targetVelocity=dq_ff, force=lim.effort, maxVelocity=lim.velocity,
-                                 positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
-                                 physicsClientId=self.client)
+        pb.setJointMotorControl2(
+            self.robot,
+            self.indices[k],
+            pb.POSITION_CONTROL,
+            targetPosition=q,
+            targetVelocity=dq_ff,
+            force=lim.effort,
+            maxVelocity=lim.velocity,
+            positionGain=POSITION_GAIN,
+            velocityGain=VELOCITY_GAIN,
+            physicsClientId=self.client,
+        )
 
     def command_velocity(self, k: int, dq: float) -> None:
         lim = self.limits[k]
@@ -113,15 +132,23 @@ class JointPhysics:
         if cmd == self._last_cmd[k]:
             return
         self._last_cmd[k] = cmd
-        pb.setJointMotorControl2(self.robot, self.indices[k], pb.VELOCITY_CONTROL, targetVelocity=dq,
-                                 force=lim.effort, physicsClientId=self.client)
+        pb.setJointMotorControl2(
+            self.robot,
+            self.indices[k],
+            pb.VELOCITY_CONTROL,
+            targetVelocity=dq,
+            force=lim.effort,
+            physicsClientId=self.client,
+        )
 
     def step(self) -> None:
         pb.stepSimulation(physicsClientId=self.client)
         self.read()
 
     def read(self) -> None:
-        for k, (q, dq, _, tau) in enumerate(pb.getJointStates(self.robot, self.indices, physicsClientId=self.client)):
+        for k, (q, dq, _, tau) in enumerate(
+            pb.getJointStates(self.robot, self.indices, physicsClientId=self.client)
+        ):
             self.q[k], self.dq[k], self.tau[k] = q, dq, tau
 
     def close(self) -> None:

@@ -1,12 +1,14 @@
 """Bus-load budget for classic CAN (ISO 11898-1) with worst-case bit stuffing.
 
-Worst-case length of a base-format (11-bit id) data frame with ``s`` data bytes, including bit stuffing, in bits
+Worst-case length of a base-format (11-bit id) data frame with ``s`` data bytes, including bit stuffing, in
+bits
 (Davis, Burns, Bril, Lukkien, "Controller Area Network (CAN) schedulability analysis: Refuted, revisited and
 revised", Real-Time Systems 35, 2007, eq. 4 with g = 34)::
 
     C(s) = 34 + 8 s + 13 + floor((34 + 8 s - 1) / 4)
 
-34 + 8 s bits (SOF, id, RTR, IDE, r0, DLC, data, CRC) are subject to stuffing (at most one stuff bit per 4 bits
+34 + 8 s bits (SOF, id, RTR, IDE, r0, DLC, data, CRC) are subject to stuffing (at most one stuff bit per 4
+bits
 after the first), 13 are not (CRC delimiter, ACK slot and delimiter, 7-bit EOF, 3-bit interframe space).
 C(8) = 135 bits, so 1 Mbit/s carries at most 7,407 worst-case 8-byte frames per second.
 
@@ -30,7 +32,8 @@ class BusLoadExceeded(ConfigError):
 
 
 def worst_case_frame_bits(data_bytes: int) -> int:
-    """Worst-case bits on the wire of a base-format data frame with ``data_bytes`` bytes (Davis 2007 eq. 4)."""
+    """Worst-case bits on the wire of a base-format data frame with ``data_bytes`` bytes (Davis 2007 eq.
+    4)."""
     if not 0 <= data_bytes <= 8:
         raise ValueError(f"classic CAN frames carry 0..8 data bytes, not {data_bytes}")
     g = 34 + 8 * data_bytes
@@ -51,9 +54,9 @@ def _crc15(bits: list[int]) -> int:
 def exact_frame_bits(arbitration_id: int, data: bytes | bytearray, is_remote: bool = False) -> int:
     """Exact bits on the wire of one base-format frame, with the stuff bits this very frame needs."""
     dlc = len(data)
-    bits = [0]                                                        # SOF
-    bits += [(arbitration_id >> (10 - i)) & 1 for i in range(11)]     # identifier, MSB first
-    bits += [1 if is_remote else 0, 0, 0]                             # RTR, IDE, r0
+    bits = [0]  # SOF
+    bits += [(arbitration_id >> (10 - i)) & 1 for i in range(11)]  # identifier, MSB first
+    bits += [1 if is_remote else 0, 0, 0]  # RTR, IDE, r0
     bits += [(dlc >> (3 - i)) & 1 for i in range(4)]
     if not is_remote:
         for byte in data:
@@ -66,7 +69,7 @@ def exact_frame_bits(arbitration_id: int, data: bytes | bytearray, is_remote: bo
             run += 1
         else:
             last, run = b, 1
-        if run == 5:            # insert a complementary bit, which starts the next run
+        if run == 5:  # insert a complementary bit, which starts the next run
             stuff += 1
             last, run = 1 - b, 1
     return len(bits) + stuff + 13
@@ -104,8 +107,10 @@ class BusLoad:
 
     def describe(self) -> str:
         parts = ", ".join(f"{ln.what} {ln.frames_per_s:.0f}/s x {ln.bits_per_frame} bit" for ln in self.lines)
-        return (f"bus {self.bus}: {self.frames_per_s:.0f} frames/s, {self.bits_per_s / 1000:.1f} kbit/s "
-                f"worst case of {self.bitrate / 1000:.0f} kbit/s = {100 * self.load:.1f} % ({parts})")
+        return (
+            f"bus {self.bus}: {self.frames_per_s:.0f} frames/s, {self.bits_per_s / 1000:.1f} kbit/s "
+            f"worst case of {self.bitrate / 1000:.0f} kbit/s = {100 * self.load:.1f} % ({parts})"
+        )
 
 
 def bus_loads(config: MotorsConfig) -> dict[str, BusLoad]:
@@ -119,7 +124,9 @@ def bus_loads(config: MotorsConfig) -> dict[str, BusLoad]:
         tpdo_bytes = {LAYOUTS[n.mode].tpdo_struct.size for n in nodes} or {0}
         lines.append(LoadLine("RPDO", rpdo, worst_case_frame_bits(max(rpdo_bytes))))
         lines.append(LoadLine("TPDO", rpdo, worst_case_frame_bits(max(tpdo_bytes))))
-        hb = sum(1.0 / n.heartbeat_producer_s for n in nodes) + (1.0 / config.master_heartbeat_s if nodes else 0)
+        hb = sum(1.0 / n.heartbeat_producer_s for n in nodes) + (
+            1.0 / config.master_heartbeat_s if nodes else 0
+        )
         lines.append(LoadLine("heartbeat", hb, worst_case_frame_bits(1)))
         out[name] = BusLoad(name, bus.bitrate, tuple(lines))
     return out
@@ -132,5 +139,6 @@ def check_bus_load(config: MotorsConfig) -> dict[str, BusLoad]:
         if load.load > config.max_bus_load:
             raise BusLoadExceeded(
                 f"motors: {load.describe()} exceeds the budget of {100 * config.max_bus_load:.0f} %; "
-                f"lower motors.cycle_hz, move nodes to another bus or raise the bus bitrate")
+                f"lower motors.cycle_hz, move nodes to another bus or raise the bus bitrate"
+            )
     return loads

@@ -9,11 +9,11 @@ from enum import IntEnum
 
 NMT_COB_ID = 0x000
 SYNC_COB_ID = 0x080
-EMCY_BASE = 0x080       # 0x081..0x0FF
-TPDO_BASE = (0x180, 0x280, 0x380, 0x480)   # TPDO1..4, seen from the drive (drive -> master)
-RPDO_BASE = (0x200, 0x300, 0x400, 0x500)   # RPDO1..4 (master -> drive)
-SDO_TX_BASE = 0x580     # server (drive) -> client (master)
-SDO_RX_BASE = 0x600     # client (master) -> server (drive)
+EMCY_BASE = 0x080  # 0x081..0x0FF
+TPDO_BASE = (0x180, 0x280, 0x380, 0x480)  # TPDO1..4, seen from the drive (drive -> master)
+RPDO_BASE = (0x200, 0x300, 0x400, 0x500)  # RPDO1..4 (master -> drive)
+SDO_TX_BASE = 0x580  # server (drive) -> client (master)
+SDO_RX_BASE = 0x600  # client (master) -> server (drive)
 HEARTBEAT_BASE = 0x700  # NMT error control, CiA 301 section 7.2.8.3.2.2
 
 PDO_COB_ID_INVALID = 0x8000_0000  # bit 31 of a PDO communication parameter sub-index 1: PDO does not exist
@@ -30,7 +30,8 @@ class NmtCommand(IntEnum):
 
 
 class NmtState(IntEnum):
-    """NMT states as carried in the heartbeat byte (CiA 301 section 7.2.8.3.2.2, table 54); UNKNOWN = not heard."""
+    """NMT states as carried in the heartbeat byte (CiA 301 section 7.2.8.3.2.2, table 54); UNKNOWN = not
+    heard."""
 
     BOOT_UP = 0x00
     STOPPED = 0x04

@@ -2,7 +2,8 @@
 
 Units: ``counts_per_unit`` is encoder counts per radian (revolute/continuous joints: encoder resolution x gear
 ratio / 2 pi) or per metre (prismatic grippers: counts per revolution / lead). ``following_error_bound`` is in
-the joint's unit (rad or m) for CSP nodes and in rad/s for CSV nodes. Times are in seconds here and converted to
+the joint's unit (rad or m) for CSP nodes and in rad/s for CSV nodes. Times are in seconds here and
+converted to
 the CANopen milliseconds only when written to the drives (0x1016, 0x1017).
 
 Defaults: two 1 Mbit/s buses, ``arm_long`` (long arm, 7 nodes) and ``arm_short_base`` (short arm, flippers,
@@ -17,14 +18,28 @@ from dataclasses import dataclass, field
 
 from onboard.config import ConfigError, choice, rng
 
-# The robot's actuated joints (models/dualarm.urdf). The fixed joint order of arrays passed to and returned by the
+# The robot's actuated joints (models/dualarm.urdf). The fixed joint order of arrays passed to and returned
+# by the
 # master is this tuple, filtered to the configured nodes.
 JOINT_NAMES: tuple[str, ...] = (
-    "long_arm_turret", "long_arm_shoulder", "long_arm_elbow", "long_arm_wrist1", "long_arm_wrist2",
-    "long_arm_wrist3", "long_arm_gripper",
-    "short_arm_yaw", "short_arm_shoulder", "short_arm_elbow", "short_arm_wrist1", "short_arm_wrist2",
-    "short_arm_wrist3", "short_arm_gripper",
-    "front_flipper", "rear_flipper", "left_track", "right_track",
+    "long_arm_turret",
+    "long_arm_shoulder",
+    "long_arm_elbow",
+    "long_arm_wrist1",
+    "long_arm_wrist2",
+    "long_arm_wrist3",
+    "long_arm_gripper",
+    "short_arm_yaw",
+    "short_arm_shoulder",
+    "short_arm_elbow",
+    "short_arm_wrist1",
+    "short_arm_wrist2",
+    "short_arm_wrist3",
+    "short_arm_gripper",
+    "front_flipper",
+    "rear_flipper",
+    "left_track",
+    "right_track",
 )
 
 _ENCODER_COUNTS_PER_REV = 2**17  # 17-bit absolute encoder on the motor shaft
@@ -50,16 +65,19 @@ class NodeConfig:
     node_id: int = field(default=1, metadata=rng(1, 127))
     counts_per_unit: float = field(default=_counts_per_rad(100.0), metadata=rng(1.0, 1e9))
     mode: str = field(default="csp", metadata=choice("csp", "csv"))
-    # |target - actual| beyond this for longer than following_error_time_s is a fault (cf. CiA 402 0x6065/0x6066)
+    # |target - actual| beyond this for longer than following_error_time_s is a fault (cf. CiA 402
+    # 0x6065/0x6066)
     following_error_bound: float = field(default=0.1, metadata=rng(1e-6, 100.0))
     following_error_time_s: float = field(default=0.05, metadata=rng(0.0, 10.0))
-    heartbeat_producer_s: float = field(default=0.05, metadata=rng(0.001, 10.0))   # drive's 0x1017
-    heartbeat_timeout_s: float = field(default=0.15, metadata=rng(0.002, 30.0))    # master watching the drive
+    heartbeat_producer_s: float = field(default=0.05, metadata=rng(0.001, 10.0))  # drive's 0x1017
+    heartbeat_timeout_s: float = field(default=0.15, metadata=rng(0.002, 30.0))  # master watching the drive
     master_heartbeat_timeout_s: float = field(default=0.15, metadata=rng(0.002, 30.0))  # drive's 0x1016
 
 
 def _node(bus: str, node_id: int, counts: float, mode: str = "csp", bound: float = 0.1) -> NodeConfig:
-    return NodeConfig(bus=bus, node_id=node_id, counts_per_unit=counts, mode=mode, following_error_bound=bound)
+    return NodeConfig(
+        bus=bus, node_id=node_id, counts_per_unit=counts, mode=mode, following_error_bound=bound
+    )
 
 
 def _default_buses() -> dict[str, BusConfig]:
@@ -96,7 +114,9 @@ class MotorsConfig:
     buses: dict[str, BusConfig] = field(default_factory=_default_buses)
     nodes: dict[str, NodeConfig] = field(default_factory=_default_nodes)
     cycle_hz: float = field(default=200.0, metadata=rng(10.0, 1000.0))
-    master_node_id: int = field(default=127, metadata=rng(1, 127))   # COB-ID of the master heartbeat: 0x700 + id
+    master_node_id: int = field(
+        default=127, metadata=rng(1, 127)
+    )  # COB-ID of the master heartbeat: 0x700 + id
     master_heartbeat_s: float = field(default=0.05, metadata=rng(0.001, 10.0))
     max_bus_load: float = field(default=0.70, metadata=rng(0.05, 0.70))  # worst-case fraction, refused above
     sdo_timeout_s: float = field(default=0.2, metadata=rng(0.005, 5.0))
@@ -110,7 +130,8 @@ class MotorsConfig:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
-        """The fixed joint order of the master's arrays: :data:`JOINT_NAMES` filtered to the configured nodes."""
+        """The fixed joint order of the master's arrays: :data:`JOINT_NAMES` filtered to the configured
+        nodes."""
         return tuple(j for j in JOINT_NAMES if j in self.nodes)
 
     def with_channels(self, channels: dict[str, str] | str) -> MotorsConfig:
@@ -128,12 +149,16 @@ class MotorsConfig:
             raise ConfigError("motors.nodes: at least one node is needed")
         unknown = sorted(set(self.nodes) - set(JOINT_NAMES))
         if unknown:
-            raise ConfigError(f"motors.nodes: unknown joint(s) {', '.join(unknown)}; known: {', '.join(JOINT_NAMES)}")
+            raise ConfigError(
+                f"motors.nodes: unknown joint(s) {', '.join(unknown)}; known: {', '.join(JOINT_NAMES)}"
+            )
         seen: dict[tuple[str, int], str] = {}
         for joint, n in self.nodes.items():
             where = f"motors.nodes.{joint}"
             if n.bus not in self.buses:
-                raise ConfigError(f"{where}.bus = {n.bus!r}: no such bus; configured: {', '.join(self.buses)}")
+                raise ConfigError(
+                    f"{where}.bus = {n.bus!r}: no such bus; configured: {', '.join(self.buses)}"
+                )
             if n.node_id == self.master_node_id:
                 raise ConfigError(f"{where}.node_id = {n.node_id}: taken by motors.master_node_id")
             other = seen.get((n.bus, n.node_id))
@@ -141,16 +166,24 @@ class MotorsConfig:
                 raise ConfigError(f"{where}.node_id = {n.node_id}: already used by {other} on bus {n.bus}")
             seen[(n.bus, n.node_id)] = joint
             if n.heartbeat_timeout_s <= n.heartbeat_producer_s:
-                raise ConfigError(f"{where}.heartbeat_timeout_s must exceed heartbeat_producer_s "
-                                  f"({n.heartbeat_timeout_s} <= {n.heartbeat_producer_s})")
+                raise ConfigError(
+                    f"{where}.heartbeat_timeout_s must exceed heartbeat_producer_s "
+                    f"({n.heartbeat_timeout_s} <= {n.heartbeat_producer_s})"
+                )
             if n.master_heartbeat_timeout_s <= self.master_heartbeat_s:
-                raise ConfigError(f"{where}.master_heartbeat_timeout_s must exceed motors.master_heartbeat_s "
-                                  f"({n.master_heartbeat_timeout_s} <= {self.master_heartbeat_s})")
+                raise ConfigError(
+                    f"{where}.master_heartbeat_timeout_s must exceed motors.master_heartbeat_s "
+                    f"({n.master_heartbeat_timeout_s} <= {self.master_heartbeat_s})"
+                )
             if n.master_heartbeat_timeout_s <= self.cycle_period_s:
-                raise ConfigError(f"{where}.master_heartbeat_timeout_s must exceed one cycle "
-                                  f"({n.master_heartbeat_timeout_s} <= {self.cycle_period_s})")
+                raise ConfigError(
+                    f"{where}.master_heartbeat_timeout_s must exceed one cycle "
+                    f"({n.master_heartbeat_timeout_s} <= {self.cycle_period_s})"
+                )
             if round(n.heartbeat_producer_s * 1000) < 1 or round(n.master_heartbeat_timeout_s * 1000) < 1:
-                raise ConfigError(f"{where}: heartbeat times are sent to the drive in whole ms; use >= 0.001 s")
+                raise ConfigError(
+                    f"{where}: heartbeat times are sent to the drive in whole ms; use >= 0.001 s"
+                )
         channels = [(b.interface, b.channel) for b in self.buses.values()]
         if len(set(channels)) != len(channels):
             raise ConfigError("motors.buses: two buses share one interface and channel")

@@ -2,7 +2,8 @@
 
 Frame (8 bytes): emergency error code (u16 LE), error register 0x1001 (u8), 5 bytes manufacturer-specific.
 Code 0x0000 is "error reset or no error" (the drive announces it has recovered), every other code is an error.
-The error classes below are the generic ones of CiA 301 table 21 plus the CiA 402-2 drive codes a servo reports.
+The error classes below are the generic ones of CiA 301 table 21 plus the CiA 402-2 drive codes a servo
+reports.
 """
 
 from __future__ import annotations
@@ -72,7 +73,9 @@ class Emcy:
 
     @property
     def description(self) -> str:
-        return f"EMCY 0x{self.code:04X} ({describe_code(self.code)}), error register 0x{self.error_register:02X}"
+        return (
+            f"EMCY 0x{self.code:04X} ({describe_code(self.code)}), error register 0x{self.error_register:02X}"
+        )
 
 
 def encode(code: int, error_register: int, manufacturer: bytes = b"") -> bytes:

@@ -5,8 +5,16 @@ from __future__ import annotations
 from onboard.motors.bus_load import BusLoadExceeded  # re-exported: a configuration error of this layer
 
 __all__ = [
-    "BusLoadExceeded", "MotorsError", "BringUpError", "NodeNotResponding", "SdoAborted", "SdoTimeout",
-    "ConfigurationMismatch", "DriveDidNotEnable", "FaultDuringBringUp", "UnknownJoint",
+    "BusLoadExceeded",
+    "MotorsError",
+    "BringUpError",
+    "NodeNotResponding",
+    "SdoAborted",
+    "SdoTimeout",
+    "ConfigurationMismatch",
+    "DriveDidNotEnable",
+    "FaultDuringBringUp",
+    "UnknownJoint",
 ]
 
 

@@ -13,17 +13,18 @@ from onboard.motors.faults import Fault
 
 @dataclass
 class FrameCounters:
-    """Per-bus frame statistics; malformed / unknown / out-of-order frames are counted and otherwise ignored."""
+    """Per-bus frame statistics; malformed / unknown / out-of-order frames are counted and otherwise
+    ignored."""
 
     rx_frames: int = 0
     tx_frames: int = 0
     rx_bytes: int = 0
     tx_bytes: int = 0
-    malformed: int = 0       # wrong length for its COB-ID, remote or extended frames, bad heartbeat state
-    unknown: int = 0         # a COB-ID no configured node or service uses
-    out_of_order: int = 0    # a second TPDO from a node between two SYNCs, an SDO answer nobody asked for
+    malformed: int = 0  # wrong length for its COB-ID, remote or extended frames, bad heartbeat state
+    unknown: int = 0  # a COB-ID no configured node or service uses
+    out_of_order: int = 0  # a second TPDO from a node between two SYNCs, an SDO answer nobody asked for
     error_frames: int = 0
-    missed_tpdo: int = 0     # a node's TPDO missing in a cycle
+    missed_tpdo: int = 0  # a node's TPDO missing in a cycle
     tx_errors: int = 0
     rejected_targets: int = 0  # non-finite targets (kept the previous one) or targets saturated to int32
 
@@ -48,7 +49,7 @@ class Feedback:
     fresh: np.ndarray
     states: tuple[Cia402State, ...]
     nmt_states: tuple[NmtState, ...]
-    enabled: bool                          # every drive OPERATION ENABLED, nothing latched, nothing recovering
+    enabled: bool  # every drive OPERATION ENABLED, nothing latched, nothing recovering
     faults: tuple[Fault, ...] = field(default=())
 
     def position(self, joint: str) -> float:

@@ -13,7 +13,8 @@ Receive is a non-blocking drain, ``bus.recv(timeout=0)`` until empty, in the cal
 ``can.Notifier``: the loop is the only reader and writer of drive state, so there are no locks, no per-frame
 thread hand-off and no GIL contention with a receive thread, and the work per cycle is bounded by the frames
 that actually arrived. The frames wait in the interface's own queue in between (the kernel socket buffer for
-SocketCAN, the channel queue for ``virtual``), which at 200 Hz holds one cycle of traffic (~25 frames per bus).
+SocketCAN, the channel queue for ``virtual``), which at 200 Hz holds one cycle of traffic (~25 frames per
+bus).
 
 Faults are latched (:class:`Fault`, with node, joint and reason); on the first one every drive gets the
 quick-stop command and keeps getting it until :meth:`DriveMaster.fault_reset` is called. Nothing is reset
@@ -61,8 +62,8 @@ FrameHook = Callable[[str, Literal["rx", "tx"], can.Message], None]
 Targets = Mapping[str, float] | Sequence[float] | np.ndarray | None
 
 _TPDO, _HEARTBEAT, _EMCY, _SDO = range(4)
-_MAX_DRAIN_FRAMES = 4096        # per bus and cycle: a flooding bus cannot keep the loop in the drain
-_TX_FAIL_CYCLES = 3             # consecutive cycles with failed sends before BUS_TX_FAILED
+_MAX_DRAIN_FRAMES = 4096  # per bus and cycle: a flooding bus cannot keep the loop in the drain
+_TX_FAIL_CYCLES = 3  # consecutive cycles with failed sends before BUS_TX_FAILED
 _S = Cia402State
 
 
@@ -75,20 +76,23 @@ class _Node:
         self.layout = pdo.LAYOUTS[cfg.mode]
         self.csp = cfg.mode == "csp"
         self.counts = cfg.counts_per_unit
-        self.rpdo = can.Message(arbitration_id=cia301.RPDO_BASE[0] + cfg.node_id, is_extended_id=False,
-                                data=bytearray(self.layout.rpdo_struct.size))
+        self.rpdo = can.Message(
+            arbitration_id=cia301.RPDO_BASE[0] + cfg.node_id,
+            is_extended_id=False,
+            data=bytearray(self.layout.rpdo_struct.size),
+        )
         self.state = _S.UNKNOWN
         self.statusword = 0
         self.nmt = NmtState.UNKNOWN
         self.last_heartbeat_s: float | None = None
-        self.tpdo_count = 0                  # TPDOs since the last SYNC was sent
+        self.tpdo_count = 0  # TPDOs since the last SYNC was sent
         self.missed_cycles = 0
-        self.value_counts = 0                # position (csp) or velocity (csv) actual, counts or counts/s
+        self.value_counts = 0  # position (csp) or velocity (csv) actual, counts or counts/s
         self.torque_permille = 0
         self.sample_sync_s: float | None = None
-        self.hold_counts = 0                 # target while not commanded: the actual position
-        self.target_counts = 0               # sent with the last SYNC
-        self.prev_target_counts = 0          # sent with the SYNC before (what the last sample should match)
+        self.hold_counts = 0  # target while not commanded: the actual position
+        self.target_counts = 0  # sent with the last SYNC
+        self.prev_target_counts = 0  # sent with the SYNC before (what the last sample should match)
         self.fe_since_s: float | None = None
         self.reset_edge = False
         self.recovering_since_s: float | None = None
@@ -117,14 +121,22 @@ class _Bus:
 class DriveMaster:
     """CiA 402 master for the configured drives; see the module docstring for the cycle.
 
-    ``buses``: already opened python-can buses by bus name (tests and the simulator pass ``virtual`` ones); any
-    bus not given is opened from the configuration and closed again by :meth:`shutdown`. ``frame_hook`` is called
-    for every frame received and sent (a copy for sent frames), e.g. for recording; its exceptions are counted in
+    ``buses``: already opened python-can buses by bus name (tests and the simulator pass ``virtual`` ones);
+    any
+    bus not given is opened from the configuration and closed again by :meth:`shutdown`. ``frame_hook`` is
+    called
+    for every frame received and sent (a copy for sent frames), e.g. for recording; its exceptions are
+    counted in
     ``hook_errors`` and never reach the loop. ``clock`` is the monotonic time source in seconds.
     """
 
-    def __init__(self, config: MotorsConfig, buses: Mapping[str, can.BusABC] | None = None,
-                 frame_hook: FrameHook | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        config: MotorsConfig,
+        buses: Mapping[str, can.BusABC] | None = None,
+        frame_hook: FrameHook | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         config.validate()
         self.config = config
         self.bus_loads: dict[str, BusLoad] = check_bus_load(config)
@@ -138,8 +150,9 @@ class DriveMaster:
             if name in given:
                 self._buses[name] = _Bus(name, given[name], owned=False)
             else:
-                self._buses[name] = _Bus(name, can.Bus(interface=bc.interface, channel=bc.channel,
-                                                       bitrate=bc.bitrate), owned=True)
+                self._buses[name] = _Bus(
+                    name, can.Bus(interface=bc.interface, channel=bc.channel, bitrate=bc.bitrate), owned=True
+                )
         self._nodes: list[_Node] = []
         for i, joint in enumerate(self.joint_names):
             nc = config.nodes[joint]
@@ -163,10 +176,13 @@ class DriveMaster:
         self._csv_mask = np.array([not nd.csp for nd in self._nodes], dtype=bool)
         self._faults: list[Fault] = []
         self._fault_keys: set[tuple[FaultReason, str | None]] = set()
-        self._armed = False           # monitoring active (after NMT start in bring-up)
+        self._armed = False  # monitoring active (after NMT start in bring-up)
         self._want_enabled = False
-        self._hb_msg = can.Message(arbitration_id=cia301.HEARTBEAT_BASE + config.master_node_id,
-                                   is_extended_id=False, data=bytearray([NmtState.OPERATIONAL]))
+        self._hb_msg = can.Message(
+            arbitration_id=cia301.HEARTBEAT_BASE + config.master_node_id,
+            is_extended_id=False,
+            data=bytearray([NmtState.OPERATIONAL]),
+        )
         self._last_hb_sent_s: float | None = None
         self._cycle = 0
         self._last_feedback: Feedback | None = None
@@ -187,7 +203,8 @@ class DriveMaster:
 
         SDO configuration per node (CiA 301 7.2.2 PDO mapping procedure, CiA 402-2 6.3): producer heartbeat
         0x1017, consumer heartbeat 0x1016:1 watching the master, 0x6007 = 3 (quick stop on heartbeat loss),
-        0x6060 mode (read back through 0x6061), RPDO1/TPDO1 disabled, mapped, set synchronous and enabled, PDOs
+        0x6060 mode (read back through 0x6061), RPDO1/TPDO1 disabled, mapped, set synchronous and enabled,
+        PDOs
         2..4 disabled. Nodes are configured concurrently (one SDO outstanding per node). Raises a
         :class:`~onboard.motors.errors.BringUpError` subclass naming the node and joint that did not come up.
         ``reset_faults`` sends a fault-reset edge to drives found in FAULT (an explicit operator decision).
@@ -214,7 +231,11 @@ class DriveMaster:
                 raise NodeNotResponding(
                     f"{n.name} did not answer the NMT reset within {timeout_s:.2f} s "
                     f"({len(missing)} of {len(self._nodes)} nodes silent); check power, wiring, bitrate "
-                    "and node id", n.joint, n.bus, n.node_id)
+                    "and node id",
+                    n.joint,
+                    n.bus,
+                    n.node_id,
+                )
         # 2. SDO configuration
         self._configure_all(deadline, timeout_s)
         # 3. NMT start -> OPERATIONAL, then 4. CiA 402 state machine through RPDO controlwords
@@ -241,21 +262,32 @@ class DriveMaster:
             if self._faults:
                 f = self._faults[0]
                 n = self._by_joint.get(f.joint or "") or self._nodes[0]
-                raise FaultDuringBringUp(f"bring-up stopped by a fault: {f}; "
-                                         "check the named drive, then call bring_up() again",
-                                         n.joint, n.bus, n.node_id)
+                raise FaultDuringBringUp(
+                    f"bring-up stopped by a fault: {f}; check the named drive, then call bring_up() again",
+                    n.joint,
+                    n.bus,
+                    n.node_id,
+                )
             if fb.enabled:
                 return fb
             if self._clock() > deadline:
                 stuck = [n for n in self._nodes if n.state is not _S.OPERATION_ENABLED]
                 n = stuck[0]
                 emcy = f"; last {n.last_emcy.description}" if n.last_emcy else ""
-                hint = ("call fault_reset() or bring_up(reset_faults=True) after clearing the cause"
-                        if n.state is _S.FAULT else "check the drive's enable inputs (STO) and its fault log")
+                hint = (
+                    "call fault_reset() or bring_up(reset_faults=True) after clearing the cause"
+                    if n.state is _S.FAULT
+                    else "check the drive's enable inputs (STO) and its fault log"
+                )
                 others = ", ".join(f"{m.joint}={m.state.value}" for m in stuck)
                 raise DriveDidNotEnable(
                     f"{n.name} stuck in {n.state.value} after {timeout_s:.2f} s{emcy}; {hint} "
-                    f"(not enabled: {others})", n.joint, n.bus, n.node_id, n.state.value)
+                    f"(not enabled: {others})",
+                    n.joint,
+                    n.bus,
+                    n.node_id,
+                    n.state.value,
+                )
             next_t += period
             self._sleep_until(next_t)
 
@@ -264,8 +296,10 @@ class DriveMaster:
 
         ``position_targets`` (rad / m) are used for CSP joints, ``velocity_targets`` (rad/s) for CSV joints;
         each a mapping joint -> value (missing joints keep their previous target) or a full-length array in
-        ``joint_names`` order (entries of the other mode are ignored). Non-finite values are rejected and counted
-        (the previous target stays). Targets only reach drives that are OPERATION ENABLED with nothing latched;
+        ``joint_names`` order (entries of the other mode are ignored). Non-finite values are rejected and
+        counted
+        (the previous target stays). Targets only reach drives that are OPERATION ENABLED with nothing
+        latched;
         otherwise the drive holds its actual position (CSP) or zero velocity (CSV).
         """
         now = self._clock()
@@ -380,17 +414,21 @@ class DriveMaster:
                 if node.tpdo_count > 1:
                     c.out_of_order += 1
                 sw, value, torque = node.layout.tpdo_struct.unpack(data)
-                node.nmt = NmtState.OPERATIONAL   # PDOs flow only in OPERATIONAL (CiA 301 7.3.2.2)
+                node.nmt = NmtState.OPERATIONAL  # PDOs flow only in OPERATIONAL (CiA 301 7.3.2.2)
                 node.statusword, node.value_counts, node.torque_permille = sw, value, torque
             elif kind == _HEARTBEAT:
                 if len(data) != 1 or (data[0] & 0x7F) not in cia301.HEARTBEAT_STATES:
                     c.malformed += 1
                     continue
-                state = NmtState(data[0] & 0x7F)   # bit 7 is the (unused here) toggle bit
+                state = NmtState(data[0] & 0x7F)  # bit 7 is the (unused here) toggle bit
                 if state is NmtState.BOOT_UP:
                     if self._armed and node.nmt is NmtState.OPERATIONAL:
-                        self._latch(FaultReason.NMT_STATE, node, "the drive rebooted (boot-up message while "
-                                    "OPERATIONAL); check its supply", now)
+                        self._latch(
+                            FaultReason.NMT_STATE,
+                            node,
+                            "the drive rebooted (boot-up message while OPERATIONAL); check its supply",
+                            now,
+                        )
                     node.booted = True
                 node.nmt = state
                 node.last_heartbeat_s = now
@@ -418,9 +456,14 @@ class DriveMaster:
         period = self.config.cycle_period_s
         for b in self._buses.values():
             if b.tx_failed_cycles >= _TX_FAIL_CYCLES:
-                self._latch(FaultReason.BUS_TX_FAILED, None, f"frames could not be sent for {b.tx_failed_cycles} "
-                            "cycles; check the CAN cable, termination and that the bus is not bus-off", now,
-                            bus=b.name)
+                self._latch(
+                    FaultReason.BUS_TX_FAILED,
+                    None,
+                    f"frames could not be sent for {b.tx_failed_cycles} "
+                    "cycles; check the CAN cable, termination and that the bus is not bus-off",
+                    now,
+                    bus=b.name,
+                )
             for node in b.nodes:
                 i = node.index
                 cfg = node.cfg
@@ -447,43 +490,86 @@ class DriveMaster:
                     node.missed_cycles += 1
                     b.counters.missed_tpdo += 1
                     if node.missed_cycles >= self.config.pdo_timeout_cycles:
-                        self._latch(FaultReason.PDO_TIMEOUT, node, f"no TPDO for {node.missed_cycles} cycles "
-                                    f"({node.missed_cycles * period * 1000:.0f} ms); check the node's NMT state "
-                                    "and PDO configuration", now)
+                        self._latch(
+                            FaultReason.PDO_TIMEOUT,
+                            node,
+                            f"no TPDO for {node.missed_cycles} cycles "
+                            f"({node.missed_cycles * period * 1000:.0f} ms); check the node's NMT state "
+                            "and PDO configuration",
+                            now,
+                        )
                 node.tpdo_count = 0
-                if node.last_heartbeat_s is not None and now - node.last_heartbeat_s > cfg.heartbeat_timeout_s:
-                    self._latch(FaultReason.HEARTBEAT_LOST, node,
-                                f"no heartbeat for {1000 * (now - node.last_heartbeat_s):.0f} ms (consumer time "
-                                f"{1000 * cfg.heartbeat_timeout_s:.0f} ms); check power and wiring", now)
-                if node.recovering_since_s is None and node.nmt not in (NmtState.OPERATIONAL, NmtState.UNKNOWN):
-                    self._latch(FaultReason.NMT_STATE, node, f"heartbeat reports {node.nmt.name}, not "
-                                "OPERATIONAL", now)
+                if (
+                    node.last_heartbeat_s is not None
+                    and now - node.last_heartbeat_s > cfg.heartbeat_timeout_s
+                ):
+                    self._latch(
+                        FaultReason.HEARTBEAT_LOST,
+                        node,
+                        f"no heartbeat for {1000 * (now - node.last_heartbeat_s):.0f} ms (consumer time "
+                        f"{1000 * cfg.heartbeat_timeout_s:.0f} ms); check power and wiring",
+                        now,
+                    )
+                if node.recovering_since_s is None and node.nmt not in (
+                    NmtState.OPERATIONAL,
+                    NmtState.UNKNOWN,
+                ):
+                    self._latch(
+                        FaultReason.NMT_STATE,
+                        node,
+                        f"heartbeat reports {node.nmt.name}, not OPERATIONAL",
+                        now,
+                    )
                 if node.state in (_S.FAULT, _S.FAULT_REACTION_ACTIVE) and not node.reset_edge:
                     if node.recovering_since_s is None:
                         emcy = f" after {node.last_emcy.description}" if node.last_emcy else ""
-                        self._latch(FaultReason.DRIVE_FAULT, node, f"statusword 0x{node.statusword:04X} reports "
-                                    f"{node.state.value}{emcy}", now)
+                        self._latch(
+                            FaultReason.DRIVE_FAULT,
+                            node,
+                            f"statusword 0x{node.statusword:04X} reports {node.state.value}{emcy}",
+                            now,
+                        )
                 if node.recovering_since_s is not None:
                     if node.state is _S.OPERATION_ENABLED:
                         node.recovering_since_s = None
                         node.hold_counts = node.value_counts if node.csp else 0
                         node.target_counts = node.prev_target_counts = node.hold_counts
-                    elif self._want_enabled and now - node.recovering_since_s > self.config.bring_up_timeout_s:
-                        self._latch(FaultReason.ENABLE_TIMEOUT, node, f"still {node.state.value} "
-                                    f"{now - node.recovering_since_s:.2f} s after the enable command", now)
+                    elif (
+                        self._want_enabled and now - node.recovering_since_s > self.config.bring_up_timeout_s
+                    ):
+                        self._latch(
+                            FaultReason.ENABLE_TIMEOUT,
+                            node,
+                            f"still {node.state.value} "
+                            f"{now - node.recovering_since_s:.2f} s after the enable command",
+                            now,
+                        )
                         node.recovering_since_s = None
-                elif (self._want_enabled and not self._faults and node.state is not _S.OPERATION_ENABLED
-                      and node.state is not _S.UNKNOWN):
-                    self._latch(FaultReason.DRIVE_LEFT_ENABLED, node, f"left OPERATION ENABLED on its own, now "
-                                f"{node.state.value} (statusword 0x{node.statusword:04X})", now)
+                elif (
+                    self._want_enabled
+                    and not self._faults
+                    and node.state is not _S.OPERATION_ENABLED
+                    and node.state is not _S.UNKNOWN
+                ):
+                    self._latch(
+                        FaultReason.DRIVE_LEFT_ENABLED,
+                        node,
+                        f"left OPERATION ENABLED on its own, now "
+                        f"{node.state.value} (statusword 0x{node.statusword:04X})",
+                        now,
+                    )
                 self._check_following_error(node, now)
 
     def _check_following_error(self, node: _Node, now: float) -> None:
-        """|target latched one SYNC before the sample - sampled actual| > bound for longer than the allowed time
+        """|target latched one SYNC before the sample - sampled actual| > bound for longer than the allowed
+        time
         (the master-side equivalent of CiA 402 0x6065 following error window / 0x6066 time out)."""
         cfg = node.cfg
-        if node.state is not _S.OPERATION_ENABLED or node.recovering_since_s is not None or not self._fresh[
-                node.index]:
+        if (
+            node.state is not _S.OPERATION_ENABLED
+            or node.recovering_since_s is not None
+            or not self._fresh[node.index]
+        ):
             node.fe_since_s = None
             return
         if node.csp:
@@ -497,18 +583,32 @@ class DriveMaster:
             node.fe_since_s = now
         if now - node.fe_since_s >= cfg.following_error_time_s:
             unit = ("m" if "gripper" in node.joint else "rad") if node.csp else "rad/s"
-            self._latch(FaultReason.FOLLOWING_ERROR, node, f"following error {err:.4f} {unit} > bound "
-                        f"{cfg.following_error_bound:g} {unit} for {1000 * (now - node.fe_since_s):.0f} ms; "
-                        "check for an obstruction or a jammed joint", now)
+            self._latch(
+                FaultReason.FOLLOWING_ERROR,
+                node,
+                f"following error {err:.4f} {unit} > bound "
+                f"{cfg.following_error_bound:g} {unit} for {1000 * (now - node.fe_since_s):.0f} ms; "
+                "check for an obstruction or a jammed joint",
+                now,
+            )
 
-    def _latch(self, reason: FaultReason, node: _Node | None, detail: str, now: float,
-               bus: str | None = None) -> None:
+    def _latch(
+        self, reason: FaultReason, node: _Node | None, detail: str, now: float, bus: str | None = None
+    ) -> None:
         key = (reason, node.joint if node else bus)
         if key in self._fault_keys:
             return
         self._fault_keys.add(key)
-        self._faults.append(Fault(reason, node.joint if node else None, node.bus if node else bus,
-                                  node.node_id if node else None, detail, now))
+        self._faults.append(
+            Fault(
+                reason,
+                node.joint if node else None,
+                node.bus if node else bus,
+                node.node_id if node else None,
+                detail,
+                now,
+            )
+        )
 
     # ------------------------------------------------------------------ transmit
 
@@ -519,8 +619,9 @@ class DriveMaster:
             for joint, value in targets.items():
                 node = self._by_joint.get(joint)
                 if node is None:
-                    raise UnknownJoint(f"no drive configured for joint {joint!r}; configured: "
-                                       f"{', '.join(self.joint_names)}")
+                    raise UnknownJoint(
+                        f"no drive configured for joint {joint!r}; configured: {', '.join(self.joint_names)}"
+                    )
                 if node.csp == csv:
                     continue
                 try:
@@ -534,8 +635,9 @@ class DriveMaster:
             return
         arr = np.asarray(targets, dtype=float)
         if arr.shape != dest.shape:
-            raise ValueError(f"targets must have shape {dest.shape} (one per joint in joint_names), "
-                             f"got {arr.shape}")
+            raise ValueError(
+                f"targets must have shape {dest.shape} (one per joint in joint_names), got {arr.shape}"
+            )
         mask = self._csv_mask if csv else ~self._csv_mask
         ok = mask & np.isfinite(arr)
         bad = mask & ~np.isfinite(arr)
@@ -558,8 +660,12 @@ class DriveMaster:
                     cw = controlword_toward_enabled(node.state)
                 else:
                     cw = CMD_SHUTDOWN if node.state is not _S.UNKNOWN else CMD_DISABLE_VOLTAGE
-                commanded = (not latched and self._want_enabled and node.state is _S.OPERATION_ENABLED
-                             and node.recovering_since_s is None)
+                commanded = (
+                    not latched
+                    and self._want_enabled
+                    and node.state is _S.OPERATION_ENABLED
+                    and node.recovering_since_s is None
+                )
                 if node.csp:
                     if not commanded:
                         node.hold_counts = node.value_counts
@@ -584,7 +690,10 @@ class DriveMaster:
             b.tx_failed_cycles = b.tx_failed_cycles + 1 if b.tx_failed_now else 0
 
     def _heartbeat(self, now: float) -> None:
-        if self._last_hb_sent_s is None or now - self._last_hb_sent_s >= self.config.master_heartbeat_s - 1e-4:
+        if (
+            self._last_hb_sent_s is None
+            or now - self._last_hb_sent_s >= self.config.master_heartbeat_s - 1e-4
+        ):
             self._last_hb_sent_s = now
             for b in self._buses.values():
                 self._send(b, self._hb_msg)
@@ -599,13 +708,25 @@ class DriveMaster:
         b.counters.tx_frames += 1
         b.counters.tx_bytes += len(msg.data)
         if self._hook is not None:
-            self._call_hook(b.name, "tx", can.Message(
-                timestamp=time.time(), arbitration_id=msg.arbitration_id, is_extended_id=False,
-                data=bytes(msg.data), is_rx=False))
+            self._call_hook(
+                b.name,
+                "tx",
+                can.Message(
+                    timestamp=time.time(),
+                    arbitration_id=msg.arbitration_id,
+                    is_extended_id=False,
+                    data=bytes(msg.data),
+                    is_rx=False,
+                ),
+            )
 
     def _send_nmt(self, node: _Node, command: NmtCommand) -> None:
-        self._send(self._buses[node.bus], can.Message(arbitration_id=cia301.NMT_COB_ID, is_extended_id=False,
-                                                      data=bytes([command, node.node_id])))
+        self._send(
+            self._buses[node.bus],
+            can.Message(
+                arbitration_id=cia301.NMT_COB_ID, is_extended_id=False, data=bytes([command, node.node_id])
+            ),
+        )
 
     def _call_hook(self, bus: str, direction: Literal["rx", "tx"], msg: can.Message) -> None:
         try:
@@ -627,8 +748,11 @@ class DriveMaster:
 
     def _sdo_script(self, node: _Node) -> list[tuple[str, int, int, bytes]]:
         cfg, nid, lay = node.cfg, node.node_id, node.layout
-        u8, u16, u32 = (lambda v: struct.pack("<B", v)), (lambda v: struct.pack("<H", v)), (
-            lambda v: struct.pack("<I", v))
+        u8, u16, u32 = (
+            (lambda v: struct.pack("<B", v)),
+            (lambda v: struct.pack("<H", v)),
+            (lambda v: struct.pack("<I", v)),
+        )
         i8, i16 = (lambda v: struct.pack("<b", v)), (lambda v: struct.pack("<h", v))
         consumer = (self.config.master_node_id << 16) | round(cfg.master_heartbeat_timeout_s * 1000)
         steps: list[tuple[str, int, int, bytes]] = [
@@ -638,8 +762,9 @@ class DriveMaster:
             ("w", pdo.OD_MODES_OF_OPERATION, 0, i8(pdo.MODE_CODES[cfg.mode])),
         ]
         for comm, mapping, base, entries in (
-                (pdo.OD_RPDO_COMM, pdo.OD_RPDO_MAPPING, cia301.RPDO_BASE[0], lay.rpdo),
-                (pdo.OD_TPDO_COMM, pdo.OD_TPDO_MAPPING, cia301.TPDO_BASE[0], lay.tpdo)):
+            (pdo.OD_RPDO_COMM, pdo.OD_RPDO_MAPPING, cia301.RPDO_BASE[0], lay.rpdo),
+            (pdo.OD_TPDO_COMM, pdo.OD_TPDO_MAPPING, cia301.TPDO_BASE[0], lay.tpdo),
+        ):
             steps.append(("w", comm, 1, u32(cia301.PDO_COB_ID_INVALID | (base + nid))))
             steps.append(("w", comm, 2, u8(pdo.TRANSMISSION_SYNC_EVERY)))
             steps.append(("w", mapping, 0, u8(0)))
@@ -647,8 +772,12 @@ class DriveMaster:
             steps.append(("w", mapping, 0, u8(len(entries))))
             steps.append(("w", comm, 1, u32(base + nid)))
         for k in (1, 2, 3):
-            steps.append(("w", pdo.OD_RPDO_COMM + k, 1, u32(cia301.PDO_COB_ID_INVALID | (cia301.RPDO_BASE[k] + nid))))
-            steps.append(("w", pdo.OD_TPDO_COMM + k, 1, u32(cia301.PDO_COB_ID_INVALID | (cia301.TPDO_BASE[k] + nid))))
+            steps.append(
+                ("w", pdo.OD_RPDO_COMM + k, 1, u32(cia301.PDO_COB_ID_INVALID | (cia301.RPDO_BASE[k] + nid)))
+            )
+            steps.append(
+                ("w", pdo.OD_TPDO_COMM + k, 1, u32(cia301.PDO_COB_ID_INVALID | (cia301.TPDO_BASE[k] + nid)))
+            )
         steps.append(("r", pdo.OD_MODES_OF_OPERATION_DISPLAY, 0, i8(pdo.MODE_CODES[cfg.mode])))
         return steps
 
@@ -669,39 +798,62 @@ class DriveMaster:
                     busy = True
                     kind, index, sub, data = steps[pos[n.joint]]
                     if not n.sdo_waiting:
-                        payload = sdo.download_request(index, sub, data) if kind == "w" else sdo.upload_request(
-                            index, sub)
+                        payload = (
+                            sdo.download_request(index, sub, data)
+                            if kind == "w"
+                            else sdo.upload_request(index, sub)
+                        )
                         n.sdo_reply, n.sdo_waiting = None, True
                         sent_at[n.joint] = now
-                        self._send(self._buses[n.bus], can.Message(arbitration_id=cia301.SDO_RX_BASE + n.node_id,
-                                                                   is_extended_id=False, data=payload))
+                        self._send(
+                            self._buses[n.bus],
+                            can.Message(
+                                arbitration_id=cia301.SDO_RX_BASE + n.node_id,
+                                is_extended_id=False,
+                                data=payload,
+                            ),
+                        )
                         continue
                     reply = n.sdo_reply
                     where = f"0x{index:04X}:{sub:02X}"
                     if reply is None:
                         if now - sent_at[n.joint] > self.config.sdo_timeout_s or now > deadline:
-                            raise SdoTimeout(f"{n.name} did not answer the SDO {'write' if kind == 'w' else 'read'} "
-                                             f"of {where} within {1000 * self.config.sdo_timeout_s:.0f} ms; check "
-                                             "the node id and that the drive is in PRE-OPERATIONAL",
-                                             n.joint, n.bus, n.node_id)
+                            raise SdoTimeout(
+                                f"{n.name} did not answer the SDO {'write' if kind == 'w' else 'read'} "
+                                f"of {where} within {1000 * self.config.sdo_timeout_s:.0f} ms; check "
+                                "the node id and that the drive is in PRE-OPERATIONAL",
+                                n.joint,
+                                n.bus,
+                                n.node_id,
+                            )
                         continue
                     n.sdo_reply = None
                     if reply.index != index or reply.subindex != sub:
                         self._buses[n.bus].counters.out_of_order += 1
                         continue
                     if reply.command == sdo.CS_ABORT:
-                        raise SdoAborted(f"{n.name} refused the SDO {'write' if kind == 'w' else 'read'} of {where}: "
-                                         f"abort 0x{reply.abort_code:08X} ({sdo.abort_text(reply.abort_code)}); "
-                                         "check that the drive supports this object and value",
-                                         n.joint, n.bus, n.node_id, reply.abort_code)
+                        raise SdoAborted(
+                            f"{n.name} refused the SDO {'write' if kind == 'w' else 'read'} of {where}: "
+                            f"abort 0x{reply.abort_code:08X} ({sdo.abort_text(reply.abort_code)}); "
+                            "check that the drive supports this object and value",
+                            n.joint,
+                            n.bus,
+                            n.node_id,
+                            reply.abort_code,
+                        )
                     expected_cs = sdo.SCS_DOWNLOAD_INITIATE if kind == "w" else sdo.SCS_UPLOAD_INITIATE
                     if reply.command != expected_cs:
                         self._buses[n.bus].counters.out_of_order += 1
                         continue
                     if kind == "r" and reply.data != data:
                         raise ConfigurationMismatch(
-                            f"{n.name} reports {reply.data.hex()} in {where}, expected {data.hex()}; the drive did "
-                            "not accept the configured mode of operation", n.joint, n.bus, n.node_id)
+                            f"{n.name} reports {reply.data.hex()} in {where}, expected {data.hex()}; the
+                            drive did "
+                            "not accept the configured mode of operation",
+                            n.joint,
+                            n.bus,
+                            n.node_id,
+                        )
                     n.sdo_waiting = False
                     pos[n.joint] += 1
                 if not busy:
@@ -719,11 +871,23 @@ class DriveMaster:
     # ------------------------------------------------------------------ feedback
 
     def _make_feedback(self, now: float) -> Feedback:
-        enabled = (self._armed and self._want_enabled and not self._faults
-                   and all(n.state is _S.OPERATION_ENABLED and n.recovering_since_s is None for n in self._nodes))
+        enabled = (
+            self._armed
+            and self._want_enabled
+            and not self._faults
+            and all(n.state is _S.OPERATION_ENABLED and n.recovering_since_s is None for n in self._nodes)
+        )
         return Feedback(
-            t_s=now, cycle=self._cycle, joint_names=self.joint_names,
-            positions=self._pos.copy(), velocities=self._vel.copy(), effort_fraction=self._eff.copy(),
-            statuswords=self._sw.copy(), fresh=self._fresh.copy(),
-            states=tuple(n.state for n in self._nodes), nmt_states=tuple(n.nmt for n in self._nodes),
-            enabled=enabled, faults=tuple(self._faults))
+            t_s=now,
+            cycle=self._cycle,
+            joint_names=self.joint_names,
+            positions=self._pos.copy(),
+            velocities=self._vel.copy(),
+            effort_fraction=self._eff.copy(),
+            statuswords=self._sw.copy(),
+            fresh=self._fresh.copy(),
+            states=tuple(n.state for n in self._nodes),
+            nmt_states=tuple(n.nmt for n in self._nodes),
+            enabled=enabled,
+            faults=tuple(self._faults),
+        )

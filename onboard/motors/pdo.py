@@ -3,11 +3,15 @@
 One receive PDO (master -> drive) and one transmit PDO (drive -> master) per node, both synchronous
 (transmission type 1: RPDO data takes effect at the next SYNC, TPDO sampled and sent on every SYNC):
 
-| mode | RPDO1 (6 bytes)                              | TPDO1 (8 bytes)                                                |
-| csp  | controlword 0x6040 u16, target pos. 0x607A i32 | statusword 0x6041 u16, position actual 0x6064 i32, torque actual 0x6077 i16 |
-| csv  | controlword 0x6040 u16, target vel. 0x60FF i32 | statusword 0x6041 u16, velocity actual 0x606C i32, torque actual 0x6077 i16 |
+| mode | RPDO1 (6 bytes)                              | TPDO1 (8 bytes)                                    
+           |
+| csp  | controlword 0x6040 u16, target pos. 0x607A i32 | statusword 0x6041 u16, position actual 0x6064
+i32, torque actual 0x6077 i16 |
+| csv  | controlword 0x6040 u16, target vel. 0x60FF i32 | statusword 0x6041 u16, velocity actual 0x606C
+i32, torque actual 0x6077 i16 |
 
-Positions are in encoder counts, velocities in counts/s, torque in per mille of rated torque. One TPDO per node per
+Positions are in encoder counts, velocities in counts/s, torque in per mille of rated torque. One TPDO per
+node per
 cycle keeps the default 18-node configuration under the 70 % bus-load budget (see ``bus_load.py``); the master
 derives CSP velocities from successive positions and integrates CSV velocities into a track position.
 """
@@ -36,18 +40,18 @@ OD_ERROR_REGISTER = 0x1001
 OD_CONSUMER_HEARTBEAT = 0x1016
 OD_PRODUCER_HEARTBEAT = 0x1017
 OD_IDENTITY = 0x1018
-OD_RPDO_COMM = 0x1400      # + n, n = 0..3
+OD_RPDO_COMM = 0x1400  # + n, n = 0..3
 OD_RPDO_MAPPING = 0x1600
 OD_TPDO_COMM = 0x1800
 OD_TPDO_MAPPING = 0x1A00
 
-MODE_CSP = 8   # 0x6060 values, CiA 402-2 table 47
+MODE_CSP = 8  # 0x6060 values, CiA 402-2 table 47
 MODE_CSV = 9
 MODE_CODES = {"csp": MODE_CSP, "csv": MODE_CSV}
 
-ABORT_OPTION_QUICK_STOP = 3   # 0x6007 value 3: "quick stop command" on a communication (heartbeat) loss
+ABORT_OPTION_QUICK_STOP = 3  # 0x6007 value 3: "quick stop command" on a communication (heartbeat) loss
 
-TRANSMISSION_SYNC_EVERY = 1   # 0x14xx/0x18xx sub-index 2: synchronous, every SYNC
+TRANSMISSION_SYNC_EVERY = 1  # 0x14xx/0x18xx sub-index 2: synchronous, every SYNC
 
 
 def mapping_entry(index: int, subindex: int, bits: int) -> int:
@@ -57,7 +61,7 @@ def mapping_entry(index: int, subindex: int, bits: int) -> int:
 
 @dataclass(frozen=True)
 class PdoLayout:
-    rpdo: tuple[int, ...]      # mapping entries
+    rpdo: tuple[int, ...]  # mapping entries
     tpdo: tuple[int, ...]
     rpdo_struct: struct.Struct
     tpdo_struct: struct.Struct
@@ -65,15 +69,21 @@ class PdoLayout:
 
 CSP_LAYOUT = PdoLayout(
     rpdo=(mapping_entry(OD_CONTROLWORD, 0, 16), mapping_entry(OD_TARGET_POSITION, 0, 32)),
-    tpdo=(mapping_entry(OD_STATUSWORD, 0, 16), mapping_entry(OD_POSITION_ACTUAL, 0, 32),
-          mapping_entry(OD_TORQUE_ACTUAL, 0, 16)),
+    tpdo=(
+        mapping_entry(OD_STATUSWORD, 0, 16),
+        mapping_entry(OD_POSITION_ACTUAL, 0, 32),
+        mapping_entry(OD_TORQUE_ACTUAL, 0, 16),
+    ),
     rpdo_struct=struct.Struct("<Hi"),
     tpdo_struct=struct.Struct("<Hih"),
 )
 CSV_LAYOUT = PdoLayout(
     rpdo=(mapping_entry(OD_CONTROLWORD, 0, 16), mapping_entry(OD_TARGET_VELOCITY, 0, 32)),
-    tpdo=(mapping_entry(OD_STATUSWORD, 0, 16), mapping_entry(OD_VELOCITY_ACTUAL, 0, 32),
-          mapping_entry(OD_TORQUE_ACTUAL, 0, 16)),
+    tpdo=(
+        mapping_entry(OD_STATUSWORD, 0, 16),
+        mapping_entry(OD_VELOCITY_ACTUAL, 0, 32),
+        mapping_entry(OD_TORQUE_ACTUAL, 0, 16),
+    ),
     rpdo_struct=struct.Struct("<Hi"),
     tpdo_struct=struct.Struct("<Hih"),
 )

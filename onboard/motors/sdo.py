@@ -1,7 +1,9 @@
 """Expedited SDO transfers (CiA 301 v4.2 section 7.2.4.3.3 download, 7.2.4.3.6 upload, 7.2.4.3.17 abort).
 
-Every object the master configures is at most 4 bytes, so only expedited transfers are needed; the codec is shared
-by the master (client) and the drive emulator (server). Frame layout (8 bytes): command specifier, index (u16 LE),
+Every object the master configures is at most 4 bytes, so only expedited transfers are needed; the codec is
+shared
+by the master (client) and the drive emulator (server). Frame layout (8 bytes): command specifier, index
+(u16 LE),
 sub-index, 4 data bytes.
 """
 
@@ -12,9 +14,9 @@ from dataclasses import dataclass
 
 _HEAD = struct.Struct("<BHB")
 
-CCS_DOWNLOAD_INITIATE = 1   # client command specifiers (bits 7..5)
+CCS_DOWNLOAD_INITIATE = 1  # client command specifiers (bits 7..5)
 CCS_UPLOAD_INITIATE = 2
-SCS_UPLOAD_INITIATE = 2     # server command specifiers
+SCS_UPLOAD_INITIATE = 2  # server command specifiers
 SCS_DOWNLOAD_INITIATE = 3
 CS_ABORT = 4
 
@@ -84,7 +86,7 @@ class SdoFrame:
     command: int
     index: int
     subindex: int
-    data: bytes          # expedited payload with the unused bytes removed (empty if the size is not indicated)
+    data: bytes  # expedited payload with the unused bytes removed (empty if the size is not indicated)
     expedited: bool
     abort_code: int = 0
 
@@ -100,5 +102,5 @@ def decode(payload: bytes | bytearray) -> SdoFrame | None:
     expedited = bool(head & 0x02)
     size_indicated = bool(head & 0x01)
     n = (head >> 2) & 0x03 if size_indicated else 0
-    data = bytes(payload[4:8 - n]) if expedited else b""
+    data = bytes(payload[4 : 8 - n]) if expedited else b""
     return SdoFrame(cs, index, sub, data, expedited)

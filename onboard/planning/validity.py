@@ -1,0 +1,53 @@
+"""State validity for configuration switches: joint limits and clearance (paper 4.3-4.4).
+
+A configuration ``q`` (all 16 model joints, :attr:`RobotModel.joint_names` order) is valid when every joint is
+within its limits and
+
+    d_robot(q)  >= threshold_m         (each arm vs the other arm, base, tracks, flippers, its own far links)
+    d_ground(q) >= ground_threshold_m  (each arm vs the ground plane z = 0)
+
+with the pairs of :class:`RobotModel` (SRDF-disabled pairs skipped), i.e. the pairs the supervisor watches.
+The planner searches with the thresholds raised by a small pad (:meth:`is_clear`, an early-exit collision query
+with coal's per-pair security margin); the exact check (:meth:`violation`) uses the minimum distance itself
+(:meth:`RobotModel.min_distance_all`, the same distances as the supervisor's ``min_distance`` per arm).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from onboard.model.robot_model import DistanceResult, RobotModel
+
+
+class StateValidity:
+    def __init__(self, model: RobotModel, threshold_m: float = 0.05, ground_threshold_m: float = 0.02) -> None:
+        if not (threshold_m > 0.0 and ground_threshold_m > 0.0):
+            raise ValueError(f"thresholds must be positive, got robot {threshold_m} m, ground {ground_threshold_m} m")
+        self.model = model
+        self.threshold_m = float(threshold_m)
+        self.ground_threshold_m = float(ground_threshold_m)
+
+    def within_limits(self, q: np.ndarray) -> bool:
+        return self.model.within_limits(q)
+
+    def is_clear(self, q: np.ndarray, pad_m: float = 0.0) -> bool:
+        """No pair closer than its threshold + ``pad_m`` (fast: stops at the first pair that is)."""
+        return self.model.is_clear(q, self.threshold_m + pad_m, self.ground_threshold_m + pad_m)
+
+    def clearance(self, q: np.ndarray) -> tuple[DistanceResult, DistanceResult]:
+        """(closest robot pair, closest ground pair) over both arms."""
+        return self.model.min_distance_all(q)
+
+    def margins_m(self, q: np.ndarray) -> tuple[float, float]:
+        """How far beyond the thresholds ``q`` is: (d_robot - threshold, d_ground - ground threshold)."""
+        robot, ground = self.clearance(q)
+        return robot.distance_m - self.threshold_m, ground.distance_m - self.ground_threshold_m
+
+    def violation(self, q: np.ndarray) -> DistanceResult | None:
+        """The closest pair that is nearer than its threshold (robot pairs first), or None if ``q`` is clear."""
+        robot, ground = self.clearance(q)
+        if robot.distance_m < self.threshold_m:
+            return robot
+        if ground.distance_m < self.ground_threshold_m:
+            return ground
+        return None

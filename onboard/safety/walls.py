@@ -1,0 +1,134 @@
+"""Stage 4: workspace walls (paper 4.2, eq. 2-4).
+
+Per arm a box in the arm base frame, ``lower <= p - p0 <= upper`` (eq. 2), plus the radial bound of eq. 4,
+``|p - p0|^2 <= R^2`` with R^2 the largest squared vertex distance. It applies to the tool frame and to the
+extra frames configured (``safety.wall_extra_frames``). Inside, motion is free. Near a wall only the outward
+component of the frame's motion is limited: the outward step may not exceed
+
+    s(dist) = min(dist, sqrt(2 a dist) * dt)          (a = safety.wall_brake_accel_m_s2)
+
+so the frame decelerates to rest exactly at the wall instead of hitting it at full speed (the paper clears the
+increment at the wall; braking first keeps the joint acceleration limits). Along and away from the wall the
+motion stays free. Outside a wall (a seeded state) ``s = 0``: no further outward, inward is free.
+
+For a Cartesian request (twist + its DLS map given) the tool's outward velocity components are clipped in
+Cartesian space, exactly the paper's "clear the increment"; every other frame and source becomes a linear
+constraint ``n^T J_f dq <= s`` on the joint step (see ``projection.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from onboard.model.robot_model import ARMS, RobotModel
+from onboard.safety.config import SafetyConfig
+from onboard.safety.status import DECELERATE_FOR_WALL, WALL_CONTACT, SupervisorStatus
+
+_FACE_NAMES = ("x-", "y-", "z-", "x+", "y+", "z+")
+CONTACT_M = 1e-3  # closer than this to a wall counts as in contact
+
+
+class Walls:
+    def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float) -> None:
+        self.model, self.cfg, self.dt_s = model, cfg, dt_s
+        self.lower = {a: np.array(cfg.wall_box(a)[0]) for a in ARMS}
+        self.upper = {a: np.array(cfg.wall_box(a)[1]) for a in ARMS}
+        self.radius = {}
+        for a in ARMS:
+            lo, hi = self.lower[a], self.upper[a]
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            self.radius[a] = float(np.sqrt(np.max(np.sum(corners**2, axis=1))))
+        self.frames: list[tuple[str, str]] = []     # (arm, frame)
+        for a in ARMS:
+            self.frames.append((a, f"{a}_tool"))
+        for fr in cfg.wall_extra_frames:
+            if fr not in model.frame_ids:
+                raise KeyError(f"safety.wall_extra_frames: frame {fr!r} is not in the model")
+            self.frames.append(("long_arm" if fr.startswith("long_arm_") else "short_arm", fr))
+        self._fid = [model.frame_ids[f] for _, f in self.frames]
+        self._bid = {a: model.frame_ids[f"{a}_base"] for a in ARMS}
+
+    # ------------------------------------------------------------------ geometry from model.data
+    def positions(self) -> list[np.ndarray]:
+        """Every walled frame's position in its arm base frame (after ``model.forward``)."""
+        d = self.model.data
+        out = []
+        for (arm, _), fid in zip(self.frames, self._fid, strict=True):
+            B = d.oMf[self._bid[arm]]
+            out.append(B.rotation.T @ (d.oMf[fid].translation - B.translation))
+        return out
+
+    def excess(self, positions: list[np.ndarray]) -> np.ndarray:
+        """Per frame: how far (m) it is outside its box or radial bound (<= 0 inside)."""
+        out = np.empty(len(self.frames))
+        for i, ((arm, _), p) in enumerate(zip(self.frames, positions, strict=True)):
+            out[i] = max(np.max(p - self.upper[arm]), np.max(self.lower[arm] - p),
+                         float(np.linalg.norm(p)) - self.radius[arm])
+        return out
+
+    def _faces(self, arm: str, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Outward normals (7 x 3: six faces + radial) and distances to them (7,)."""
+        n = np.zeros((7, 3))
+        n[:3] = -np.eye(3)
+        n[3:6] = np.eye(3)
+        r = float(np.linalg.norm(p))
+        n[6] = p / r if r > 1e-9 else 0.0
+        dist = np.concatenate([p - self.lower[arm], self.upper[arm] - p, [self.radius[arm] - r]])
+        return n, dist
+
+    def _allowed_step(self, dist: np.ndarray) -> np.ndarray:
+        d = np.maximum(dist, 0.0)
+        return np.minimum(d, np.sqrt(2.0 * self.cfg.wall_brake_accel_m_s2 * d) * self.dt_s)
+
+    def _report(self, frame: str, faces: np.ndarray, dist: np.ndarray, status: SupervisorStatus) -> None:
+        for k in faces:
+            name = _FACE_NAMES[k] if k < 6 else "radial"
+            if dist[k] <= CONTACT_M:
+                status.add(WALL_CONTACT)
+                status.wall_contacts.append(f"{frame}:{name}")
+            else:
+                status.add(DECELERATE_FOR_WALL)
+
+    # ------------------------------------------------------------------ stage
+    def clip_twist(self, arm: str, p_tool: np.ndarray, twist: np.ndarray, status: SupervisorStatus) -> np.ndarray:
+        """Paper 4.2 in Cartesian space: remove from the tool velocity what would cross a wall this tick."""
+        n, dist = self._faces(arm, p_tool)
+        allowed = self._allowed_step(dist) / self.dt_s
+        v = np.array(twist[:3], dtype=float)
+        hit = []
+        for k in range(7):
+            out = float(n[k] @ v)
+            if out > allowed[k] + 1e-12:
+                v -= (out - allowed[k]) * n[k]
+                hit.append(k)
+        if hit:
+            self._report(f"{arm}_tool", np.array(hit), dist, status)
+        return np.concatenate([v, twist[3:]])
+
+    def constraints(self, positions: list[np.ndarray], dq_req: np.ndarray, status: SupervisorStatus,
+                    report: bool = True) -> tuple[list[np.ndarray], list[float]]:
+        """Rows ``a`` and bounds ``b`` of ``a . dq <= b`` for every face near or pushed by the request
+        (needs ``model.forward`` and ``pin.computeJointJacobians`` at the current setpoint)."""
+        m = self.model
+        rows: list[np.ndarray] = []
+        bounds: list[float] = []
+        for (arm, frame), fid, p in zip(self.frames, self._fid, positions, strict=True):
+            n, dist = self._faces(arm, p)
+            allowed = self._allowed_step(dist)
+            near = dist < 0.05
+            if not np.any(near):
+                continue
+            Rb = m.data.oMf[self._bid[arm]].rotation
+            Jp = Rb.T @ pin.getFrameJacobian(m.model, m.data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            rows_f = n @ Jp
+            out = rows_f @ dq_req
+            hit = []
+            for k in np.nonzero(near)[0]:
+                rows.append(rows_f[k])
+                bounds.append(float(allowed[k]))
+                if out[k] > allowed[k] + 1e-12:
+                    hit.append(k)
+            if hit and report:
+                self._report(frame, np.array(hit), dist, status)
+        return rows, bounds

@@ -1,0 +1,82 @@
+"""Cartesian mode (paper 4.1, mode 1): one damped-least-squares step of the selected arm's joints.
+
+The task is the tool twist ``t = [v; w]`` in the arm base frame (v from the sticks, w the commanded yaw rate
+plus an orientation-hold correction). With the arm Jacobian ``J`` (6 x 6, arm base axes, Pinocchio
+LOCAL_WORLD_ALIGNED at the tool origin) and task weights ``W = diag(1, 1, 1, w_o, w_o, w_o)``:
+
+    dq = (J^T W^2 J + lambda^2 I)^-1 J^T W^2 t dt          (weighted DLS, Nakamura & Hanafusa 1986)
+
+so ``dq = M t`` with ``M`` returned as ``dq_per_twist`` (the supervisor re-maps a wall-clipped twist through
+it). Singularity handling (as MoveIt Servo's ``DECELERATE_FOR_SINGULARITY`` / ``HALT_FOR_SINGULARITY``): with
+the condition number kappa of ``W J``, lambda rises linearly from ``damping_min`` to ``damping_max`` between
+the decelerate and halt thresholds; and a step that *increases* kappa there is scaled by
+``(kappa_halt - kappa) / (kappa_halt - kappa_dec)`` (0 at the halt threshold); a step that decreases kappa is
+never scaled, so the operator can always back out of a singularity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from onboard.model.robot_model import RobotModel
+from onboard.teleop.config import TeleopConfig
+
+
+@dataclass(frozen=True)
+class IkStep:
+    dq_arm: np.ndarray          # increment of the arm's 6 joints this tick (rad)
+    dq_per_twist: np.ndarray    # 6 x 6: dq_arm = dq_per_twist @ twist (includes dt)
+    twist: np.ndarray           # [v (m/s); w (rad/s)] actually used, arm base frame
+    condition_number: float
+    speed_scale: float          # 1 = no singularity slow-down
+    codes: tuple[str, ...]
+
+
+class CartesianIk:
+    def __init__(self, model: RobotModel, cfg: TeleopConfig) -> None:
+        self.model = model
+        self.cfg = cfg
+        wo = cfg.orientation_weight_m_rad
+        self.w2 = np.array([1.0, 1.0, 1.0, wo * wo, wo * wo, wo * wo])
+        self.w = np.sqrt(self.w2)
+
+    def arm_jacobian(self, arm: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(6 x 6 tool Jacobian in the arm base axes, tool rotation in the arm base frame) at ``q``."""
+        m = self.model
+        m.forward(q)
+        pin.computeJointJacobians(m.model, m.data)
+        J = pin.getFrameJacobian(m.model, m.data, m.frame_ids[f"{arm}_tool"], pin.LOCAL_WORLD_ALIGNED)
+        Rb = m.data.oMf[m.frame_ids[f"{arm}_base"]].rotation
+        Rt = m.data.oMf[m.frame_ids[f"{arm}_tool"]].rotation
+        Ja = J[:, m.arm_q_indices[arm]]
+        out = np.empty((6, 6))
+        out[:3] = Rb.T @ Ja[:3]
+        out[3:] = Rb.T @ Ja[3:]
+        return out, Rb.T @ Rt
+
+    def condition(self, J: np.ndarray) -> float:
+        s = np.linalg.svd(self.w[:, None] * J, compute_uv=False)
+        return float(s[0] / s[-1]) if s[-1] > 1e-12 else float("inf")
+
+    def step(self, arm: str, q: np.ndarray, twist: np.ndarray, dt_s: float) -> IkStep:
+        cfg = self.cfg
+        J, _ = self.arm_jacobian(arm, q)
+        kappa = self.condition(J)
+        k_dec, k_halt = cfg.singularity_decelerate_condition, cfg.singularity_halt_condition
+        ramp = float(np.clip((kappa - k_dec) / (k_halt - k_dec), 0.0, 1.0)) if np.isfinite(kappa) else 1.0
+        lam = cfg.damping_min + (cfg.damping_max - cfg.damping_min) * ramp
+        JtW = J.T * self.w2
+        M = np.linalg.solve(JtW @ J + lam * lam * np.eye(6), JtW) * dt_s
+        dq = M @ twist
+        scale, codes = 1.0, ()
+        if ramp > 0.0 and np.any(dq):
+            q_next = np.array(q, dtype=float)
+            q_next[self.model.arm_q_indices[arm]] += dq
+            kappa_next = self.condition(self.arm_jacobian(arm, q_next)[0])
+            if kappa_next > kappa:
+                scale = 1.0 - ramp
+                codes = ("HALT_FOR_SINGULARITY",) if scale <= 0.0 else ("DECELERATE_FOR_SINGULARITY",)
+        return IkStep(dq * scale, M, twist * scale, kappa, scale, codes)

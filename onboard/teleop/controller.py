@@ -1,0 +1,159 @@
+"""The teleop controller: one :class:`MotionRequest` per tick from the operator input and the current
+setpoints. It decides *what the operator asks for*, never whether it is safe (that is ``onboard/safety``).
+
+Per tick, in the selected mode (``mode_state.py``):
+- cartesian: sticks (x forward, y right, z up, r tool yaw clockwise) -> tool twist in the arm base frame,
+  slewed with ``tool_accel_m_s2``, the tool orientation held by a proportional correction toward a reference
+  rotation (which integrates the yaw command), solved by ``cartesian_ik.py``;
+- joint: the selected arm moves toward the last preset chosen (``preset_folded`` / ``preset_extended``)
+  with eq. 1 (``joint_mode.py``); selecting a preset also requests joint mode;
+- base: sticks x / r -> forward speed / turn rate (``base_drive.py``).
+In every mode the d-pad functions drive the tracks, the flipper buttons move the flippers and the gripper
+buttons the selected arm's gripper. Without the deadman held nothing is requested (the supervisor enforces it
+anyway; here it keeps the ramps at zero so motion restarts smoothly). Edge functions are taken once per new
+input (``OperatorInput.seq``), since the loop may see the same input on several ticks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from onboard.model.presets import Presets
+from onboard.model.robot_model import FLIPPER_JOINTS, GRIPPER_JOINTS, RobotModel
+from onboard.safety.motion_request import MotionRequest
+from onboard.teleop.base_drive import BaseDrive
+from onboard.teleop.cartesian_ik import CartesianIk
+from onboard.teleop.config import TeleopConfig
+from onboard.teleop.input_filter import shape_axis
+from onboard.teleop.joint_mode import at_target, joint_mode_step
+from onboard.teleop.mode_state import ModeState
+from onboard.teleop.operator_input import OperatorInput
+from onboard.teleop.rate_limiter import slew
+
+
+class TeleopController:
+    def __init__(self, model: RobotModel, presets: Presets, cfg: TeleopConfig, dt_s: float) -> None:
+        if not (dt_s > 0.0):
+            raise ValueError(f"loop period dt_s = {dt_s}: must be > 0")
+        self.model, self.presets, self.cfg, self.dt_s = model, presets, cfg, dt_s
+        self.state = ModeState(cfg.initial_mode, cfg.initial_arm)
+        self.ik = CartesianIk(model, cfg)
+        self.base = BaseDrive(cfg, dt_s)
+        self.twist = np.zeros(6)
+        self.joint_target: dict[str, np.ndarray] = {}
+        self._R_ref: np.ndarray | None = None
+        self._q_prev: np.ndarray | None = None
+        self._last_seq: int | None = None
+        self._flipper_idx = np.array([model.q_index(j) for j in FLIPPER_JOINTS])
+        self._arm_idx = np.concatenate([model.arm_q_indices[a] for a in ("long_arm", "short_arm")])
+
+    @property
+    def mode(self) -> str:
+        return self.state.mode
+
+    @property
+    def arm(self) -> str:
+        return self.state.arm
+
+    # ------------------------------------------------------------------ edges and state
+    def _take_edges(self, inp: OperatorInput) -> None:
+        if inp.seq == self._last_seq:
+            return
+        self._last_seq = inp.seq
+        p = inp.pressed
+        if "mode_cartesian" in p:
+            self.state.request(mode="cartesian")
+        if "mode_joint" in p:
+            self.state.request(mode="joint")
+        if "mode_base" in p:
+            self.state.request(mode="base")
+        if "select_other_arm" in p:
+            self.state.request(arm=self.state.other_arm())
+        for name in ("folded", "extended"):
+            if f"preset_{name}" in p:
+                arm = self.state.pending_arm or self.state.arm
+                self.joint_target[arm] = self.presets.get(arm, name)
+                self.state.request(mode="joint")
+
+    def _at_rest(self, q: np.ndarray) -> bool:
+        if self._q_prev is None:
+            return True
+        speed = np.max(np.abs(q[self._arm_idx] - self._q_prev[self._arm_idx])) / self.dt_s
+        return bool(speed <= self.cfg.rest_speed_rad_s and not np.any(self.twist))
+
+    # ------------------------------------------------------------------ the tick
+    def step(self, inp: OperatorInput | None, q_setpoint: np.ndarray) -> MotionRequest:
+        """The request for this tick; ``q_setpoint`` is the supervisor's last output (RobotModel order)."""
+        q = np.array(q_setpoint, dtype=float)
+        codes: list[str] = []
+        if inp is not None:
+            self._take_edges(inp)
+        if self.state.update(self._at_rest(q)):
+            self.twist[:] = 0.0
+            self._R_ref = None
+        self._q_prev = q
+        deadman = inp is not None and "deadman" in inp.held
+        held = inp.held if deadman else frozenset()
+        db = self.cfg.deadband
+        ax = [shape_axis(getattr(inp, a), db) if deadman else 0.0 for a in "xyzr"]
+        if self.state.pending:
+            codes.append("MODE_SWITCH_PENDING")
+            ax = [0.0, 0.0, 0.0, 0.0]
+        q_des = q.copy()
+        req = MotionRequest(source="hold", q_desired=q_des)
+        mode, arm = self.state.mode, self.state.arm
+        if mode == "cartesian":
+            req = self._cartesian(arm, q, ax, deadman and not self.state.pending)
+        elif mode == "joint" and arm in self.joint_target and not self.state.pending and deadman:
+            idx = self.model.arm_q_indices[arm]
+            q_des[idx] = joint_mode_step(q[idx], self.joint_target[arm], self.cfg, self.dt_s)
+            req = MotionRequest(source="joint", q_desired=q_des, arm=arm)
+            if at_target(q_des[idx], self.joint_target[arm], self.cfg):
+                codes.append("JOINT_TARGET_REACHED")
+        # base functions, every mode
+        fwd = float("track_forward" in held) - float("track_backward" in held)
+        turn = float("track_left" in held) - float("track_right" in held)
+        if mode == "base":
+            fwd, turn = fwd + ax[0], turn - ax[3]
+        req.track_velocity_rad_s = self.base.step(float(np.clip(fwd, -1, 1)), float(np.clip(turn, -1, 1)))
+        q_des = req.q_desired
+        rate = self.cfg.flipper_speed_rad_s * self.dt_s
+        q_des[self._flipper_idx[0]] += rate * (("flipper_front_up" in held) - ("flipper_front_down" in held))
+        q_des[self._flipper_idx[1]] += rate * (("flipper_rear_up" in held) - ("flipper_rear_down" in held))
+        g = self.model.q_index(GRIPPER_JOINTS[arm])
+        q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * (("gripper_open" in held) - ("gripper_close" in held))
+        if req.source == "hold" and (np.any(q_des != q) or np.any(req.track_velocity_rad_s)):
+            req.source = "base"
+        req.codes = tuple(codes) + req.codes
+        return req
+
+    def _cartesian(self, arm: str, q: np.ndarray, ax: list[float], active: bool) -> MotionRequest:
+        c = self.cfg
+        v = np.array([ax[0], -ax[1], ax[2]]) * c.max_tool_speed_m_s       # stick y is right (+), frame y left
+        wz = -ax[3] * c.max_tool_yaw_rate_rad_s                           # stick r is clockwise (+)
+        target = np.concatenate([v, [0.0, 0.0, wz]])
+        if not active:
+            self.twist[:] = 0.0
+        else:
+            self.twist = slew(self.twist, target, np.array([c.tool_accel_m_s2] * 3 + [c.tool_accel_m_s2 * 4] * 3)
+                              * self.dt_s)
+        q_des = q.copy()
+        if not np.any(self.twist):
+            self._R_ref = None
+            return MotionRequest(source="hold", q_desired=q_des, arm=arm)
+        _, R = self.ik.arm_jacobian(arm, q)
+        if self._R_ref is None:
+            self._R_ref = R.copy()
+        self._R_ref = pin.exp3(np.array([0.0, 0.0, self.twist[5] * self.dt_s])) @ self._R_ref
+        w_corr = c.orientation_gain_1_s * pin.log3(self._R_ref @ R.T)
+        lim = c.max_tool_yaw_rate_rad_s
+        twist = self.twist.copy()
+        twist[3:] = np.clip(self.twist[3:] + w_corr, -lim, lim)
+        step = self.ik.step(arm, q, twist, self.dt_s)
+        q_des[self.model.arm_q_indices[arm]] += step.dq_arm
+        dq_per_twist = np.zeros((self.model.nq, 6))
+        dq_per_twist[self.model.arm_q_indices[arm]] = step.dq_per_twist
+        return MotionRequest(source="cartesian", q_desired=q_des, arm=arm, tool_velocity_m_s=step.twist[:3].copy(),
+                             condition_number=step.condition_number, codes=step.codes,
+                             tool_twist=step.twist.copy(), dq_per_twist=dq_per_twist)

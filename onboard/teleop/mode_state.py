@@ -1,0 +1,52 @@
+"""Mode and arm selection as explicit state transitions.
+
+States: ``mode`` in {cartesian, joint, base} x ``arm`` in {long_arm, short_arm}. A request to change either is
+stored as *pending*; it takes effect only when the arms are at rest (the controller stops commanding motion
+while a switch is pending), so a switch never happens mid-motion (``MODE_SWITCH_PENDING`` meanwhile).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+MODES = ("cartesian", "joint", "base")
+ARMS = ("long_arm", "short_arm")
+
+
+class UnknownModeError(ValueError):
+    """A mode or arm name that is not one of MODES / ARMS."""
+
+
+@dataclass
+class ModeState:
+    mode: str = "cartesian"
+    arm: str = "long_arm"
+    pending_mode: str | None = None
+    pending_arm: str | None = None
+
+    def request(self, mode: str | None = None, arm: str | None = None) -> None:
+        if mode is not None:
+            if mode not in MODES:
+                raise UnknownModeError(f"mode {mode!r} is not one of {', '.join(MODES)}")
+            self.pending_mode = None if mode == self.mode else mode
+        if arm is not None:
+            if arm not in ARMS:
+                raise UnknownModeError(f"arm {arm!r} is not one of {', '.join(ARMS)}")
+            self.pending_arm = None if arm == self.arm else arm
+
+    @property
+    def pending(self) -> bool:
+        return self.pending_mode is not None or self.pending_arm is not None
+
+    def update(self, at_rest: bool) -> bool:
+        """Apply the pending switch if the arms are at rest; True if the state changed."""
+        if not self.pending or not at_rest:
+            return False
+        if self.pending_mode is not None:
+            self.mode, self.pending_mode = self.pending_mode, None
+        if self.pending_arm is not None:
+            self.arm, self.pending_arm = self.pending_arm, None
+        return True
+
+    def other_arm(self) -> str:
+        return ARMS[1 - ARMS.index(self.pending_arm or self.arm)]

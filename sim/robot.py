@@ -1,0 +1,254 @@
+"""The simulated robot: one CiA 402 drive emulator per configured node, on the configured CAN buses, driving
+the pybullet joints of models/dualarm.urdf, all stepped by one thread at ``physics_hz`` (1 kHz by default).
+
+Each loop iteration (one physics step of 1/physics_hz s):
+  1. run queued fault-injection commands (so they act in the loop thread, no locks on drive state);
+  2. drain every bus (``recv(timeout=0)``) and route frames: NMT, SYNC and heartbeats to every drive on the
+  bus,
+     SDO requests and RPDOs by COB-ID; SYNC makes the drives latch their RPDO data and answer with TPDOs;
+  3. tick every drive (heartbeat producer, heartbeat consumer / 0x6007 reaction, fault reaction);
+  4. hand every drive's motor command to pybullet, step, and give the drives their new actual values;
+  5. send the frames the drives produced.
+With ``realtime=True`` the loop is paced to the wall clock; a late iteration is not made up for by a burst
+(at most ``_MAX_CATCH_UP`` steps back to back, then the schedule restarts), and the overruns are counted.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping
+
+import can
+
+from onboard.motors import cia301
+from onboard.motors.cia301 import NmtState
+from onboard.motors.cia402 import Cia402State
+from onboard.motors.config import MotorsConfig
+from sim.drive import DriveEmulator
+from sim.physics import DEFAULT_URDF, JointPhysics
+
+_MAX_CATCH_UP = 5
+
+
+class SimulatedRobot:
+    """Emulated drives + physics. ``buses``: opened python-can buses by bus name (default: open the configured
+    interface and channel). ``initial_positions``: joint -> rad (m) at start. Use as a context manager or call
+    :meth:`start` / :meth:`stop`."""
+
+    def __init__(
+        self,
+        config: MotorsConfig,
+        buses: Mapping[str, can.BusABC] | None = None,
+        realtime: bool = True,
+        initial_positions: Mapping[str, float] | None = None,
+        physics_hz: float = 1000.0,
+        urdf_path: str = str(DEFAULT_URDF),
+        gravity: bool = True,
+    ) -> None:
+        if not 240.0 <= physics_hz <= 10_000.0:
+            raise ValueError(f"physics_hz = {physics_hz}: must be in [240, 10000]")
+        config.validate()
+        self.config = config
+        self.realtime = realtime
+        self.dt_s = 1.0 / physics_hz
+        self.joint_names = config.joint_names
+        self.physics = JointPhysics(self.joint_names, initial_positions, self.dt_s, urdf_path, gravity)
+        self.drives: dict[str, DriveEmulator] = {}
+        for k, joint in enumerate(self.joint_names):
+            nc = config.nodes[joint]
+            self.drives[joint] = DriveEmulator(
+                joint, nc.node_id, nc.counts_per_unit, self.physics.limits[k], float(self.physics.q[k])
+            )
+        given = dict(buses or {})
+        self._owned: list[can.BusABC] = []
+        self.buses: dict[str, can.BusABC] = {}
+        for name, bc in config.buses.items():
+            if name in given:
+                self.buses[name] = given[name]
+            else:
+                b = can.Bus(interface=bc.interface, channel=bc.channel, bitrate=bc.bitrate)
+                self.buses[name] = b
+                self._owned.append(b)
+        self._on_bus: dict[str, list[tuple[int, DriveEmulator]]] = {name: [] for name in self.buses}
+        for k, joint in enumerate(self.joint_names):
+            self._on_bus[config.nodes[joint].bus].append((k, self.drives[joint]))
+        self._routes: dict[str, dict[int, tuple[str, DriveEmulator]]] = {}
+        self._route_versions: dict[str, int] = {}
+        self._commands: queue.SimpleQueue[Callable[[float], None]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self._snapshot = dict(zip(self.joint_names, map(float, self.physics.q), strict=True))
+        self.steps = 0
+        self.overruns = 0
+        self.rx_frames = 0
+        self.tx_frames = 0
+        self.tx_errors = 0
+        self.unrouted_frames = 0
+        self.error: BaseException | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> SimulatedRobot:
+        if self._thread is not None:
+            raise RuntimeError("SimulatedRobot already started")
+        self._thread = threading.Thread(target=self._run, name="sim-robot", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for b in self._owned:
+            b.shutdown()
+        self._owned.clear()
+        self.physics.close()
+
+    def __enter__(self) -> SimulatedRobot:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ observation (thread-safe snapshots)
+
+    def joint_positions(self) -> dict[str, float]:
+        with self._lock:
+            return dict(self._snapshot)
+
+    def drive_state(self, joint: str) -> Cia402State:
+        return self.drives[joint].state
+
+    def nmt_state(self, joint: str) -> NmtState:
+        return self.drives[joint].nmt
+
+    # ------------------------------------------------------------------ fault injection (act in the loop
+    # thread)
+
+    def stop_heartbeat(self, joint: str, stopped: bool = True) -> None:
+        """The node stops (or resumes) producing its heartbeat; everything else keeps working."""
+        d = self.drives[joint]
+        self._commands.put(lambda now: setattr(d, "heartbeat_stopped", stopped))
+
+    def send_emcy(self, joint: str, code: int, enter_fault: bool = True) -> None:
+        """The node sends EMCY ``code`` and (by default) goes through FAULT REACTION ACTIVE to FAULT."""
+        d = self.drives[joint]
+        self._commands.put(lambda now: d.inject_emcy(code, now, enter_fault))
+
+    def inject_following_error(self, joint: str, jammed: bool = True) -> None:
+        """The joint jams where it is (an obstruction): it no longer follows targets, the encoder stays
+        honest."""
+        d = self.drives[joint]
+        self._commands.put(lambda now: setattr(d, "jammed_at", d.q if jammed else None))
+
+    def refuse_enable(self, joint: str, refuse: bool = True) -> None:
+        """The drive stays in SWITCH ON DISABLED whatever the controlword says (e.g. safe torque off open)."""
+        d = self.drives[joint]
+        self._commands.put(lambda now: setattr(d, "refuse_enable", refuse))
+
+    # ------------------------------------------------------------------ loop
+
+    def _run(self) -> None:
+        try:
+            next_t = time.monotonic()
+            while not self._stop.is_set():
+                self._iteration(time.monotonic())
+                if not self.realtime:
+                    continue
+                next_t += self.dt_s
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -_MAX_CATCH_UP * self.dt_s:
+                    self.overruns += 1
+                    next_t = time.monotonic()
+        except BaseException as e:  # noqa: BLE001 - kept for the test or service to report
+            self.error = e
+            raise
+
+    def _iteration(self, now: float) -> None:
+        while True:
+            try:
+                cmd = self._commands.get_nowait()
+            except queue.Empty:
+                break
+            cmd(now)
+        for name, bus in self.buses.items():
+            self._drain(name, bus, now)
+        ph = self.physics
+        for k, d in enumerate(self.drives.values()):
+            d.tick(now)
+            kind, value, ff = d.motor_command(now)
+            if kind == "pos":
+                ph.command_position(k, value, ff)
+            else:
+                ph.command_velocity(k, value)
+        ph.step()
+        for k, d in enumerate(self.drives.values()):
+            lim = ph.limits[k]
+            d.update_actual(
+                float(ph.q[k]), float(ph.dq[k]), float(ph.tau[k]) / lim.effort if lim.effort else 0.0
+            )
+        self.steps += 1
+        with self._lock:
+            for k, j in enumerate(self.joint_names):
+                self._snapshot[j] = float(ph.q[k])
+        for name, bus in self.buses.items():
+            for _, d in self._on_bus[name]:
+                if d.outbox:
+                    self._send(bus, d.outbox)
+                    d.outbox.clear()
+
+    def _route(self, name: str) -> dict[int, tuple[str, DriveEmulator]]:
+        version = sum(d.rx_version for _, d in self._on_bus[name])
+        if self._route_versions.get(name) != version:
+            table: dict[int, tuple[str, DriveEmulator]] = {}
+            for _, d in self._on_bus[name]:
+                for cob, kind in d.rx_cob_ids().items():
+                    table[cob] = (kind, d)
+            self._routes[name] = table
+            self._route_versions[name] = version
+        return self._routes[name]
+
+    def _drain(self, name: str, bus: can.BusABC, now: float) -> None:
+        drives = self._on_bus[name]
+        for _ in range(4096):
+            try:
+                msg = bus.recv(timeout=0.0)
+            except can.CanError:
+                return
+            if msg is None:
+                return
+            self.rx_frames += 1
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                self.unrouted_frames += 1
+                continue
+            cob, data = msg.arbitration_id, bytes(msg.data)
+            if cob == cia301.NMT_COB_ID:
+                for _, d in drives:
+                    d.handle_nmt(data, now)
+            elif cob == cia301.SYNC_COB_ID:
+                for _, d in drives:
+                    d.handle_sync(now)
+            elif cia301.HEARTBEAT_BASE < cob <= cia301.HEARTBEAT_BASE + 127:
+                for _, d in drives:
+                    d.handle_heartbeat(cob - cia301.HEARTBEAT_BASE, data, now)
+            else:
+                hit = self._route(name).get(cob)
+                if hit is None:
+                    self.unrouted_frames += 1
+                elif hit[0] == "sdo":
+                    hit[1].handle_sdo(data, now)
+                else:
+                    hit[1].handle_rpdo(cob, data, now)
+
+    def _send(self, bus: can.BusABC, frames: list[tuple[int, bytes]]) -> None:
+        for cob, data in frames:
+            try:
+                bus.send(can.Message(arbitration_id=cob, is_extended_id=False, data=data), timeout=0.0)
+                self.tx_frames += 1
+            except can.CanError:
+                self.tx_errors += 1
