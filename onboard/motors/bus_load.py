@@ -32,8 +32,7 @@ class BusLoadExceeded(ConfigError):
 
 
 def worst_case_frame_bits(data_bytes: int) -> int:
-    """Worst-case bits on the wire of a base-format data frame with ``data_bytes`` bytes (Davis 2007 eq.
-    4)."""
+    """Worst-case bits on the wire of a base-format data frame with ``data_bytes`` bytes (Davis eq. 4)."""
     if not 0 <= data_bytes <= 8:
         raise ValueError(f"classic CAN frames carry 0..8 data bytes, not {data_bytes}")
     g = 34 + 8 * data_bytes

@@ -847,9 +847,8 @@ class DriveMaster:
                         continue
                     if kind == "r" and reply.data != data:
                         raise ConfigurationMismatch(
-                            f"{n.name} reports {reply.data.hex()} in {where}, expected {data.hex()}; the
-                            drive did "
-                            "not accept the configured mode of operation",
+                            f"{n.name} reports {reply.data.hex()} in {where}, expected {data.hex()}; "
+                            "the drive did not accept the configured mode of operation",
                             n.joint,
                             n.bus,
                             n.node_id,

@@ -3,17 +3,13 @@
 One receive PDO (master -> drive) and one transmit PDO (drive -> master) per node, both synchronous
 (transmission type 1: RPDO data takes effect at the next SYNC, TPDO sampled and sent on every SYNC):
 
-| mode | RPDO1 (6 bytes)                              | TPDO1 (8 bytes)                                    
-           |
-| csp  | controlword 0x6040 u16, target pos. 0x607A i32 | statusword 0x6041 u16, position actual 0x6064
-i32, torque actual 0x6077 i16 |
-| csv  | controlword 0x6040 u16, target vel. 0x60FF i32 | statusword 0x6041 u16, velocity actual 0x606C
-i32, torque actual 0x6077 i16 |
+RPDO1, 6 bytes: controlword 0x6040 u16, then target position 0x607A i32 (csp) or target velocity
+0x60FF i32 (csv). TPDO1, 8 bytes: statusword 0x6041 u16, position actual 0x6064 i32 (csp) or velocity
+actual 0x606C i32 (csv), torque actual 0x6077 i16.
 
 Positions are in encoder counts, velocities in counts/s, torque in per mille of rated torque. One TPDO per
-node per
-cycle keeps the default 18-node configuration under the 70 % bus-load budget (see ``bus_load.py``); the master
-derives CSP velocities from successive positions and integrates CSV velocities into a track position.
+node per cycle keeps the default 18-node configuration under the 70 % bus-load budget (``bus_load.py``); the
+master derives CSP velocities from successive positions and integrates CSV velocities into a track position.
 """
 
 from __future__ import annotations
