@@ -335,7 +335,8 @@ class RobotModel:
         cached = getattr(self, "_all_arms_cache", None)
         if cached is None:
             robot = sorted(set(self.robot_pairs["long_arm"]) | set(self.robot_pairs["short_arm"]))
-            ground = sorted(set(self.group_ground_pairs["long_arm"]) | set(self.group_ground_pairs["short_arm"]))
+            ground = sorted(set(self.group_ground_pairs["long_arm"])
+                            | set(self.group_ground_pairs["short_arm"]))
             cached = (self._masked_data(robot), self._masked_data(ground), robot, ground)
             self._all_arms_cache = cached
         return cached
@@ -346,10 +347,10 @@ class RobotModel:
         return self._result(arm, gd, pair_index)
 
     def min_distance_all(self, q: np.ndarray) -> tuple[DistanceResult, DistanceResult]:
-        """(closest robot pair, closest ground pair) over both arms: the same pairs and the same coal distance
-        as :meth:`min_distance` for each arm, so ``min_distance_all(q)[0].distance_m`` equals
-        ``min(min_distance(q, arm).distance_m for arm in ARMS)`` (and likewise for the ground), with one FK and
-        two C++ calls instead of four."""
+        """(closest robot pair, closest ground pair) over both arms: the same pairs and the same coal
+        distance as :meth:`min_distance` for each arm, so ``min_distance_all(q)[0].distance_m`` equals
+        ``min(min_distance(q, arm).distance_m for arm in ARMS)`` (likewise for the ground; equal within GJK's
+        tolerance, ~1e-9 m), with one FK and two C++ calls instead of four."""
         gd_robot, gd_ground, _, _ = self._all_arms_data()
         k_robot = int(pin.computeDistances(self.model, self.data, self.geom, gd_robot, q))
         pin.updateGeometryPlacements(self.model, self.data, self.geom, gd_ground)
@@ -357,8 +358,8 @@ class RobotModel:
         return self._result_any_arm(gd_robot, k_robot), self._result_any_arm(gd_ground, k_ground)
 
     def is_clear(self, q: np.ndarray, margin_m: float, ground_margin_m: float) -> bool:
-        """True if every arm pair is at least ``margin_m`` apart and every arm body at least ``ground_margin_m``
-        above the ground: :meth:`in_collision` negated, as one early-exit collision query (coal's
+        """True if every arm pair is at least ``margin_m`` apart and every arm body at least
+        ``ground_margin_m`` above the ground: :meth:`in_collision` negated, as one early-exit collision query (coal's
         ``security_margin`` per pair) that stops at the first pair closer than its margin."""
         gd = getattr(self, "_clear_data", None)
         if gd is None or self._clear_margins != (margin_m, ground_margin_m):
