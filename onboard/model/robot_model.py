@@ -359,8 +359,8 @@ class RobotModel:
 
     def is_clear(self, q: np.ndarray, margin_m: float, ground_margin_m: float) -> bool:
         """True if every arm pair is at least ``margin_m`` apart and every arm body at least
-        ``ground_margin_m`` above the ground: :meth:`in_collision` negated, as one early-exit collision query (coal's
-        ``security_margin`` per pair) that stops at the first pair closer than its margin."""
+        ``ground_margin_m`` above the ground: :meth:`in_collision` negated, as one early-exit collision query
+        (coal's ``security_margin`` per pair) that stops at the first pair closer than its margin."""
         gd = getattr(self, "_clear_data", None)
         if gd is None or self._clear_margins != (margin_m, ground_margin_m):
             _, _, robot, ground = self._all_arms_data()
