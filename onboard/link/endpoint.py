@@ -52,6 +52,10 @@ EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO, DEBUG = range(8)
 
 PacketHook = Callable[[str, object, bytes, str], None]
 PARSERS_MAX = 64
+FTP_NAK = 129
+FTP_OPEN_OPCODES = (4, 6, 7, 8)        # OpenFileRO, CreateFile, OpenFileWO, ListDirectory's siblings
+FTP_ERR_UNKNOWN_COMMAND = 7
+FTP_ERR_FILE_NOT_FOUND = 10
 PENDING_MAX_S = 30.0     # a command the service has not answered for this long no longer blocks its retries
 
 
@@ -581,6 +585,26 @@ class MavlinkEndpoint:
             self._send(self.dialect.MAVLink_timesync_message(time.monotonic_ns(), int(msg.ts1),
                                                              msg.get_srcSystem(), msg.get_srcComponent()))
 
+    def _on_file_transfer(self, msg: object, now: float) -> None:
+        """MAVLink FTP (https://mavlink.io/en/services/ftp.html) is not offered: every request gets a NAK
+        (FileNotFound for opens, UnknownCommand otherwise) so clients such as MAVProxy fall back to the
+        parameter protocol at once instead of timing out."""
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        payload = bytes(msg.payload)
+        if len(payload) < 12:
+            self.counters.malformed += 1
+            return
+        seq = int.from_bytes(payload[0:2], "little")
+        session, opcode = payload[2], payload[3]
+        error = FTP_ERR_FILE_NOT_FOUND if opcode in FTP_OPEN_OPCODES else FTP_ERR_UNKNOWN_COMMAND
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) % 65536).to_bytes(2, "little")
+        reply[2], reply[3], reply[4], reply[5] = session, FTP_NAK, 1, opcode
+        reply[12] = error
+        self._send(self.dialect.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
+                                                                       msg.get_srcComponent(), list(reply)))
+
     _HANDLERS: dict[str, Callable] = {
         "HEARTBEAT": _on_heartbeat,
         "MANUAL_CONTROL": _on_manual_control,
@@ -595,6 +619,7 @@ class MavlinkEndpoint:
         "MISSION_REQUEST_INT": _on_mission_other,
         "MISSION_REQUEST": _on_mission_other,
         "TIMESYNC": _on_timesync,
+        "FILE_TRANSFER_PROTOCOL": _on_file_transfer,
     }
 
     # --- sending ---
