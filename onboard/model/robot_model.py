@@ -278,9 +278,10 @@ class RobotModel:
         k = pin.computeDistances(self.model, self.data, self.geom, gd, q)
         return self._result(arm, gd, int(k))
 
-    def last_pair_results(self, arm: str, pair_indices: list[int], ground: bool = False) -> list[DistanceResult]:
+    def last_pair_results(self, arm: str, pair_indices: list[int],
+                          ground: bool = False) -> list[DistanceResult]:
         """Results of the given pairs from the last :meth:`min_distance` call for the same ``arm`` and
-        ``ground`` (that call computes every pair of the subset; this reads a few of them without recomputing).
+        ``ground`` (that call computes every pair of the subset; this reads a few without recomputing).
         Added for the safety supervisor (issue 3), which watches the few pairs that were recently closest."""
         gd = self._data_ground[arm] if ground else self._data_robot[arm]
         return [self._result(arm, gd, int(k)) for k in pair_indices]

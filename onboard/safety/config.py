@@ -4,8 +4,8 @@ Walls (paper 4.2, eq. 2-4) are boxes ``lower <= p - p0 <= upper`` in each arm's 
 The long-arm box is the paper's 2.4 m x 1.3 m x 1.0 m experiment box, placed around the turret so that the
 ``folded`` and ``extended`` presets are inside (x from 0.9 m behind to 1.5 m ahead, y +-0.65 m, z from 0.35 m
 below the turret base, i.e. below the ground, to 0.65 m above). Self-collision (paper 4.3): threshold 0.05 m,
-``d0`` slightly below it; the ground has its own smaller pair because picking objects off the ground brings the
-gripper close to it.
+``d0`` slightly below it; the ground has its own smaller pair because picking objects off the ground
+brings the gripper close to it.
 """
 
 from __future__ import annotations
@@ -59,12 +59,14 @@ class SafetyConfig:
                     raise ConfigError(f"safety.{arm}_wall_lower_m[{i}] = {lo[i]} ({axis}) must be below "
                                       f"safety.{arm}_wall_upper_m[{i}] = {hi[i]}")
         if self.d0_m >= self.threshold_m:
-            raise ConfigError(f"safety.d0_m = {self.d0_m}: must be below safety.threshold_m = {self.threshold_m}")
+            raise ConfigError(f"safety.d0_m = {self.d0_m}: must be below "
+                              f"safety.threshold_m = {self.threshold_m}")
         if self.ground_d0_m >= self.ground_threshold_m:
             raise ConfigError(f"safety.ground_d0_m = {self.ground_d0_m}: must be below "
                               f"safety.ground_threshold_m = {self.ground_threshold_m}")
         if self.collision_watch_m < max(self.threshold_m, self.ground_threshold_m):
-            raise ConfigError(f"safety.collision_watch_m = {self.collision_watch_m}: must be >= the thresholds")
+            raise ConfigError(f"safety.collision_watch_m = {self.collision_watch_m}: "
+                              "must be >= the thresholds")
         for fr in self.wall_extra_frames:
             if not (fr.startswith("long_arm_") or fr.startswith("short_arm_")):
                 raise ConfigError(f"safety.wall_extra_frames: {fr!r} is not a frame of long_arm or short_arm")

@@ -20,12 +20,14 @@ class MotionRequest:
     q_desired: np.ndarray                   # desired joint positions this tick, RobotModel.joint_names order
     track_velocity_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(2))  # left, right sprocket
     arm: str | None = None                  # the arm a teleop source moves (None: trajectory/both/none)
-    tool_velocity_m_s: np.ndarray | None = None  # Cartesian source: requested linear tool velocity, arm base frame
+    # Cartesian source: requested linear tool velocity, arm base frame
+    tool_velocity_m_s: np.ndarray | None = None
     condition_number: float = 1.0           # of the arm Jacobian used by a Cartesian source (1 = isotropic)
-    codes: tuple[str, ...] = ()             # statuses the source itself raises (e.g. DECELERATE_FOR_SINGULARITY)
+    # statuses the source itself raises (e.g. DECELERATE_FOR_SINGULARITY)
+    codes: tuple[str, ...] = ()
     # Cartesian source only (added by issue 3, optional): the tool twist [v; w] (arm base frame, m/s, rad/s)
     # behind q_desired and the linear map it went through, dq = dq_per_twist @ twist (nq x 6, includes dt).
     # With them the supervisor clears the outward component of a wall push in Cartesian space (paper 4.2)
-    # and re-maps: q_desired' = q_desired + dq_per_twist @ (twist' - twist). Without them it works in joint space.
+    # and re-maps: q_desired' = q_desired + dq_per_twist @ (twist' - twist). Without them: joint space only.
     tool_twist: np.ndarray | None = None
     dq_per_twist: np.ndarray | None = None

@@ -23,13 +23,13 @@ HALT_FOR_SINGULARITY = "HALT_FOR_SINGULARITY"
 JOINT_BOUND = "JOINT_BOUND"                  # a joint at its position limit (minus margin)
 VELOCITY_LIMITED = "VELOCITY_LIMITED"
 ACCELERATION_LIMITED = "ACCELERATION_LIMITED"
-FINAL_CHECK_HOLD = "FINAL_CHECK_HOLD"        # the candidate failed the exact check; braking or holding instead
+FINAL_CHECK_HOLD = "FINAL_CHECK_HOLD"        # the candidate failed the exact check: brake or hold instead
 FAULT = "FAULT"                              # non-finite or malformed request/input: hold
 
 CODES = (NO_WARNING, STALE_INPUT, LINK_LOST, WAIT_FOR_NEUTRAL, DISARMED, DEADMAN_RELEASED, ESTOP_LATCHED,
          WALL_CONTACT, DECELERATE_FOR_WALL, DECELERATE_FOR_COLLISION, HALT_FOR_COLLISION,
-         DECELERATE_FOR_SINGULARITY, HALT_FOR_SINGULARITY, JOINT_BOUND, VELOCITY_LIMITED, ACCELERATION_LIMITED,
-         FINAL_CHECK_HOLD, FAULT)
+         DECELERATE_FOR_SINGULARITY, HALT_FOR_SINGULARITY, JOINT_BOUND, VELOCITY_LIMITED,
+         ACCELERATION_LIMITED, FINAL_CHECK_HOLD, FAULT)
 
 
 @dataclass
@@ -38,11 +38,12 @@ class ArmDistance:
     pair: tuple[str, str]
     ground_distance_m: float
     ground_link: str
-    collision_state: int = 0   # paper 4.3: 0 normal, 1 limited (d <= threshold), 2 operator input while limited
+    collision_state: int = 0   # paper 4.3: 0 normal, 1 limited (d <= thr), 2 operator input while limited
 
     def to_dict(self) -> dict[str, Any]:
-        return {"distance_m": self.distance_m, "pair": list(self.pair), "ground_distance_m": self.ground_distance_m,
-                "ground_link": self.ground_link, "collision_state": self.collision_state}
+        return {"distance_m": self.distance_m, "pair": list(self.pair),
+                "ground_distance_m": self.ground_distance_m, "ground_link": self.ground_link,
+                "collision_state": self.collision_state}
 
 
 @dataclass
@@ -66,8 +67,10 @@ class SupervisorStatus:
 
     def to_dict(self) -> dict[str, Any]:
         return {"codes": list(self.codes) or [NO_WARNING], "source": self.source,
-                "arms": {a: d.to_dict() for a, d in self.arms.items()}, "wall_contacts": list(self.wall_contacts),
+                "arms": {a: d.to_dict() for a, d in self.arms.items()},
+                "wall_contacts": list(self.wall_contacts),
                 "condition_number": self.condition_number, "watchdog_stale": self.watchdog_stale,
-                "link_lost": self.link_lost, "deadman_held": self.deadman_held, "estop_latched": self.estop_latched,
+                "link_lost": self.link_lost, "deadman_held": self.deadman_held,
+                "estop_latched": self.estop_latched,
                 "request_disarm": self.request_disarm, "rejected_inputs": self.rejected_inputs,
                 "detail": self.detail}

@@ -37,7 +37,8 @@ class Walls:
         self.radius = {}
         for a in ARMS:
             lo, hi = self.lower[a], self.upper[a]
-            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                for z in (lo[2], hi[2])])
             self.radius[a] = float(np.sqrt(np.max(np.sum(corners**2, axis=1))))
         self.frames: list[tuple[str, str]] = []     # (arm, frame)
         for a in ARMS:
@@ -91,7 +92,8 @@ class Walls:
                 status.add(DECELERATE_FOR_WALL)
 
     # ------------------------------------------------------------------ stage
-    def clip_twist(self, arm: str, p_tool: np.ndarray, twist: np.ndarray, status: SupervisorStatus) -> np.ndarray:
+    def clip_twist(self, arm: str, p_tool: np.ndarray, twist: np.ndarray,
+                   status: SupervisorStatus) -> np.ndarray:
         """Paper 4.2 in Cartesian space: remove from the tool velocity what would cross a wall this tick."""
         n, dist = self._faces(arm, p_tool)
         allowed = self._allowed_step(dist) / self.dt_s

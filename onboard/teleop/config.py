@@ -46,7 +46,8 @@ class TeleopConfig:
 
     def validate(self) -> None:
         if self.singularity_halt_condition <= self.singularity_decelerate_condition:
-            raise ConfigError(f"teleop.singularity_halt_condition = {self.singularity_halt_condition}: must be above "
-                              f"teleop.singularity_decelerate_condition = {self.singularity_decelerate_condition}")
+            raise ConfigError(f"teleop.singularity_halt_condition = {self.singularity_halt_condition}: "
+                              "must be above teleop.singularity_decelerate_condition = "
+                              f"{self.singularity_decelerate_condition}")
         if self.damping_max < self.damping_min:
             raise ConfigError(f"teleop.damping_max = {self.damping_max}: must be >= teleop.damping_min")

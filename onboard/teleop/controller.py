@@ -122,7 +122,8 @@ class TeleopController:
         q_des[self._flipper_idx[0]] += rate * (("flipper_front_up" in held) - ("flipper_front_down" in held))
         q_des[self._flipper_idx[1]] += rate * (("flipper_rear_up" in held) - ("flipper_rear_down" in held))
         g = self.model.q_index(GRIPPER_JOINTS[arm])
-        q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * (("gripper_open" in held) - ("gripper_close" in held))
+        grip = ("gripper_open" in held) - ("gripper_close" in held)
+        q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * grip
         if req.source == "hold" and (np.any(q_des != q) or np.any(req.track_velocity_rad_s)):
             req.source = "base"
         req.codes = tuple(codes) + req.codes
@@ -136,8 +137,8 @@ class TeleopController:
         if not active:
             self.twist[:] = 0.0
         else:
-            self.twist = slew(self.twist, target, np.array([c.tool_accel_m_s2] * 3 + [c.tool_accel_m_s2 * 4] * 3)
-                              * self.dt_s)
+            a = np.array([c.tool_accel_m_s2] * 3 + [4.0 * c.tool_accel_m_s2] * 3)
+            self.twist = slew(self.twist, target, a * self.dt_s)
         q_des = q.copy()
         if not np.any(self.twist):
             self._R_ref = None
@@ -154,6 +155,7 @@ class TeleopController:
         q_des[self.model.arm_q_indices[arm]] += step.dq_arm
         dq_per_twist = np.zeros((self.model.nq, 6))
         dq_per_twist[self.model.arm_q_indices[arm]] = step.dq_per_twist
-        return MotionRequest(source="cartesian", q_desired=q_des, arm=arm, tool_velocity_m_s=step.twist[:3].copy(),
+        return MotionRequest(source="cartesian", q_desired=q_des, arm=arm,
+                             tool_velocity_m_s=step.twist[:3].copy(),
                              condition_number=step.condition_number, codes=step.codes,
                              tool_twist=step.twist.copy(), dq_per_twist=dq_per_twist)

@@ -1,0 +1,134 @@
+"""Stage 5: direction-aware self-collision and ground protection (paper 4.3, beyond it and MoveIt Servo).
+
+For every watched pair (arm link, other body) with distance ``d``, witness points ``p_a`` (on the arm) and
+``p_o``, and unit normal ``n = (p_a - p_o) / |p_a - p_o|`` (ground: +z), the first-order change of the
+distance under a joint step is ``dd = g . dq`` with ``g = n^T (J_pa - J_po)`` (witness-point Jacobians).
+Motion that increases the distance is always allowed. The approach ``-g . dq`` is limited to
+
+    min( s(d) * approach_requested,  sqrt(2 a (d - d0)) * dt,  d - d0 ),
+    s(d) = clip((d - d0) / (thr - d0), 0, 1)
+
+so approaching motion is scaled down toward zero between the threshold and ``d0``
+(``DECELERATE_FOR_COLLISION``; ``HALT_FOR_COLLISION`` when nothing is left), braking first if it comes in
+fast. The ground pairs use their own threshold and d0. The paper's three states are reported per arm: 0
+normal (d > threshold), 1 limited (d <= threshold), 2 operator input while limited (the request approaches a
+pair within the threshold).
+
+Pairs: the closest pair of each arm (robot and ground) is found every tick by one exact distance query over
+all pairs (``RobotModel.min_distance``); every pair that was closest while within ``collision_watch_m`` stays
+watched (its distance re-read from the same query) until it moves beyond that. The supervisor's final exact
+check of the candidate makes the invariant ``d >= d0`` hold regardless of pairs not yet watched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from onboard.model.robot_model import ARMS, DistanceResult, RobotModel
+from onboard.safety.config import SafetyConfig
+from onboard.safety.status import DECELERATE_FOR_COLLISION, HALT_FOR_COLLISION, ArmDistance, SupervisorStatus
+
+
+@dataclass
+class ArmMeasure:
+    robot: DistanceResult
+    ground: DistanceResult
+    watched: list[DistanceResult] = field(default_factory=list)   # robot and ground pairs within the watch
+
+
+class SelfCollision:
+    def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float) -> None:
+        self.model, self.cfg, self.dt_s = model, cfg, dt_s
+        self.watch: dict[tuple[str, bool], set[int]] = {(a, g): set() for a in ARMS for g in (False, True)}
+
+    def measure(self, q: np.ndarray) -> dict[str, ArmMeasure]:
+        """Exact closest pairs of both arms at ``q`` (robot and ground) plus the watched pairs."""
+        out = {}
+        m, w = self.model, self.cfg.collision_watch_m
+        for arm in ARMS:
+            res = {}
+            watched: list[DistanceResult] = []
+            for ground in (False, True):
+                r = m.min_distance(q, arm, ground=ground)
+                res[ground] = r
+                key = (arm, ground)
+                if r.distance_m < w:
+                    self.watch[key].add(r.pair_index)
+                if self.watch[key]:
+                    others = m.last_pair_results(arm, sorted(self.watch[key]), ground=ground)
+                    self.watch[key] = {o.pair_index for o in others if o.distance_m < w}
+                    watched += [o for o in others if o.distance_m < w]
+            out[arm] = ArmMeasure(res[False], res[True], watched)
+        return out
+
+    def is_safe(self, new: dict[str, ArmMeasure], old: dict[str, ArmMeasure]) -> bool:
+        """d >= d0 for every arm (robot and ground), or at least not closer than before (liveness from a
+        state that already violates it)."""
+        c = self.cfg
+        for arm in ARMS:
+            n, o = new[arm], old[arm]
+            if n.robot.distance_m < c.d0_m and n.robot.distance_m < o.robot.distance_m - 1e-9:
+                return False
+            if n.ground.distance_m < c.ground_d0_m and n.ground.distance_m < o.ground.distance_m - 1e-9:
+                return False
+        return True
+
+    def _point_jacobian(self, geom_id: int, point: np.ndarray) -> np.ndarray:
+        m = self.model
+        joint = m.geom.geometryObjects[geom_id].parentJoint
+        if joint == 0:
+            return np.zeros((3, m.nq))
+        J = pin.getJointJacobian(m.model, m.data, joint, pin.LOCAL_WORLD_ALIGNED)
+        r = point - m.data.oMi[joint].translation
+        rx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+        return J[:3] - rx @ J[3:]
+
+    def constraints(self, meas: dict[str, ArmMeasure], dq_req: np.ndarray, status: SupervisorStatus,
+                    report: bool = True) -> tuple[list[np.ndarray], list[float], dict[str, int]]:
+        """Rows ``a`` and bounds ``b`` of ``a . dq <= b`` and the paper's state per arm (needs
+        ``model.forward`` and ``pin.computeJointJacobians`` at the configuration ``meas`` was taken at)."""
+        c, dt = self.cfg, self.dt_s
+        rows: list[np.ndarray] = []
+        bounds: list[float] = []
+        states: dict[str, int] = {}
+        for arm in ARMS:
+            am = meas[arm]
+            margin = min(am.robot.distance_m - c.threshold_m, am.ground.distance_m - c.ground_threshold_m)
+            state = 0 if margin > 0 else 1
+            for r in am.watched:
+                ground = self.model.is_ground_pair(r.pair_index)
+                thr, d0 = (c.ground_threshold_m, c.ground_d0_m) if ground else (c.threshold_m, c.d0_m)
+                if ground:
+                    n = np.array([0.0, 0.0, 1.0])
+                else:
+                    diff = r.point_arm - r.point_other
+                    norm = float(np.linalg.norm(diff))
+                    if norm < 1e-9:
+                        continue  # touching: no usable normal; the final check keeps it from getting worse
+                    n = diff / norm if r.distance_m >= 0 else -diff / norm
+                Jrel = self._point_jacobian(r.geom_arm, r.point_arm)
+                if r.geom_other >= 0 and not ground:
+                    Jrel = Jrel - self._point_jacobian(r.geom_other, r.point_other)
+                g = n @ Jrel
+                approach = float(-(g @ dq_req))
+                gap = max(r.distance_m - d0, 0.0)
+                s = float(np.clip((r.distance_m - d0) / (thr - d0), 0.0, 1.0))
+                brake = float(np.sqrt(2.0 * c.collision_brake_accel_m_s2 * gap)) * dt
+                allowed = min(s * max(approach, 0.0), brake, gap)
+                rows.append(-g)
+                bounds.append(allowed)
+                if approach > 0.0 and r.distance_m <= thr:
+                    state = 2
+                if report and approach > allowed + 1e-12:
+                    status.add(HALT_FOR_COLLISION if allowed <= 1e-9 else DECELERATE_FOR_COLLISION)
+            states[arm] = state
+        return rows, bounds, states
+
+    @staticmethod
+    def report(meas: dict[str, ArmMeasure], states: dict[str, int], status: SupervisorStatus) -> None:
+        for arm, am in meas.items():
+            status.arms[arm] = ArmDistance(am.robot.distance_m, am.robot.pair, am.ground.distance_m,
+                                           am.ground.body_arm, states.get(arm, 0))
