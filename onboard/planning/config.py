@@ -1,21 +1,21 @@
 """Configuration of the configuration-switch planner (TOML section ``[planning]``).
 
-The self-collision thresholds (0.05 m to the robot, a smaller one to the ground) are not here: they belong to the
-safety configuration and are handed to :class:`onboard.planning.planner.SwitchPlanner` as plain numbers, so the
-planner plans against exactly what the supervisor enforces (paper 4.3, threshold 0.05 m).
+The self-collision thresholds (0.05 m to the robot, a smaller one to the ground) are not here: they belong
+to the safety configuration and are handed to :class:`onboard.planning.planner.SwitchPlanner` as plain
+numbers, so the planner plans against exactly what the supervisor enforces (paper 4.3, threshold 0.05 m).
 
 Why these defaults (measured in ``bench/bench_planner.py``, see docs/notes/issue-4.md):
 
 - ``motion_check_step_rad`` (OMPL's motion-validation resolution, as a joint-space L2 distance; converted to
-  OMPL's fraction of the space's maximum extent at set-up). Between two checked states no joint moves more than
-  this, so a point at radius r from a joint moves at most about r * step: 0.02 rad is 10 mm at 0.5 m. Together
-  with ``clearance_pad_m`` (the planner keeps this much more than the threshold) that makes paths that pass the
-  dense re-validation the norm, while a long edge still costs only ~50 checks per rad.
+  OMPL's fraction of the space's maximum extent at set-up). Between two checked states no joint moves more
+  than this, so a point at radius r from a joint moves at most about r * step: 0.02 rad is 10 mm at 0.5 m.
+  Together with ``clearance_pad_m`` (the planner keeps this much more than the threshold) that makes paths
+  that pass the dense re-validation the norm, while a long edge still costs only ~50 checks per rad.
 - ``dense_step_rad``: the re-validation step of the issue, 0.5 deg of joint motion (maximum over joints) or
   finer; the range enforces it.
-- velocity and acceleration scaling: fractions of the URDF velocity limits and of ``acceleration_limit_rad_s2``
-  (the URDF has no acceleration limits); a configuration switch is not a race and the supervisor's gate must never
-  have to clip it.
+- velocity and acceleration scaling: fractions of the URDF velocity limits and of
+  ``acceleration_limit_rad_s2`` (the URDF has no acceleration limits); a configuration switch is not a race
+  and the supervisor's gate must never have to clip it.
 """
 
 from __future__ import annotations
@@ -45,9 +45,14 @@ class PlannerConfig:
 
     def validate(self) -> None:
         if self.simplify_time_s >= self.budget_s:
-            raise ConfigError(f"planning.simplify_time_s = {self.simplify_time_s}: must be below "
-                              f"planning.budget_s ({self.budget_s})")
-        # a dense step coarser than the planner's own motion check would make re-validation weaker than planning
+            raise ConfigError(
+                f"planning.simplify_time_s = {self.simplify_time_s}: must be below "
+                f"planning.budget_s ({self.budget_s})"
+            )
+        # a dense step coarser than the planner's own motion check would make re-validation weaker than
+        # planning
         if self.dense_step_rad > self.motion_check_step_rad:
-            raise ConfigError(f"planning.dense_step_rad = {self.dense_step_rad}: must not exceed "
-                              f"planning.motion_check_step_rad ({self.motion_check_step_rad})")
+            raise ConfigError(
+                f"planning.dense_step_rad = {self.dense_step_rad}: must not exceed "
+                f"planning.motion_check_step_rad ({self.motion_check_step_rad})"
+            )

@@ -1,10 +1,11 @@
 """Dense re-validation of a joint path (issue 4: "every 0.5 deg of joint motion, or finer").
 
-A path is a polyline through waypoints q_0 .. q_k in joint space, executed segment by segment on straight lines
-(the time parameterisation keeps every joint on the segment, see ``time_parameterization.py``). Each segment
-q_a -> q_b is split into n = ceil(max_i |q_b,i - q_a,i| / step) equal parts, so consecutive checked states differ
-by at most ``step`` in every joint, and every state q_a + (j/n)(q_b - q_a), j = 0..n, is checked with the exact
-minimum distance (:meth:`StateValidity.violation`). A path with any state nearer than a threshold is rejected.
+A path is a polyline through waypoints q_0 .. q_k in joint space, executed segment by segment on straight
+lines (the time parameterisation keeps every joint on the segment, see ``time_parameterization.py``). Each
+segment q_a -> q_b is split into n = ceil(max_i |q_b,i - q_a,i| / step) equal parts, so consecutive checked
+states differ by at most ``step`` in every joint, and every state q_a + (j/n)(q_b - q_a), j = 0..n, is
+checked with the exact minimum distance (:meth:`StateValidity.violation`). A path with any state nearer than
+a threshold is rejected.
 """
 
 from __future__ import annotations
@@ -43,42 +44,56 @@ class DenseCheck:
     n_states: int
     min_robot_distance_m: float
     min_ground_distance_m: float
-    bad_q: np.ndarray | None = None          # first state nearer than a threshold
+    bad_q: np.ndarray | None = None  # first state nearer than a threshold
     bad_pair: tuple[str, str] | None = None
     bad_distance_m: float | None = None
-    bad_segment: int | None = None           # index of the segment (waypoint i -> i+1) holding it
-    outside_limits: bool = False             # the bad state is outside the joint limits
+    bad_segment: int | None = None  # index of the segment (waypoint i -> i+1) holding it
+    outside_limits: bool = False  # the bad state is outside the joint limits
 
     def describe(self) -> str:
         if self.ok:
-            return (f"{self.n_states} states clear: closest {self.min_robot_distance_m:.4f} m to the robot, "
-                    f"{self.min_ground_distance_m:.4f} m to the ground")
+            return (
+                f"{self.n_states} states clear: closest {self.min_robot_distance_m:.4f} m to the robot, "
+                f"{self.min_ground_distance_m:.4f} m to the ground"
+            )
         if self.outside_limits:
             return f"segment {self.bad_segment} leaves the joint limits"
-        return (f"segment {self.bad_segment}: {self.bad_pair[0]} - {self.bad_pair[1]} at {self.bad_distance_m:.4f} m "
-                "(below the threshold)")
+        return (
+            f"segment {self.bad_segment}: {self.bad_pair[0]} - {self.bad_pair[1]} "
+            f"at {self.bad_distance_m:.4f} m (below the threshold)"
+        )
 
 
 def validate_dense(validity: StateValidity, waypoints: np.ndarray, step_rad: float) -> DenseCheck:
-    """Check every state of the polyline at ``step_rad`` (see module docstring); stops at the first bad one."""
+    """Check every state of the polyline at ``step_rad`` (see module docstring); stops at the first bad
+    one."""
     waypoints = np.asarray(waypoints, dtype=float)
     min_robot = math.inf
     min_ground = math.inf
     n_states = 0
-    segments = [(0, waypoints[0], waypoints[0])] if len(waypoints) == 1 else [
-        (i, waypoints[i], waypoints[i + 1]) for i in range(len(waypoints) - 1)]
+    segments = (
+        [(0, waypoints[0], waypoints[0])]
+        if len(waypoints) == 1
+        else [(i, waypoints[i], waypoints[i + 1]) for i in range(len(waypoints) - 1)]
+    )
     for seg, q_a, q_b in segments:
         n = segment_steps(q_a, q_b, step_rad)
         for j in range(0 if seg == 0 else 1, n + 1):
             q = q_a + (j / n) * (q_b - q_a)
             n_states += 1
             if not validity.within_limits(q):
-                return DenseCheck(False, n_states, min_robot, min_ground, q, None, None, seg, outside_limits=True)
+                return DenseCheck(
+                    False, n_states, min_robot, min_ground, q, None, None, seg, outside_limits=True
+                )
             robot, ground = validity.clearance(q)
             min_robot = min(min_robot, robot.distance_m)
             min_ground = min(min_ground, ground.distance_m)
             if robot.distance_m < validity.threshold_m:
-                return DenseCheck(False, n_states, min_robot, min_ground, q, robot.pair, robot.distance_m, seg)
+                return DenseCheck(
+                    False, n_states, min_robot, min_ground, q, robot.pair, robot.distance_m, seg
+                )
             if ground.distance_m < validity.ground_threshold_m:
-                return DenseCheck(False, n_states, min_robot, min_ground, q, ground.pair, ground.distance_m, seg)
+                return DenseCheck(
+                    False, n_states, min_robot, min_ground, q, ground.pair, ground.distance_m, seg
+                )
     return DenseCheck(True, n_states, min_robot, min_ground)

@@ -1,14 +1,15 @@
 """Time parameterisation of a validated polyline: rest to rest on every segment, with Ruckig.
 
-Why Ruckig (https://github.com/pantor/ruckig, Berscheid & Kroeger, RSS 2021) and not TOPP-RA: the path that was
-re-validated densely is the polyline itself, so the executed motion must stay *on* it. TOPP-RA needs a smooth
-geometric path (a spline through the waypoints), which cuts the corners and leaves the validated segments. Ruckig
-computes, per segment, the time-optimal jerk-limited motion from rest to rest; with ``Synchronization.Phase``
-every joint follows the same normalised profile, so q(t) = q_a + s(t) (q_b - q_a) with s monotone from 0 to 1:
-exactly the straight segment, at every instant (checked in tests/test_planning_time_parameterization.py). For
-each joint |dq/dt| <= v_max, |d2q/dt2| <= a_max and |d3q/dt3| <= j_max hold, velocity and acceleration are zero
-at every vertex, so the trajectory starts and ends at rest. The cost of stopping at vertices is small because
-the shortcut paths have few of them (typically 1-3 interior vertices).
+Why Ruckig (https://github.com/pantor/ruckig, Berscheid & Kroeger, RSS 2021) and not TOPP-RA: the path that
+was re-validated densely is the polyline itself, so the executed motion must stay *on* it. TOPP-RA needs a
+smooth geometric path (a spline through the waypoints), which cuts the corners and leaves the validated
+segments. Ruckig computes, per segment, the time-optimal jerk-limited motion from rest to rest; with
+``Synchronization.Phase`` every joint follows the same normalised profile, so q(t) = q_a + s(t) (q_b - q_a)
+with s monotone from 0 to 1: exactly the straight segment, at every instant (checked in
+tests/test_planning_time_parameterization.py). For each joint |dq/dt| <= v_max, |d2q/dt2| <= a_max and
+|d3q/dt3| <= j_max hold, velocity and acceleration are zero at every vertex, so the trajectory starts and
+ends at rest. The cost of stopping at vertices is small because the shortcut paths have few of them
+(typically 1-3 interior vertices).
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ class TimeParameterizationError(RuntimeError):
 
 @dataclass(frozen=True)
 class JointTrajectory:
-    """Piecewise rest-to-rest trajectory through ``waypoints`` (k, n); ``segment_start_s[i]`` is when segment i
-    (waypoint i -> i+1) begins; ``duration_s`` is the total."""
+    """Piecewise rest-to-rest trajectory through ``waypoints`` (k, n); ``segment_start_s[i]`` is when
+    segment i (waypoint i -> i+1) begins; ``duration_s`` is the total."""
 
     waypoints: np.ndarray
     segments: tuple[Trajectory, ...]
@@ -57,13 +58,15 @@ class JointTrajectory:
         return max(self._locate(t_s)[0], 0)
 
 
-def parameterize(waypoints: np.ndarray, max_velocity: np.ndarray, max_acceleration: np.ndarray,
-                 max_jerk: np.ndarray) -> JointTrajectory:
+def parameterize(
+    waypoints: np.ndarray, max_velocity: np.ndarray, max_acceleration: np.ndarray, max_jerk: np.ndarray
+) -> JointTrajectory:
     """Rest-to-rest phase-synchronised Ruckig trajectory through every waypoint (see module docstring)."""
     waypoints = np.asarray(waypoints, dtype=float)
     n = waypoints.shape[1]
-    vmax, amax, jmax = (np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in
-                        (max_velocity, max_acceleration, max_jerk))
+    vmax, amax, jmax = (
+        np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (max_velocity, max_acceleration, max_jerk)
+    )
     if np.any(vmax <= 0) or np.any(amax <= 0) or np.any(jmax <= 0):
         raise TimeParameterizationError("velocity, acceleration and jerk limits must all be positive")
     otg = Ruckig(n)
@@ -92,6 +95,9 @@ def parameterize(waypoints: np.ndarray, max_velocity: np.ndarray, max_accelerati
         segments.append(traj)
         starts.append(t)
         t += traj.duration
-    kept = [waypoints[0]] + [waypoints[i + 1] for i in range(len(waypoints) - 1)
-                             if np.max(np.abs(waypoints[i + 1] - waypoints[i])) >= 1e-12]
+    kept = [waypoints[0]] + [
+        waypoints[i + 1]
+        for i in range(len(waypoints) - 1)
+        if np.max(np.abs(waypoints[i + 1] - waypoints[i])) >= 1e-12
+    ]
     return JointTrajectory(np.array(kept), tuple(segments), np.array(starts), t)

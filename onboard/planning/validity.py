@@ -7,9 +7,9 @@ within its limits and
     d_ground(q) >= ground_threshold_m  (each arm vs the ground plane z = 0)
 
 with the pairs of :class:`RobotModel` (SRDF-disabled pairs skipped), i.e. the pairs the supervisor watches.
-The planner searches with the thresholds raised by a small pad (:meth:`is_clear`, an early-exit collision query
-with coal's per-pair security margin); the exact check (:meth:`violation`) uses the minimum distance itself
-(:meth:`RobotModel.min_distance_all`, the same distances as the supervisor's ``min_distance`` per arm).
+The planner searches with the thresholds raised by a small pad (:meth:`is_clear`, an early-exit collision
+query with coal's per-pair security margin); the exact check (:meth:`violation`) uses the minimum distance
+itself (:meth:`RobotModel.min_distance_all`, the same distances as the supervisor's ``min_distance`` per arm).
 """
 
 from __future__ import annotations
@@ -20,9 +20,13 @@ from onboard.model.robot_model import DistanceResult, RobotModel
 
 
 class StateValidity:
-    def __init__(self, model: RobotModel, threshold_m: float = 0.05, ground_threshold_m: float = 0.02) -> None:
+    def __init__(
+        self, model: RobotModel, threshold_m: float = 0.05, ground_threshold_m: float = 0.02
+    ) -> None:
         if not (threshold_m > 0.0 and ground_threshold_m > 0.0):
-            raise ValueError(f"thresholds must be positive, got robot {threshold_m} m, ground {ground_threshold_m} m")
+            raise ValueError(
+                f"thresholds must be positive, got robot {threshold_m} m, ground {ground_threshold_m} m"
+            )
         self.model = model
         self.threshold_m = float(threshold_m)
         self.ground_threshold_m = float(ground_threshold_m)
@@ -44,7 +48,8 @@ class StateValidity:
         return robot.distance_m - self.threshold_m, ground.distance_m - self.ground_threshold_m
 
     def violation(self, q: np.ndarray) -> DistanceResult | None:
-        """The closest pair that is nearer than its threshold (robot pairs first), or None if ``q`` is clear."""
+        """The closest pair that is nearer than its threshold (robot pairs first), or None if ``q`` is
+        clear."""
         robot, ground = self.clearance(q)
         if robot.distance_m < self.threshold_m:
             return robot

@@ -1,0 +1,214 @@
+"""The configuration switch as the control loop sees it: plan in a worker thread, then execute as a motion
+source.
+
+The control loop calls, per tick and never blocking:
+
+    switch.request(q_measured, SwitchRequest(long_arm="folded", short_arm="folded"))   # once, on the command
+    q_desired = switch.step(now_s, q_measured, motion_allowed)   # every tick; None: hold
+    status = switch.status()                                     # state, reason, progress 0..1, error
+
+``request`` starts :meth:`SwitchPlanner.plan` on a daemon thread (its own RobotModel, so no Pinocchio data is
+shared with the loop) with the configured budget; while it runs, ``step`` returns None (the arms hold). When a
+path is ready ``step`` follows it through :class:`TrajectoryExecutor`; when the executor needs a re-plan
+(resume after the arms moved), a new plan from the measured configuration to the same goal starts by itself.
+``cancel`` ends planning or execution; ``abort`` (e-stop, stale input) likewise, with the reason recorded.
+
+States (later reported over MAVLink as COMMAND_ACK in progress / accepted / failed): idle, planning,
+executing, paused, done, failed.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.model.presets import Presets
+from onboard.model.robot_model import RobotModel
+from onboard.planning.config import PlannerConfig
+from onboard.planning.errors import ExecutionAbortedError, PlanningCancelledError, PlanningError
+from onboard.planning.executor import ExecutorState, TrajectoryExecutor
+from onboard.planning.planner import PlannedPath, SwitchPlanner
+from onboard.planning.request import SwitchRequest
+from onboard.planning.validity import StateValidity
+from onboard.safety.motion_request import MotionRequest
+
+IDLE, PLANNING, EXECUTING, PAUSED, DONE, FAILED = "idle", "planning", "executing", "paused", "done", "failed"
+
+
+@dataclass(frozen=True)
+class SwitchStatus:
+    state: str
+    reason: str
+    progress: float  # planning: elapsed / budget; executing: path fraction covered
+    error: PlanningError | None = None
+    path: PlannedPath | None = None
+    request_id: int = 0
+
+
+class ConfigurationSwitch:
+    def __init__(
+        self,
+        model: RobotModel,
+        presets: Presets | None,
+        config: PlannerConfig | None = None,
+        threshold_m: float = 0.05,
+        ground_threshold_m: float = 0.02,
+        planner_model: RobotModel | None = None,
+    ) -> None:
+        """``model``: the control loop's model (used in ``step`` for the resume check). ``planner_model``: a
+        separate instance for the worker thread (built from the same URDF when not given)."""
+        self.config = config or PlannerConfig()
+        self.model = model
+        worker_model = planner_model or RobotModel(model.urdf_path)
+        if worker_model is model:
+            raise ValueError(
+                "planner_model must not be the control loop's RobotModel (Pinocchio data is not "
+                "thread-safe); pass a second instance"
+            )
+        worker_presets = Presets(worker_model) if presets is not None else None
+        self.planner = SwitchPlanner(
+            worker_model, worker_presets, self.config, threshold_m, ground_threshold_m
+        )
+        self.validity = StateValidity(model, threshold_m, ground_threshold_m)
+        self._lock = threading.Lock()
+        self._state = IDLE
+        self._reason = ""
+        self._error: PlanningError | None = None
+        self._path: PlannedPath | None = None
+        self._executor: TrajectoryExecutor | None = None
+        self._request: SwitchRequest | None = None
+        self._request_id = 0
+        self._cancel = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._plan_started = 0.0
+        self._plan_budget = self.config.budget_s
+
+    # ------------------------------------------------------------------ commands (control loop thread)
+    def request(self, q_measured: np.ndarray, request: SwitchRequest) -> int:
+        """Start planning; returns the request id at once. A running switch is cancelled first."""
+        self.cancel("superseded by a new request")
+        with self._lock:
+            self._request_id += 1
+            self._request = request
+            self._executor = None
+            self._path = None
+            self._error = None
+            rid = self._request_id
+        self._start_planning(np.array(q_measured, dtype=float), request, rid)
+        return rid
+
+    def _start_planning(self, q_start: np.ndarray, request: SwitchRequest, rid: int) -> None:
+        cancel = threading.Event()
+        with self._lock:
+            self._cancel = cancel
+            self._state = PLANNING
+            self._reason = f"planning {request.describe()}"
+            self._plan_started = time.monotonic()
+        t = threading.Thread(
+            target=self._plan_worker, args=(q_start, request, rid, cancel), name="switch-planner", daemon=True
+        )
+        self._thread = t
+        t.start()
+
+    def _plan_worker(
+        self, q_start: np.ndarray, request: SwitchRequest, rid: int, cancel: threading.Event
+    ) -> None:
+        try:
+            path = self.planner.plan(q_start, request, should_stop=cancel.is_set)
+            error = None
+        except PlanningError as e:
+            path, error = None, e
+        except Exception as e:  # a bug must not kill the loop's view of the switch: report it as a failure
+            path, error = None, PlanningError(f"planner crashed: {type(e).__name__}: {e}")
+        with self._lock:
+            if rid != self._request_id or cancel.is_set() and error is None:
+                return
+            if error is not None:
+                self._state, self._reason, self._error = FAILED, str(error), error
+            else:
+                self._path = path
+                self._executor = TrajectoryExecutor(
+                    path.waypoints, path.trajectory, self.validity, self.config, self.model.velocity_limit
+                )
+                self._state, self._reason = EXECUTING, f"executing {request.describe()}"
+
+    def cancel(self, reason: str = "cancelled by the operator") -> None:
+        with self._lock:
+            self._cancel.set()
+            if self._state in (PLANNING, EXECUTING, PAUSED):
+                if self._executor is not None:
+                    self._executor.abort(reason)
+                self._state, self._reason = FAILED, reason
+                self._error = PlanningCancelledError(reason)
+
+    def abort(self, reason: str) -> None:
+        """E-stop or stale input: stop planning and execution for good (reason recorded)."""
+        with self._lock:
+            self._cancel.set()
+            if self._state in (PLANNING, EXECUTING, PAUSED):
+                if self._executor is not None:
+                    self._executor.abort(reason)
+                self._state, self._reason = FAILED, reason
+                self._error = ExecutionAbortedError(reason)
+
+    # ------------------------------------------------------------------ per tick
+    def step(self, now_s: float, q_measured: np.ndarray, motion_allowed: bool) -> np.ndarray | None:
+        """The desired configuration for this tick, or None (hold): never blocks on the planner."""
+        with self._lock:
+            ex = self._executor if self._state in (EXECUTING, PAUSED) else None
+        if ex is None:
+            return None
+        q = ex.step(now_s, q_measured, motion_allowed)
+        with self._lock:
+            if ex is not self._executor:
+                return None
+            if ex.state is ExecutorState.PAUSED:
+                self._state, self._reason = PAUSED, ex.reason
+            elif ex.state is ExecutorState.RUNNING:
+                self._state = EXECUTING
+            elif ex.state is ExecutorState.DONE:
+                self._state, self._reason = DONE, "done"
+            elif ex.state is ExecutorState.ABORTED:
+                self._state, self._reason = FAILED, ex.reason
+                self._error = ExecutionAbortedError(ex.reason)
+            replan = ex.state is ExecutorState.NEEDS_REPLAN
+            request, rid = self._request, self._request_id
+        if replan:
+            goal_request = SwitchRequest(goal_q=ex.goal, lock=request.lock if request else None)
+            with self._lock:
+                self._executor = None
+            self._start_planning(np.array(q_measured, dtype=float), goal_request, rid)
+            with self._lock:
+                self._reason = f"re-planning: {ex.reason}"
+        return q
+
+    def motion_request(
+        self, now_s: float, q_measured: np.ndarray, motion_allowed: bool
+    ) -> MotionRequest | None:
+        """:meth:`step` wrapped for the supervisor: ``MotionRequest(source="trajectory", q_desired=...)``."""
+        q = self.step(now_s, q_measured, motion_allowed)
+        return None if q is None else MotionRequest(source="trajectory", q_desired=q)
+
+    # ------------------------------------------------------------------ observers
+    def status(self) -> SwitchStatus:
+        with self._lock:
+            if self._state == PLANNING:
+                progress = min(0.99, (time.monotonic() - self._plan_started) / max(self._plan_budget, 1e-9))
+            elif self._executor is not None and self._state in (EXECUTING, PAUSED):
+                progress = self._executor.progress
+            else:
+                progress = 1.0 if self._state == DONE else 0.0
+            return SwitchStatus(
+                self._state, self._reason, progress, self._error, self._path, self._request_id
+            )
+
+    def wait_planned(self, timeout_s: float) -> bool:
+        """For tests and tools: wait until the planning thread has finished; True if it did."""
+        t = self._thread
+        if t is None:
+            return True
+        t.join(timeout_s)
+        return not t.is_alive()
