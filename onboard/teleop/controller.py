@@ -137,6 +137,9 @@ class TeleopController:
         if not active:
             self.twist[:] = 0.0
         else:
+            # a reversed or released stick stops that component at once (stopping is never unsafe; the
+            # supervisor's gate keeps the joint accelerations), then the new direction ramps up
+            self.twist = np.where(self.twist * target <= 0.0, 0.0, self.twist)
             a = np.array([c.tool_accel_m_s2] * 3 + [4.0 * c.tool_accel_m_s2] * 3)
             self.twist = slew(self.twist, target, a * self.dt_s)
         q_des = q.copy()

@@ -1,0 +1,52 @@
+"""Shared set-up for the teleop/safety tests: a model, the presets and a closed loop teleop -> supervisor."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from onboard.model.presets import Presets
+from onboard.model.robot_model import RobotModel
+from onboard.safety.config import SafetyConfig
+from onboard.safety.supervisor import Supervisor, TickOutput
+from onboard.teleop.config import TeleopConfig
+from onboard.teleop.controller import TeleopController
+from onboard.teleop.operator_input import OperatorInput
+
+
+@functools.lru_cache(maxsize=1)
+def model_and_presets() -> tuple[RobotModel, Presets]:
+    m = RobotModel()
+    return m, Presets(m)
+
+
+class Loop:
+    """teleop.step -> supervisor.tick at period dt, with a clock and an input sequence counter."""
+
+    def __init__(self, q0: np.ndarray, dt_s: float = 0.01, safety: SafetyConfig | None = None,
+                 teleop: TeleopConfig | None = None) -> None:
+        self.model, self.presets = model_and_presets()
+        self.dt = dt_s
+        self.sup = Supervisor(self.model, safety or SafetyConfig(), dt_s)
+        self.tel = TeleopController(self.model, self.presets, teleop or TeleopConfig(), dt_s)
+        self.sup.seed(q0)
+        self.t = 0.0
+        self.seq = 0
+
+    def inp(self, deadman: bool = True, held: frozenset[str] = frozenset(), pressed: frozenset[str] = frozenset(),
+            **axes: float) -> OperatorInput:
+        self.seq += 1
+        h = set(held) | ({"deadman"} if deadman else set())
+        return OperatorInput(stamp_s=self.t, held=frozenset(h), pressed=frozenset(pressed), seq=self.seq, **axes)
+
+    def step(self, inp: OperatorInput | None, heartbeat_age_s: float = 0.1, armed: bool = True) -> TickOutput:
+        self.t += self.dt
+        req = self.tel.step(inp, self.sup.q_setpoint)
+        return self.sup.tick(req, inp, self.t, heartbeat_age_s, armed)
+
+    def run(self, n: int, **kw: float) -> TickOutput:
+        out = None
+        for _ in range(n):
+            out = self.step(self.inp(**kw))
+        return out
