@@ -1,0 +1,82 @@
+"""A master and a simulated robot on fresh ``virtual`` CAN channels, with a paced cycle runner.
+
+Used by the loopback tests and ``bench/bench_can.py``: every rig gets channel names of its own, so rigs in
+parallel test processes or threads never hear each other.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from onboard.motors.config import MotorsConfig
+from onboard.motors.feedback import Feedback
+from onboard.motors.master import DriveMaster, FrameHook
+from sim.robot import SimulatedRobot
+
+TargetsFn = Callable[[float, Feedback], tuple[object, object]]
+
+
+class SimRig:
+    def __init__(
+        self,
+        config: MotorsConfig | None = None,
+        initial_positions: Mapping[str, float] | None = None,
+        frame_hook: FrameHook | None = None,
+        physics_hz: float = 1000.0,
+    ) -> None:
+        base = config or MotorsConfig()
+        self.config = base.with_channels(f"rig-{uuid.uuid4().hex[:10]}")
+        self.sim = SimulatedRobot(self.config, initial_positions=initial_positions, physics_hz=physics_hz)
+        self.master = DriveMaster(self.config, frame_hook=frame_hook)
+        self.period_s = self.config.cycle_period_s
+        self.cycle_starts_s: list[float] = []
+
+    def __enter__(self) -> SimRig:
+        self.sim.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        try:
+            self.master.shutdown()
+        finally:
+            self.sim.stop()
+
+    def index(self, joint: str) -> int:
+        return self.master.joint_names.index(joint)
+
+    def run(
+        self,
+        duration_s: float,
+        targets: TargetsFn | None = None,
+        until: Callable[[Feedback], bool] | None = None,
+    ) -> Feedback:
+        """Cycle the master at ``cycle_hz`` for ``duration_s`` (or until ``until(feedback)``), with
+        ``targets(t_since_start, last_feedback) -> (position_targets, velocity_targets)``."""
+        fb = self.master.feedback()
+        t0 = time.monotonic()
+        next_t = t0
+        while True:
+            now = time.monotonic()
+            self.cycle_starts_s.append(now)
+            pos, vel = targets(now - t0, fb) if targets else (None, None)
+            fb = self.master.cycle(pos, vel)  # type: ignore[arg-type]
+            if until is not None and until(fb):
+                return fb
+            if now - t0 >= duration_s:
+                return fb
+            next_t += self.period_s
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_t = time.monotonic()
+
+    def hold_targets(self, fb: Feedback) -> np.ndarray:
+        return fb.positions.copy()
