@@ -40,6 +40,8 @@ class PlannerConfig:
     acceleration_scaling: float = field(default=0.5, metadata=rng(0.01, 1.0))
     acceleration_limit_rad_s2: float = field(default=2.0, metadata=rng(0.01, 100.0))
     jerk_limit_rad_s3: float = field(default=20.0, metadata=rng(0.1, 10_000.0))
+    # keep this far inside the joint limits (the supervisor's joint gate margin, safety.joint_margin_rad)
+    joint_margin_rad: float = field(default=0.02, metadata=rng(0.0, 0.5))
     resume_tolerance_rad: float = field(default=0.02, metadata=rng(0.0, 0.5))  # beyond: re-plan on resume
     tracking_tolerance_rad: float = field(default=0.2, metadata=rng(0.001, 2.0))  # measured vs desired: abort
 

@@ -140,7 +140,10 @@ class SwitchPlanner:
             if request.lock is None
             else np.concatenate([m.arm_q_indices[a] for a in m.arm_q_indices if a != request.lock])
         )
-        box = JointBox(free, m.lower[free], m.upper[free])
+        # search inside the limits by the joint gate's margin, widened to contain start and goal themselves
+        lo = np.minimum(m.lower[free] + cfg.joint_margin_rad, np.minimum(q_start[free], goal[free]))
+        hi = np.maximum(m.upper[free] - cfg.joint_margin_rad, np.maximum(q_start[free], goal[free]))
+        box = JointBox(free, lo, hi)
         pad = max(
             0.0, min(cfg.clearance_pad_m, *self.validity.margins_m(q_start), *self.validity.margins_m(goal))
         )

@@ -3,13 +3,16 @@
 Why Ruckig (https://github.com/pantor/ruckig, Berscheid & Kroeger, RSS 2021) and not TOPP-RA: the path that
 was re-validated densely is the polyline itself, so the executed motion must stay *on* it. TOPP-RA needs a
 smooth geometric path (a spline through the waypoints), which cuts the corners and leaves the validated
-segments. Ruckig computes, per segment, the time-optimal jerk-limited motion from rest to rest; with
-``Synchronization.Phase`` every joint follows the same normalised profile, so q(t) = q_a + s(t) (q_b - q_a)
-with s monotone from 0 to 1: exactly the straight segment, at every instant (checked in
-tests/test_planning_time_parameterization.py). For each joint |dq/dt| <= v_max, |d2q/dt2| <= a_max and
-|d3q/dt3| <= j_max hold, velocity and acceleration are zero at every vertex, so the trajectory starts and
-ends at rest. The cost of stopping at vertices is small because the shortcut paths have few of them
-(typically 1-3 interior vertices).
+segments. Per segment q_a -> q_b (d = q_b - q_a) we let Ruckig compute the time-optimal jerk-limited profile
+of the scalar path parameter s from rest at 0 to rest at 1 with
+
+    v_s = min_i v_max,i / |d_i|,   a_s = min_i a_max,i / |d_i|,   j_s = min_i j_max,i / |d_i|
+
+and execute q(t) = q_a + s(t) d. So the motion is exactly the straight segment (not only within Ruckig's
+phase-synchronisation numerics, which measured ~1e-5 rad off the line), |dq_i/dt| = |d_i| |ds/dt| <= v_max,i
+and likewise for acceleration and jerk, and velocity and acceleration are zero at every vertex: the trajectory
+starts and ends at rest (checked in tests/test_planning_time_parameterization.py). The cost of stopping at
+vertices is small because the shortcut paths have few of them (typically 1-3 interior vertices).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 
 class TimeParameterizationError(RuntimeError):
@@ -48,8 +51,9 @@ class JointTrajectory:
         if i < 0:
             z = np.zeros(self.waypoints.shape[1])
             return self.waypoints[0].copy(), z, z.copy()
+        q_a, d = self.waypoints[i], self.waypoints[i + 1] - self.waypoints[i]
         p, v, a = self.segments[i].at_time(tau)
-        return np.array(p), np.array(v), np.array(a)
+        return q_a + p[0] * d, v[0] * d, a[0] * d
 
     def position(self, t_s: float) -> np.ndarray:
         return self.sample(t_s)[0]
@@ -61,7 +65,7 @@ class JointTrajectory:
 def parameterize(
     waypoints: np.ndarray, max_velocity: np.ndarray, max_acceleration: np.ndarray, max_jerk: np.ndarray
 ) -> JointTrajectory:
-    """Rest-to-rest phase-synchronised Ruckig trajectory through every waypoint (see module docstring)."""
+    """Rest-to-rest Ruckig trajectory along every segment of the polyline (see module docstring)."""
     waypoints = np.asarray(waypoints, dtype=float)
     n = waypoints.shape[1]
     vmax, amax, jmax = (
@@ -69,35 +73,28 @@ def parameterize(
     )
     if np.any(vmax <= 0) or np.any(amax <= 0) or np.any(jmax <= 0):
         raise TimeParameterizationError("velocity, acceleration and jerk limits must all be positive")
-    otg = Ruckig(n)
-    zero = [0.0] * n
+    otg = Ruckig(1)
     segments: list[Trajectory] = []
     starts: list[float] = []
+    kept = [waypoints[0]]
     t = 0.0
-    for q_a, q_b in zip(waypoints[:-1], waypoints[1:], strict=True):
-        if np.max(np.abs(q_b - q_a)) < 1e-12:
+    for q_b in waypoints[1:]:
+        d = np.abs(q_b - kept[-1])
+        if np.max(d) < 1e-12:
             continue
-        inp = InputParameter(n)
-        inp.current_position = q_a.tolist()
-        inp.current_velocity = zero
-        inp.current_acceleration = zero
-        inp.target_position = q_b.tolist()
-        inp.target_velocity = zero
-        inp.target_acceleration = zero
-        inp.max_velocity = vmax.tolist()
-        inp.max_acceleration = amax.tolist()
-        inp.max_jerk = jmax.tolist()
-        inp.synchronization = Synchronization.Phase
-        traj = Trajectory(n)
+        moving = d > 1e-15
+        inp = InputParameter(1)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
+        inp.target_position, inp.target_velocity, inp.target_acceleration = [1.0], [0.0], [0.0]
+        inp.max_velocity = [float(np.min(vmax[moving] / d[moving]))]
+        inp.max_acceleration = [float(np.min(amax[moving] / d[moving]))]
+        inp.max_jerk = [float(np.min(jmax[moving] / d[moving]))]
+        traj = Trajectory(1)
         result = otg.calculate(inp, traj)
         if result not in (Result.Working, Result.Finished):
             raise TimeParameterizationError(f"Ruckig failed on a segment: {result}")
         segments.append(traj)
         starts.append(t)
+        kept.append(q_b)
         t += traj.duration
-    kept = [waypoints[0]] + [
-        waypoints[i + 1]
-        for i in range(len(waypoints) - 1)
-        if np.max(np.abs(waypoints[i + 1] - waypoints[i])) >= 1e-12
-    ]
     return JointTrajectory(np.array(kept), tuple(segments), np.array(starts), t)

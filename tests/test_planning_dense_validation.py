@@ -1,0 +1,51 @@
+"""Dense re-validation checks every 0.5 deg and catches a segment whose end points are clear but whose middle
+is not."""
+
+import math
+
+import numpy as np
+
+from onboard.planning.dense_validation import densify, segment_steps, validate_dense
+from onboard.planning.validity import StateValidity
+
+
+def test_densify_never_moves_a_joint_more_than_the_step():
+    rng = np.random.default_rng(1)
+    step = math.radians(0.5)
+    w = rng.uniform(-2, 2, size=(5, 12))
+    d = densify(w, step)
+    assert np.max(np.abs(np.diff(d, axis=0))) <= step + 1e-12
+    assert np.allclose(d[0], w[0]) and np.allclose(d[-1], w[-1])
+    assert len(d) == 1 + sum(segment_steps(a, b, step) for a, b in zip(w[:-1], w[1:], strict=True))
+
+
+def test_segment_with_clear_ends_and_a_colliding_middle_is_rejected(model, presets):
+    validity = StateValidity(model)
+    rng = np.random.default_rng(7)
+    base = presets.configuration("folded", "folded")
+    idx = model.planning_q_indices
+    found = None
+    for _ in range(20_000):
+        a, b = base.copy(), base.copy()
+        a[idx] = rng.uniform(model.lower[idx], model.upper[idx])
+        b[idx] = a[idx] + rng.uniform(-0.6, 0.6, size=len(idx))
+        if not (model.within_limits(b) and validity.violation(a) is None and validity.violation(b) is None):
+            continue
+        if validity.violation(0.5 * (a + b)) is not None:
+            found = (a, b)
+            break
+    assert found is not None
+    check = validate_dense(validity, np.array(found), math.radians(0.5))
+    assert not check.ok
+    assert check.bad_pair is not None and check.bad_distance_m < 0.05 or check.bad_distance_m < 0.02
+    assert check.bad_segment == 0
+    assert "below the threshold" in check.describe()
+
+
+def test_clear_path_reports_its_closest_distances(model, presets):
+    validity = StateValidity(model)
+    q = presets.configuration("folded", "folded")
+    check = validate_dense(validity, np.array([q, q]), math.radians(0.5))
+    robot, ground = model.min_distance_all(q)
+    assert check.ok and check.n_states == 2
+    assert abs(check.min_robot_distance_m - robot.distance_m) < 1e-8
