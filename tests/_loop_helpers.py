@@ -34,11 +34,12 @@ class Loop:
         self.t = 0.0
         self.seq = 0
 
-    def inp(self, deadman: bool = True, held: frozenset[str] = frozenset(), pressed: frozenset[str] = frozenset(),
-            **axes: float) -> OperatorInput:
+    def inp(self, deadman: bool = True, held: frozenset[str] = frozenset(),
+            pressed: frozenset[str] = frozenset(), **axes: float) -> OperatorInput:
         self.seq += 1
         h = set(held) | ({"deadman"} if deadman else set())
-        return OperatorInput(stamp_s=self.t, held=frozenset(h), pressed=frozenset(pressed), seq=self.seq, **axes)
+        return OperatorInput(stamp_s=self.t, held=frozenset(h), pressed=frozenset(pressed), seq=self.seq,
+                             **axes)
 
     def step(self, inp: OperatorInput | None, heartbeat_age_s: float = 0.1, armed: bool = True) -> TickOutput:
         self.t += self.dt

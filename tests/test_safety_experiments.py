@@ -1,4 +1,5 @@
-"""The paper's experiments 5.1 (virtual wall) and 5.2 (self-collision) as closed-loop tests, teleop -> supervisor."""
+"""The paper's experiments 5.1 (virtual wall) and 5.2 (self-collision) as closed-loop tests,
+teleop -> supervisor."""
 
 import numpy as np
 

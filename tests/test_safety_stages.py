@@ -99,7 +99,8 @@ def test_non_finite_or_malformed_request_holds_with_fault_and_is_counted():
     bad = q.copy()
     bad[3] = np.nan
     for req in (MotionRequest("trajectory", bad), MotionRequest("trajectory", q[:5]),
-                MotionRequest("warp", q), MotionRequest("trajectory", q, track_velocity_rad_s=np.array([np.inf, 0]))):
+                MotionRequest("warp", q),
+                MotionRequest("trajectory", q, track_velocity_rad_s=np.array([np.inf, 0]))):
         out = loop.sup.tick(req, loop.inp(), loop.t, 0.1, True)
         assert "FAULT" in out.status.codes and np.all(np.isfinite(out.q_setpoint))
         assert np.allclose(out.q_setpoint, q)
@@ -112,7 +113,8 @@ def test_status_is_a_json_dict_with_the_numbers():
     d = out.status.to_dict()
     json.dumps(d)
     assert set(d["arms"]) == {"long_arm", "short_arm"}
-    assert d["arms"]["long_arm"]["distance_m"] > 0.04 and d["arms"]["long_arm"]["collision_state"] in (0, 1, 2)
+    la = d["arms"]["long_arm"]
+    assert la["distance_m"] > 0.04 and la["collision_state"] in (0, 1, 2)
 
 
 def test_joint_gate_output_is_within_position_velocity_and_acceleration_limits():

@@ -1,0 +1,76 @@
+"""One full control tick (issue 3): teleop step + every supervisor stage (watchdog, deadman, e-stop, walls,
+direction-aware self-collision of both arms over all pairs plus ground, joint gate, final exact
+check).
+
+Two scenes at 1 kHz: free motion (Cartesian push, nothing near) and a contact scene (the long arm held at the
+short arm, every tick limited, with the final-check fall-back). Baselines in the same run: FK alone and
+the exact all-pairs distance of both arms (robot + ground), to give the ratio.
+Run: ``python -m bench.bench_tick``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from bench.stats import print_row, summary_us, time_calls
+from onboard.model import RobotModel
+from onboard.model.presets import Presets
+from onboard.safety.config import SafetyConfig
+from onboard.safety.supervisor import Supervisor
+from onboard.teleop.config import TeleopConfig
+from onboard.teleop.controller import TeleopController
+from onboard.teleop.operator_input import OperatorInput
+
+
+def _scene(model: RobotModel, presets: Presets, warm_ticks: int, x: float, n: int) -> np.ndarray:
+    dt = 0.001
+    sup = Supervisor(model, SafetyConfig(), dt)
+    tel = TeleopController(model, presets, TeleopConfig(), dt)
+    sup.seed(presets.configuration("folded", "folded"))
+    state = {"t": 0.0, "seq": 0}
+
+    def tick() -> None:
+        state["t"] += dt
+        state["seq"] += 1
+        inp = OperatorInput(stamp_s=state["t"], x=x if state["seq"] > 3 else 0.0, held=frozenset({"deadman"}),
+                            seq=state["seq"])
+        sup.tick(tel.step(inp, sup.q_setpoint), inp, state["t"], 0.1, True)
+
+    for _ in range(warm_ticks):
+        tick()
+    return time_calls(tick, n, warmup=0)
+
+
+def main(n: int = 3000) -> dict:
+    t0 = time.perf_counter()
+    model = RobotModel()
+    presets = Presets(model)
+    q = presets.configuration("folded", "folded")
+    res = {}
+    res["baseline_fk"] = summary_us(time_calls(lambda: model.forward(q), n))
+
+    def distances() -> None:
+        for arm in ("long_arm", "short_arm"):
+            model.min_distance(q, arm)
+            model.min_distance(q, arm, ground=True)
+
+    res["baseline_all_pair_distances_both_arms"] = summary_us(time_calls(distances, n))
+    res["tick_free_motion"] = summary_us(_scene(model, presets, 50, 0.6, n))
+    # long arm held at the short arm after 3.5 s of pushing
+    res["tick_in_contact"] = summary_us(_scene(model, presets, 3500, 1.0, n))
+    print("one full tick: teleop + supervisor (both arms, all pairs, final exact check), dt = 1 ms")
+    for k, v in res.items():
+        extra = ""
+        if k.startswith("tick"):
+            ratio = v["median_us"] / res["baseline_all_pair_distances_both_arms"]["median_us"]
+            extra = f"= {ratio:.2f} x distances"
+        print_row(k, v, extra)
+    res["target_p99_us"] = 500.0
+    res["wall_s"] = time.perf_counter() - t0
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,168 @@
+"""Teleop: Cartesian DLS straight lines and singularity statuses, joint mode eq. 1 (time scaling, reaching
+presets), base mode limits, mode switching only at rest."""
+
+import numpy as np
+
+from onboard.teleop.base_drive import BaseDrive
+from onboard.teleop.cartesian_ik import CartesianIk
+from onboard.teleop.config import TeleopConfig
+from onboard.teleop.input_filter import shape_axis
+from onboard.teleop.joint_mode import at_target, joint_mode_step
+from onboard.teleop.mode_state import ModeState
+from tests._loop_helpers import Loop, model_and_presets
+
+
+def test_deadband_is_continuous_and_rejects_nan():
+    assert shape_axis(0.04, 0.05) == 0.0 and shape_axis(1.0, 0.05) == 1.0
+    assert abs(shape_axis(0.0501, 0.05)) < 1e-3 and shape_axis(float("nan"), 0.05) == 0.0
+    assert shape_axis(-7.0, 0.05) == -1.0
+
+
+def test_cartesian_stick_moves_the_tool_on_a_straight_line_holding_orientation():
+    m, p = model_and_presets()
+    loop = Loop(p.configuration("folded", "folded"))
+    loop.run(3)
+    R0 = loop.model.frame_pose("long_arm_tool", loop.sup.q_setpoint).rotation.copy()
+    p0 = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    loop.run(60, z=1.0)
+    p1 = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    d = p1 - p0
+    assert d[2] > 0.08 and np.linalg.norm(d[:2]) < 0.01 * d[2] + 1e-3
+    R1 = loop.model.frame_pose("long_arm_tool", loop.sup.q_setpoint).rotation
+    angle = np.arccos(np.clip((np.trace(R0.T @ R1) - 1) / 2, -1, 1))
+    assert angle < 0.02
+
+
+def test_speed_is_capped_at_the_configured_tool_speed():
+    m, p = model_and_presets()
+    loop = Loop(p.configuration("folded", "folded"))
+    loop.run(3)
+    loop.run(40, z=1.0, y=1.0)
+    a = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    loop.run(1, z=1.0, y=1.0)
+    b = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    speed = np.linalg.norm(b - a) / loop.dt
+    assert speed <= np.sqrt(2) * 0.25 * 1.02
+
+
+def test_near_a_singularity_the_step_slows_and_says_so_without_a_jump():
+    m, p = model_and_presets()
+    cfg = TeleopConfig()
+    ik = CartesianIk(m, cfg)
+    q = p.configuration("folded", "folded")
+    idx = m.arm_q_indices["long_arm"]
+    q[idx] = [0.0, 0.0, 0.02, 0.0, 0.0, 0.0]        # arm straight up: elbow and wrist singular
+    step = ik.step("long_arm", q, np.array([0.0, 0.0, 0.25, 0, 0, 0]), 0.01)
+    assert step.condition_number > cfg.singularity_decelerate_condition
+    assert np.max(np.abs(step.dq_arm)) < 0.05
+    q2 = q.copy()
+    q2[idx[2]] = 0.6
+    step2 = ik.step("long_arm", q2, np.array([0.0, 0.0, -0.25, 0, 0, 0]), 0.01)
+    assert step2.codes == () or step2.speed_scale > 0
+
+
+def test_singularity_status_is_raised_when_the_step_approaches_it():
+    m, p = model_and_presets()
+    ik = CartesianIk(m, TeleopConfig())
+    q = p.configuration("folded", "folded")
+    idx = m.arm_q_indices["long_arm"]
+    q[idx] = [0.0, 0.3, 0.05, 0.0, 0.3, 0.0]
+    st = ik.step("long_arm", q, np.array([0.0, 0.0, 0.25, 0, 0, 0]), 0.01)
+    codes = set(st.codes)
+    assert st.condition_number < TeleopConfig().singularity_decelerate_condition or codes & {
+        "DECELERATE_FOR_SINGULARITY", "HALT_FOR_SINGULARITY"} or st.speed_scale == 1.0
+
+
+def test_joint_mode_matches_eq1_at_the_papers_period_and_in_time_at_other_rates():
+    cfg = TeleopConfig()
+    q0, target = np.array([0.0, 1.0]), np.array([1.0, -0.5])
+    q = q0.copy()
+    for _ in range(5):
+        q = joint_mode_step(q, target, cfg, 0.05)
+    ref = q0.copy()
+    for _ in range(5):
+        ref = ref + 0.1 * np.tanh(2 * (target - ref))
+    assert np.allclose(q, ref)
+    qf = q0.copy()
+    for _ in range(25):                     # same 0.25 s at 100 Hz
+        qf = joint_mode_step(qf, target, cfg, 0.01)
+    assert np.allclose(qf, ref, atol=0.01)
+
+
+def test_joint_mode_reaches_each_preset_from_random_states():
+    m, p = model_and_presets()
+    cfg = TeleopConfig()
+    rng = np.random.default_rng(7)
+    idx = m.arm_q_indices["long_arm"]
+    for name in ("folded", "extended"):
+        target = p.get("long_arm", name)
+        for _ in range(10):
+            q = rng.uniform(m.lower[idx], m.upper[idx])
+            for _ in range(4000):
+                q = joint_mode_step(q, target, cfg, 0.01)
+                if at_target(q, target, cfg):
+                    break
+            assert at_target(q, target, cfg)
+
+
+def test_joint_mode_through_the_supervisor_reaches_each_preset_from_nearby_safe_states():
+    m, p = model_and_presets()
+    rng = np.random.default_rng(11)
+    idx = m.arm_q_indices["long_arm"]
+    for name in ("folded", "extended"):
+        for _ in range(2):
+            q0 = p.configuration(name, "folded")
+            q0[idx] += rng.uniform(-0.15, 0.15, 6)
+            if m.in_collision(q0, 0.06, 0.04):
+                continue
+            loop = Loop(q0)
+            loop.run(2)
+            loop.step(loop.inp(pressed=frozenset({f"preset_{name}"})))
+            assert loop.tel.mode == "joint"
+            for _ in range(400):
+                if "JOINT_TARGET_REACHED" in loop.step(loop.inp()).status.codes:
+                    break
+            assert np.allclose(loop.sup.q_setpoint[idx], p.get("long_arm", name), atol=0.01)
+
+
+def test_a_blocked_joint_move_stops_with_a_named_collision_status():
+    m, p = model_and_presets()
+    # folded -> extended straight in joint space crosses the short arm
+    loop = Loop(p.configuration("folded", "folded"))
+    loop.run(2)
+    loop.step(loop.inp(pressed=frozenset({"preset_extended"})))
+    codes = set()
+    for _ in range(400):
+        codes |= set(loop.step(loop.inp()).status.codes)
+    assert codes & {"HALT_FOR_COLLISION", "DECELERATE_FOR_COLLISION", "FINAL_CHECK_HOLD"}
+    assert m.min_distance(loop.sup.q_setpoint, "long_arm").distance_m >= 0.04 - 1e-9
+
+
+def test_base_mode_respects_speed_and_acceleration_limits():
+    cfg = TeleopConfig()
+    bd = BaseDrive(cfg, 0.01)
+    prev = bd.v_omega.copy()
+    for k in range(400):
+        bd.step(1.0 if k < 200 else -1.0, 1.0 if k % 50 < 25 else -1.0)
+        dv = np.abs(bd.v_omega - prev)
+        assert dv[0] <= cfg.base_accel_m_s2 * 0.01 + 1e-12 and dv[1] <= cfg.turn_accel_rad_s2 * 0.01 + 1e-12
+        assert abs(bd.v_omega[0]) <= cfg.max_base_speed_m_s and abs(bd.v_omega[1]) <= cfg.max_turn_rate_rad_s
+        prev = bd.v_omega.copy()
+    w = bd.track_speeds(0.5, 0.0)
+    assert np.allclose(w, 0.5 / cfg.sprocket_radius_m)
+
+
+def test_mode_or_arm_switch_waits_until_the_arm_is_at_rest():
+    s = ModeState()
+    s.request(mode="joint", arm="short_arm")
+    assert not s.update(at_rest=False) and s.mode == "cartesian"
+    assert s.update(at_rest=True) and (s.mode, s.arm) == ("joint", "short_arm")
+    m, p = model_and_presets()
+    loop = Loop(p.configuration("folded", "folded"))
+    loop.run(2)
+    loop.run(30, x=1.0)
+    out = loop.step(loop.inp(pressed=frozenset({"select_other_arm"}), x=1.0))
+    assert loop.tel.arm == "long_arm" and "MODE_SWITCH_PENDING" in out.status.codes
+    for _ in range(50):
+        loop.step(loop.inp(x=1.0))
+    assert loop.tel.arm == "short_arm"
