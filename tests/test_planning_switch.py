@@ -1,0 +1,114 @@
+"""The configuration switch in the control loop: planning never blocks the caller, progress and result are
+observable, and execution goes through the safety supervisor (deadman release pauses, resume completes)."""
+
+import time
+
+import numpy as np
+import pytest
+
+from onboard.model import RobotModel
+from onboard.planning import (
+    ConfigurationSwitch,
+    PlanningCancelledError,
+    SwitchRequest,
+    UnknownPresetRequestError,
+)
+from onboard.safety.config import SafetyConfig
+from onboard.safety.motion_request import MotionRequest
+from onboard.safety.supervisor import Supervisor
+from onboard.teleop.operator_input import OperatorInput
+
+DT_S = 0.01
+
+
+@pytest.fixture(scope="module")
+def switch(model, presets):
+    return ConfigurationSwitch(model, presets, planner_model=RobotModel())
+
+
+def wait_until_not_planning(sw, timeout_s=5.0):
+    assert sw.wait_planned(timeout_s)
+    return sw.status()
+
+
+def test_request_returns_at_once_and_the_result_is_observable(switch, presets):
+    start = presets.configuration("folded", "folded")
+    t0 = time.perf_counter()
+    switch.request(start, SwitchRequest(long_arm="extended", short_arm="extended"))
+    assert time.perf_counter() - t0 < 0.05
+    first = switch.status()
+    assert first.state in ("planning", "executing")
+    assert 0.0 <= first.progress <= 1.0
+    assert switch.step(0.0, start, True) is None or first.state == "executing"
+    st = wait_until_not_planning(switch)
+    assert st.state == "executing" and st.path is not None and st.path.dense.ok
+
+
+def test_bad_request_ends_failed_with_the_named_error(switch, presets):
+    switch.request(presets.configuration("folded", "folded"), SwitchRequest(short_arm="nope"))
+    st = wait_until_not_planning(switch)
+    assert st.state == "failed" and isinstance(st.error, UnknownPresetRequestError)
+    assert "nope" in st.reason
+
+
+def test_cancel_while_planning_fails_with_cancelled(switch, presets):
+    switch.request(presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended"))
+    switch.cancel("operator cancelled")
+    st = switch.status()
+    assert st.state == "failed" and isinstance(st.error, PlanningCancelledError)
+    wait_until_not_planning(switch)
+    assert switch.status().state == "failed"
+    assert switch.step(0.0, presets.configuration("folded", "folded"), True) is None
+
+
+def run_through_supervisor(model, switch, start, release_ticks=range(0), max_ticks=3000):
+    sup = Supervisor(model, SafetyConfig(), DT_S)
+    sup.seed(start)
+    q = start.copy()
+    log = []
+    for k in range(max_ticks):
+        now = k * DT_S
+        held = frozenset() if k in release_ticks else frozenset({"deadman"})
+        inp = OperatorInput(stamp_s=now, held=held)
+        req = switch.motion_request(now, q, "deadman" in held)
+        if req is None:
+            req = MotionRequest(source="hold", q_desired=sup.q_setpoint)
+        out = sup.tick(req, inp, now, 0.0, True)
+        q = out.q_setpoint
+        log.append((switch.status().state, q.copy(), out.status))
+        if switch.status().state in ("done", "failed"):
+            break
+    return q, log
+
+
+def test_deadman_release_mid_path_pauses_and_resume_completes_through_the_supervisor(model, presets, switch):
+    start = presets.configuration("folded", "folded")
+    goal = presets.configuration("extended", "extended")
+    switch.request(start, SwitchRequest(long_arm="extended", short_arm="extended"))
+    st = wait_until_not_planning(switch)
+    assert st.state == "executing"
+    mid = int(0.5 * st.path.trajectory.duration_s / DT_S)
+    q, log = run_through_supervisor(model, switch, start, release_ticks=range(mid, mid + 60))
+    states = [s for s, _, _ in log]
+    assert "paused" in states
+    paused = [i for i, s in enumerate(states) if s == "paused"]
+    q_pause = log[paused[0]][1]
+    assert all(np.max(np.abs(log[i][1] - log[paused[-1]][1])) < 0.05 for i in paused)  # held, barely moving
+    assert not np.allclose(q_pause, goal, atol=1e-3)
+    assert states[-1] == "done", switch.status().reason
+    assert np.allclose(q, goal, atol=1e-6)
+    # the supervisor never had to stop the planned motion for clearance
+    for _, qq, _ in log:
+        robot, ground = model.min_distance_all(qq)
+        assert robot.distance_m >= 0.05 - 1e-9 and ground.distance_m >= 0.02 - 1e-9
+
+
+def test_abort_during_execution_stops_it(model, presets, switch):
+    start = presets.configuration("folded", "folded")
+    switch.request(start, SwitchRequest(long_arm="extended"))
+    wait_until_not_planning(switch)
+    assert switch.step(0.0, start, True) is not None
+    switch.abort("e-stop pressed")
+    assert switch.step(0.01, start, True) is None
+    st = switch.status()
+    assert st.state == "failed" and "e-stop" in st.reason
