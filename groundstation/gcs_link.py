@@ -1,0 +1,171 @@
+"""The ground station's side of the link: MANUAL_CONTROL, HEARTBEAT, commands with retries, TIMESYNC, and a
+record of everything the robot sent back (for scripted runs, demos and tests).
+
+Identity: MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, default sysid 255 / compid 190 (MAV_COMP_ID_MISSIONPLANNER).
+Non-blocking: :meth:`poll` drains the socket and returns at once; the app calls :meth:`tick` every frame.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from groundstation.actions import action_command
+from groundstation.command_sender import CommandSender, PendingCommand
+from groundstation.hud_state import HudState
+from onboard.link.dialect_loader import load_dialect
+from onboard.link.manual_control import encode_axis
+from onboard.link.signing import SignatureVerifier, attach, enable_outgoing
+from onboard.link.transport import open_transport
+
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+
+
+def _jsonable(value: object) -> object:
+    if isinstance(value, float) and value != value:
+        return None
+    if isinstance(value, float) and value in (float("inf"), float("-inf")):
+        return None
+    if isinstance(value, (bytes, bytearray)):
+        return value.decode("ascii", "replace")
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+class GcsLink:
+    def __init__(self, url: str = "udpout:127.0.0.1:14550", sysid: int = 255, compid: int = 190,
+                 signing_key: bytes | None = None, target_sysid: int = 1, record: bool = False) -> None:
+        self.d = load_dialect()
+        self.transport = open_transport(url)
+        self.mav = self.d.MAVLink(None, sysid, compid)
+        self.rx = self.d.MAVLink(None, 0, 0)
+        self.rx.robust_parsing = True
+        if signing_key is not None:
+            enable_outgoing(self.mav, signing_key, 0)
+            attach(self.rx, SignatureVerifier(signing_key))
+        self.sysid, self.compid, self.target = sysid, compid, target_sysid
+        self.state = HudState(robot_sysid=target_sysid)
+        self.commands = CommandSender()
+        self.recording = record
+        self.t0 = time.monotonic()
+        self.messages: list[dict] = []
+        self.rejected = 0
+        self.sent = 0
+        self._next_hb = 0.0
+        self._next_timesync = 0.0
+
+    def close(self) -> None:
+        self.transport.close()
+
+    # --- sending ---
+    def _send(self, msg: object) -> None:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.transport.send(bytes(buf))
+        self.sent += 1
+
+    def send_manual(self, x: float, y: float, z: float, r: float, buttons: int) -> None:
+        """Sticks in [-1, 1] (x forward, y right, z up, r clockwise) and button bits 0..31."""
+        self.state.sticks = (x, y, z, r)
+        self.state.buttons = buttons
+        self._send(self.d.MAVLink_manual_control_message(
+            self.target, encode_axis(x), encode_axis(y), encode_axis(z), encode_axis(r),
+            buttons & 0xFFFF, buttons >> 16 & 0xFFFF))
+
+    def send_heartbeat(self) -> None:
+        self._send(self.d.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+
+    def command(self, action: object) -> PendingCommand:
+        """Queue an action (see :func:`groundstation.actions.action_command`); sent with retries by tick()."""
+        name, cmd_id, params = action_command(action)
+        self.state.last_command = name
+        return self.commands.submit(name, cmd_id, params, time.monotonic())
+
+    def tick(self, now_s: float | None = None) -> None:
+        now = time.monotonic() if now_s is None else now_s
+        if now >= self._next_hb:
+            self._next_hb = now + 1.0
+            self.send_heartbeat()
+        if now >= self._next_timesync:
+            self._next_timesync = now + 1.0
+            self._send(self.d.MAVLink_timesync_message(0, time.monotonic_ns(), self.target, 1))
+        for cmd, confirmation in self.commands.due(now):
+            self._send(self.d.MAVLink_command_long_message(self.target, 1, cmd.command_id, confirmation,
+                                                           *cmd.params))
+
+    # --- receiving ---
+    def poll(self) -> list[object]:
+        out = []
+        while True:
+            got = self.transport.recv()
+            if got is None:
+                break
+            msgs = self.rx.parse_buffer(got[0]) or []
+            self.rx.buf, self.rx.buf_index = bytearray(), 0
+            for m in msgs:
+                if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN"):
+                    self.rejected += 1
+                    continue
+                out.append(m)
+                self._on_message(m)
+        return out
+
+    def _on_message(self, m: object) -> None:
+        now = time.monotonic()
+        t = m.get_type()
+        if t == "COMMAND_ACK" and m.target_system in (0, self.sysid):
+            self.commands.on_ack(int(m.command), int(m.result), int(m.progress), now)
+        elif t == "TIMESYNC" and int(m.tc1) != 0:
+            self.state.rtt_ms = (time.monotonic_ns() - int(m.ts1)) / 1e6
+        self.state.update(m, now)
+        if self.recording:
+            fields = {k: _jsonable(getattr(m, k)) for k in m.get_fieldnames()}
+            self.messages.append({"t_s": round(now - self.t0, 4), "type": t, "src": m.get_srcSystem(),
+                                  "seq": m.get_seq(), "fields": fields})
+
+    # --- record ---
+    def record_dict(self) -> dict:
+        s = self.state
+        return {
+            "commands": [c.to_dict() for c in self.commands.history],
+            "statustext": [m["fields"]["text"] for m in self.messages if m["type"] == "STATUSTEXT"],
+            "armed_seen": sorted({bool(m["fields"]["base_mode"] & 128) for m in self.messages
+                                  if m["type"] == "HEARTBEAT" and m["src"] == self.target}),
+            "safety_codes_seen": sorted({c for m in self.messages if m["type"] == "DUALARM_SAFETY_STATUS"
+                                         for c in _codes(m["fields"]["active_codes"])}),
+            "link": {"received": s.received, "lost": s.lost, "loss": s.loss, "rtt_ms": _jsonable(s.rtt_ms),
+                     "rejected": self.rejected, "sent": self.sent},
+            "messages": self.messages,
+        }
+
+    def write_record(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.record_dict(), indent=1))
+
+
+def _codes(bits: int) -> list[str]:
+    from groundstation.hud_state import SAFETY_CODE_BITS
+
+    return [name for bit, name in SAFETY_CODE_BITS if bits & bit]
+
+
+def load_recorded_messages(path: str | Path, dialect: object | None = None) -> list[tuple[float, object]]:
+    """Rebuild (t_s, message) pairs from a ``--record`` file, e.g. to render the HUD from a recording."""
+    d = dialect or load_dialect()
+    data = json.loads(Path(path).read_text())
+    out = []
+    for entry in data["messages"]:
+        cls = getattr(d, f"MAVLink_{entry['type'].lower()}_message", None)
+        if cls is None:
+            continue
+        kwargs = {k: (float("nan") if v is None else v) for k, v in entry["fields"].items()}
+        for k, v in kwargs.items():
+            if isinstance(v, str):
+                kwargs[k] = v.encode()
+        msg = cls(**kwargs)
+        msg._header = d.MAVLink_header(msg.id, seq=entry.get("seq", 0), srcSystem=entry["src"],
+                                       srcComponent=1)
+        out.append((entry["t_s"], msg))
+    return out

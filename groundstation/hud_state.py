@@ -1,0 +1,135 @@
+"""What the HUD shows, folded from the messages the robot sends (pure: no pygame, no sockets).
+
+Link quality: ``loss`` from sequence gaps of the robot's messages; ``rtt_ms`` from TIMESYNC round trips
+(https://mavlink.io/en/services/timesync.html: we send tc1 = 0, ts1 = our time; the reply echoes ts1).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+from onboard.link.modes import MODE_NAMES
+from onboard.link.telemetry import CAN_STATES, JOINT_NAMES, PLANNER_STATES, WALL_NAMES
+
+SAFETY_CODE_BITS = (
+    (1, "NOT_ARMED"), (2, "ESTOP"), (4, "DEADMAN_RELEASED"), (8, "WATCHDOG_TIMEOUT"), (16, "LINK_LOST"),
+    (32, "WALL_CONTACT"), (64, "COLLISION_LIMITED"), (128, "COLLISION_INPUT_WHILE_LIMITED"),
+    (256, "JOINT_POSITION_LIMIT"), (512, "JOINT_VELOCITY_LIMIT"), (1024, "JOINT_ACCELERATION_LIMIT"),
+    (2048, "IK_SINGULAR"), (4096, "PLANNER_BUSY"), (8192, "PLANNER_FAILED"), (16384, "CAN_FAULT"),
+    (32768, "DRIVE_FAULT"), (65536, "FAULT_LATCHED"), (1 << 31, "OTHER"),
+)
+SEVERITY_NAMES = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
+
+
+@dataclass
+class HudState:
+    robot_sysid: int = 1
+    # from the robot
+    heartbeat_s: float = -math.inf
+    armed: bool = False
+    mode: int = 0
+    system_status: int = 0
+    selected_arm: int = 0
+    active_codes: int = 0
+    walls: tuple[int, int] = (0, 0)
+    min_distance_m: tuple[float, float] = (math.nan, math.nan)
+    threshold_m: float = math.nan
+    min_pair: str = ""
+    collision_state: tuple[int, int] = (0, 0)
+    watchdog_ok: bool = False
+    input_age_s: float = math.inf
+    estop: bool = False
+    deadman: bool = False
+    planner_state: int = 0
+    planner_progress: float = 0.0
+    planner_preset: int = 0
+    can_state: int = 0
+    can_bus_load: float = 0.0
+    can_nodes_ok: int = 0
+    can_nodes_expected: int = 0
+    can_error_frames: int = 0
+    joints: dict[str, float] = field(default_factory=dict)
+    long_tool_m: tuple[float, float, float] = (math.nan,) * 3
+    short_tool_m: tuple[float, float, float] = (math.nan,) * 3
+    statustext: deque = field(default_factory=lambda: deque(maxlen=8))
+    # link
+    received: int = 0
+    lost: int = 0
+    rtt_ms: float = math.nan
+    last_seq: int | None = None
+    # what we send (filled by the app)
+    sticks: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    buttons: int = 0
+    input_source: str = "none"
+    last_command: str = ""
+
+    @property
+    def loss(self) -> float:
+        total = self.received + self.lost
+        return self.lost / total if total else 0.0
+
+    def codes(self) -> list[str]:
+        return [name for bit, name in SAFETY_CODE_BITS if self.active_codes & bit]
+
+    def wall_names(self, arm: int) -> list[str]:
+        return [w for i, w in enumerate(WALL_NAMES) if self.walls[arm] >> i & 1]
+
+    @property
+    def mode_name(self) -> str:
+        return MODE_NAMES.get(self.mode, str(self.mode))
+
+    @property
+    def planner_name(self) -> str:
+        return PLANNER_STATES[self.planner_state] if self.planner_state < len(PLANNER_STATES) else "?"
+
+    @property
+    def can_name(self) -> str:
+        return CAN_STATES[self.can_state] if self.can_state < len(CAN_STATES) else "?"
+
+    def update(self, msg: object, now_s: float) -> None:
+        if msg.get_srcSystem() != self.robot_sysid:
+            return
+        seq = msg.get_seq()
+        if self.last_seq is not None:
+            gap = (seq - self.last_seq - 1) % 256
+            if gap < 128:
+                self.lost += gap
+        self.last_seq = seq
+        self.received += 1
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            self.heartbeat_s = now_s
+            self.armed = bool(msg.base_mode & 128)
+            self.mode = int(msg.custom_mode)
+            self.system_status = int(msg.system_status)
+        elif t == "DUALARM_SAFETY_STATUS":
+            self.active_codes = int(msg.active_codes)
+            self.walls = tuple(msg.wall_contacts)
+            self.min_distance_m = tuple(msg.min_distance_m)
+            self.threshold_m = float(msg.threshold_m)
+            self.min_pair = str(msg.min_pair)
+            self.collision_state = tuple(msg.collision_state)
+            self.watchdog_ok = bool(msg.watchdog_ok)
+            self.input_age_s = float(msg.input_age_s)
+            self.estop = bool(msg.estop)
+            self.deadman = bool(msg.deadman)
+        elif t == "DUALARM_SYSTEM_STATUS":
+            self.planner_state = int(msg.planner_state)
+            self.planner_progress = float(msg.planner_progress)
+            self.planner_preset = int(msg.planner_preset)
+            self.can_state = int(msg.can_state)
+            self.can_bus_load = float(msg.can_bus_load)
+            self.can_nodes_ok = bin(int(msg.can_nodes_ok_mask)).count("1")
+            self.can_nodes_expected = int(msg.can_nodes_expected)
+            self.can_error_frames = int(msg.can_error_frames)
+        elif t == "DUALARM_TOOL_STATE":
+            self.long_tool_m = tuple(msg.long_tool_m)
+            self.short_tool_m = tuple(msg.short_tool_m)
+            self.selected_arm = int(msg.selected_arm)
+        elif t == "DUALARM_JOINT_STATE":
+            self.joints = dict(zip(JOINT_NAMES, msg.position, strict=True))
+        elif t == "STATUSTEXT":
+            sev = SEVERITY_NAMES[msg.severity] if msg.severity < len(SEVERITY_NAMES) else str(msg.severity)
+            self.statustext.append(f"{sev}: {msg.text}")
