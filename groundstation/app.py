@@ -50,7 +50,8 @@ def run(opts: AppOptions) -> dict:
         import pygame
 
         pg = pygame
-        pygame.init()
+        pygame.display.init()
+        pygame.font.init()
         from groundstation.hud import SIZE, Hud
 
         if opts.hud and script is None:

@@ -57,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         import pygame
         from pygame._sdl2 import controller
 
-        pygame.init()
+        pygame.display.init()
+        pygame.font.init()
         controller.init()
         n = pygame.joystick.get_count()
         for i in range(n):

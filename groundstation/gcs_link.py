@@ -91,7 +91,7 @@ class GcsLink:
             self.send_heartbeat()
         if now >= self._next_timesync:
             self._next_timesync = now + 1.0
-            self._send(self.d.MAVLink_timesync_message(0, time.monotonic_ns(), self.target, 1))
+            self._send(self.d.MAVLink_timesync_message(0, time.monotonic_ns()))
         for cmd, confirmation in self.commands.due(now):
             self._send(self.d.MAVLink_command_long_message(self.target, 1, cmd.command_id, confirmation,
                                                            *cmd.params))
@@ -151,6 +151,16 @@ def _codes(bits: int) -> list[str]:
     return [name for bit, name in SAFETY_CODE_BITS if bits & bit]
 
 
+def _from_json(value: object) -> object:
+    if value is None:
+        return float("nan")          # NaN/inf were recorded as null
+    if isinstance(value, list):
+        return [_from_json(v) for v in value]
+    if isinstance(value, str):
+        return value.encode()
+    return value
+
+
 def load_recorded_messages(path: str | Path, dialect: object | None = None) -> list[tuple[float, object]]:
     """Rebuild (t_s, message) pairs from a ``--record`` file, e.g. to render the HUD from a recording."""
     d = dialect or load_dialect()
@@ -160,10 +170,7 @@ def load_recorded_messages(path: str | Path, dialect: object | None = None) -> l
         cls = getattr(d, f"MAVLink_{entry['type'].lower()}_message", None)
         if cls is None:
             continue
-        kwargs = {k: (float("nan") if v is None else v) for k, v in entry["fields"].items()}
-        for k, v in kwargs.items():
-            if isinstance(v, str):
-                kwargs[k] = v.encode()
+        kwargs = {k: _from_json(v) for k, v in entry["fields"].items()}
         msg = cls(**kwargs)
         msg._header = d.MAVLink_header(msg.id, seq=entry.get("seq", 0), srcSystem=entry["src"],
                                        srcComponent=1)

@@ -94,7 +94,8 @@ class Hud:
             bx, by = x0 + (i % 6) * 56, y0 + 225 + (i // 6) * 30
             on = bool(s.buttons >> i & 1)
             self.box((bx, by, 52, 24), BLUE if on else (45, 48, 58))
-            self.text(name[:7], (bx + 4, by + 5), FG if on else DIM, self.small)
+            label = name.replace("DPAD_", "D-").replace("STICK", "S")
+            self.text(label, (bx + 4, by + 5), FG if on else DIM, self.small)
         if s.last_command:
             self.text(f"last command: {s.last_command}", (x0, y0 + 320), DIM)
 
@@ -137,14 +138,14 @@ class Hud:
     def _planner_can(self, s: HudState, x0: int, y0: int) -> None:
         y = y0 + 10
         self.text(f"planner: {s.planner_name}  preset {s.planner_preset}", (x0, y))
-        self.bar(x0, y + 22, 330, 14, s.planner_progress, BLUE)
-        self.text(f"{100 * s.planner_progress:.0f}%", (x0 + 338, y + 20), DIM, self.small)
+        self.bar(x0, y + 22, 290, 14, s.planner_progress, BLUE)
+        self.text(f"{100 * s.planner_progress:.0f}%", (x0 + 298, y + 20), DIM, self.small)
         y += 60
         color = GREEN if s.can_name == "ok" else (AMBER if s.can_name == "degraded" else RED)
         self.text(f"CAN: {s.can_name}  nodes {s.can_nodes_ok}/{s.can_nodes_expected}  "
                   f"errors {s.can_error_frames}", (x0, y), color)
-        self.bar(x0, y + 22, 330, 14, s.can_bus_load, color)
-        self.text(f"load {100 * s.can_bus_load:.0f}%", (x0 + 338, y + 20), DIM, self.small)
+        self.bar(x0, y + 22, 290, 14, s.can_bus_load, color)
+        self.text(f"load {100 * s.can_bus_load:.0f}%", (x0 + 298, y + 20), DIM, self.small)
         y += 60
         lt, st = s.long_tool_m, s.short_tool_m
         if all(math.isfinite(v) for v in lt):

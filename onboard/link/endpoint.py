@@ -582,8 +582,7 @@ class MavlinkEndpoint:
 
     def _on_timesync(self, msg: object, now: float) -> None:
         if int(msg.tc1) == 0:   # a request: answer with our time, echoing ts1 (TIMESYNC protocol)
-            self._send(self.dialect.MAVLink_timesync_message(time.monotonic_ns(), int(msg.ts1),
-                                                             msg.get_srcSystem(), msg.get_srcComponent()))
+            self._send(self.dialect.MAVLink_timesync_message(time.monotonic_ns(), int(msg.ts1)))
 
     def _on_file_transfer(self, msg: object, now: float) -> None:
         """MAVLink FTP (https://mavlink.io/en/services/ftp.html) is not offered: every request gets a NAK
