@@ -1,0 +1,558 @@
+"""The onboard service: wiring of every layer and the fixed-rate control loop.
+
+One process. The control loop (this module, one thread) owns the robot state and is the only writer of motor
+setpoints; every tick it
+1. takes the drive feedback of the last CAN cycle, the latest operator input and any commands;
+2. asks the motion source for a request: the planner's trajectory executor while a configuration switch runs,
+   otherwise the teleop controller (Cartesian, joint or base mode);
+3. passes the request through the safety supervisor (the last stage for every source);
+4. sends the supervisor's setpoints to the drives (SYNC + RPDO) and reads their TPDOs;
+5. hands status, setpoints and joint states to the recorder (non-blocking) and telemetry to the link.
+MAVLink I/O, the planner, the recorder and the simulator run in their own threads and never block the loop.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+
+from onboard.link.commands import Command
+from onboard.link.endpoint import MavlinkEndpoint
+from onboard.link.params import ParamStore
+from onboard.link.telemetry import TelemetrySnapshot
+from onboard.model import ARMS, TRACK_JOINTS, Presets, RobotModel
+from onboard.motors.master import DriveMaster
+from onboard.planning.worker import PlannerWorker
+from onboard.record import topics as T
+from onboard.record.recorder import Recorder
+from onboard.safety.motion_request import MotionRequest
+from onboard.safety.supervisor import Supervisor
+from onboard.service import status_report as SR
+from onboard.service.config import ServiceConfig
+from onboard.service.service_params import register_service_params
+from onboard.teleop.controller import TeleopController
+from onboard.teleop.operator_input import OperatorInput
+
+MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_IN_PROGRESS = 0, 2, 4, 5
+SEV_WARNING, SEV_NOTICE, SEV_INFO, SEV_CRITICAL = 4, 5, 6, 2
+PRESET_NAMES = ("folded", "extended")
+MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
+MODE_NUMBER = {v: k for k, v in MODE_BY_NUMBER.items()}
+# statuses under which a planned trajectory pauses (it resumes when they clear)
+BLOCKING_CODES = {"DEADMAN_RELEASED", "ESTOP_LATCHED", "STALE_INPUT", "LINK_LOST", "DISARMED", "WAIT_FOR_NEUTRAL",
+                  "FAULT"}
+
+
+class StartupError(RuntimeError):
+    """The service could not start; the message names the part that failed."""
+
+
+@dataclass
+class LoopStats:
+    ticks: int = 0
+    overruns: int = 0
+    max_tick_s: float = 0.0
+    tick_s: list[float] = field(default_factory=list)  # last ticks' compute time, for the bench
+
+
+def parse_can_spec(spec: str) -> tuple[str, list[str]]:
+    """``socketcan:can0,can1`` -> ("socketcan", ["can0", "can1"])."""
+    if ":" not in spec:
+        raise StartupError(f"--can {spec!r}: expected INTERFACE:CH1[,CH2], e.g. socketcan:can0,can1")
+    iface, chans = spec.split(":", 1)
+    channels = [c for c in chans.split(",") if c]
+    if iface not in ("socketcan", "virtual") or not channels:
+        raise StartupError(f"--can {spec!r}: interface must be socketcan or virtual, with at least one channel")
+    return iface, channels
+
+
+class OnboardService:
+    def __init__(self, cfg: ServiceConfig, *, sim: bool = False, mavlink_url: str | None = None,
+                 can_spec: str | None = None, log_path: str | Path | None = None,
+                 signing_key: bytes | None = None, duration_s: float | None = None,
+                 sim_realtime: bool = True, param_file: str | Path | None = None) -> None:
+        self.cfg = cfg
+        self.sim = sim
+        self.mavlink_url = mavlink_url or cfg.link.url
+        self.can_spec = can_spec
+        self.log_path = Path(log_path) if log_path else cfg.record.default_path()
+        self.signing_key = signing_key
+        self.duration_s = duration_s
+        self.sim_realtime = sim_realtime
+        self.param_file = param_file
+        self.dt_s = 1.0 / cfg.loop.rate_hz
+        self.stats = LoopStats()
+        self._stop = threading.Event()
+        self.armed = False
+        self.owner_sysid: int | None = None
+        self.tick = 0
+        self.started_s = 0.0
+        self.startup_s = math.nan
+        self._last_codes: frozenset[str] = frozenset()
+        self._last_input_seq = -1
+        self._preset_cmd: Command | None = None
+        self._last_progress_ack_s = 0.0
+        self._last_tf_s = 0.0
+        self._last_telemetry_s = 0.0
+        self._fault_reported = 0
+        self._last_status = None
+        self.sim_robot = None
+        self.master: DriveMaster | None = None
+        self.link: MavlinkEndpoint | None = None
+        self.recorder: Recorder | None = None
+        self.planner: PlannerWorker | None = None
+        self.exit_code = 0
+
+    # ------------------------------------------------------------------ start-up
+    def start(self) -> float:
+        """Load and validate, bring the drives up, start the link; returns the start-up time (s)."""
+        t0 = time.monotonic()
+        cfg = self.cfg
+        try:
+            self.model = RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf))
+            self.presets = Presets(self.model, cfg.model.path(cfg.model.presets))
+        except Exception as e:
+            raise StartupError(f"robot model: {e}") from e
+        self.recorder = Recorder(self.log_path, cfg.record).start() if cfg.record.enabled else None
+        self._record_start()
+        q0 = self.presets.configuration("folded", "folded")
+        q0[self.model.q_index("long_arm_gripper")] = self.presets.gripper_open_m
+        q0[self.model.q_index("short_arm_gripper")] = self.presets.gripper_open_m
+        buses = self._open_buses(q0)
+        self.master = DriveMaster(cfg.motors, buses=buses, frame_hook=self._can_hook)
+        self._master_idx = np.array([self.model.q_index(j) if j in self.model.joint_names else -1
+                                     for j in self.master.joint_names])
+        self._csp = self._master_idx >= 0
+        self._track_idx = [self.master.joint_names.index(j) for j in TRACK_JOINTS]
+        for bus, load in self.master.bus_loads.items():
+            self.event("INFO", f"CAN bus {bus}: worst-case load {load}")
+        try:
+            fb = self.master.bring_up()
+        except Exception as e:
+            raise StartupError(f"drive bring-up: {e}") from e
+        q_meas = self._measured_q(fb, q0)
+        self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
+        self.supervisor.seed(q_meas)
+        self.teleop = TeleopController(self.model, self.presets, cfg.teleop, self.dt_s)
+        # the planner gets its own model: RobotModel keeps scratch data and is not thread-safe
+        self.planner = PlannerWorker(RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)),
+                                     cfg.planning, cfg.safety)
+        self.q_setpoint = q_meas.copy()
+        self.track_setpoint = np.zeros(2)
+        self.params = ParamStore(path=Path(self.param_file) if self.param_file else None)
+        register_service_params(self.params, cfg)
+        self.link = MavlinkEndpoint(_replace_url(cfg.link, self.mavlink_url), self.params,
+                                    signing_key=self.signing_key, packet_hook=self._mavlink_hook)
+        self.link.start()
+        self._record_params()
+        self.startup_s = time.monotonic() - t0
+        self.event("INFO", f"ready in {self.startup_s:.2f} s: {len(self.master.joint_names)} drives enabled, "
+                           f"MAVLink on {self.mavlink_url}, log {self.log_path}")
+        return self.startup_s
+
+    def _open_buses(self, q0: np.ndarray) -> dict[str, can.BusABC] | None:
+        if self.sim:
+            from sim.robot import SimulatedRobot
+
+            # python-can's virtual interface: one channel per bus, unique to this process and run
+            run = uuid.uuid4().hex[:8]
+            chans = {name: f"sim-{run}-{name}" for name in self.cfg.motors.buses}
+            master_buses = {n: can.Bus(interface="virtual", channel=c, receive_own_messages=False)
+                            for n, c in chans.items()}
+            sim_buses = {n: can.Bus(interface="virtual", channel=c, receive_own_messages=False)
+                         for n, c in chans.items()}
+            initial = {j: float(q0[self.model.q_index(j)]) for j in self.model.joint_names}
+            self.sim_robot = SimulatedRobot(self.cfg.motors, buses=sim_buses, realtime=self.sim_realtime,
+                                            initial_positions=initial).start()
+            self._sim_buses = sim_buses
+            self._owned_buses = list(master_buses.values())
+            return master_buses
+        if self.can_spec:
+            iface, channels = parse_can_spec(self.can_spec)
+            names = list(self.cfg.motors.buses)
+            if len(channels) != len(names):
+                raise StartupError(f"--can gives {len(channels)} channel(s) for {len(names)} configured bus(es) "
+                                   f"({', '.join(names)})")
+            try:
+                buses = {n: can.Bus(interface=iface, channel=c,
+                                    bitrate=self.cfg.motors.buses[n].bitrate) for n, c in zip(names, channels,
+                                                                                               strict=True)}
+            except Exception as e:
+                raise StartupError(f"CAN: cannot open {self.can_spec}: {e}") from e
+            self._owned_buses = list(buses.values())
+            return buses
+        self._owned_buses = []
+        return None
+
+    def _measured_q(self, fb, base: np.ndarray) -> np.ndarray:
+        q = np.array(base, dtype=float)
+        q[self._master_idx[self._csp]] = fb.positions[self._csp]
+        return q
+
+    # ------------------------------------------------------------------ the loop
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    def run(self) -> int:
+        """The fixed-rate loop until stopped (signal, ``--duration``); then shut down. Returns the exit code."""
+        period = self.dt_s
+        self.started_s = time.monotonic()
+        next_t = self.started_s
+        last_report = self.started_s
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                if self.duration_s is not None and now - self.started_s >= self.duration_s:
+                    break
+                t_tick = time.perf_counter()
+                self.step(now)
+                dt = time.perf_counter() - t_tick
+                self.stats.ticks += 1
+                self.stats.max_tick_s = max(self.stats.max_tick_s, dt)
+                if len(self.stats.tick_s) < 200_000:
+                    self.stats.tick_s.append(dt)
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                else:
+                    self.stats.overruns += 1
+                    if delay < -period:  # more than one period late: re-anchor, do not burst
+                        next_t = time.monotonic()
+                if now - last_report >= self.cfg.loop.overrun_report_s and self.stats.overruns:
+                    self.event("WARNING", f"control loop: {self.stats.overruns} overruns in {self.stats.ticks} "
+                                          f"ticks, worst tick {self.stats.max_tick_s * 1e3:.2f} ms")
+                    last_report = now
+        except Exception as e:  # an internal error: stop the robot, log it, exit non-zero
+            self.exit_code = 3
+            self.event("FATAL", f"control loop error: {type(e).__name__}: {e}")
+            raise
+        finally:
+            self.shutdown()
+        return self.exit_code
+
+    def step(self, now: float) -> None:
+        """One tick (see the module docstring)."""
+        assert self.master is not None and self.link is not None and self.planner is not None
+        self.tick += 1
+        stamp_ns = time.time_ns()
+        fb = self.master.feedback()
+        q_meas = self._measured_q(fb, self.q_setpoint)
+        inp = self.link.take_input()
+        if inp is not None and inp.seq != self._last_input_seq:
+            self._last_input_seq = inp.seq
+            self.record("/operator/input", T.operator_input(stamp_ns, inp))
+        hb_age = self.link.operator_heartbeat_age_s()
+        for cmd in self.link.take_commands():
+            self._handle_command(cmd, inp, now)
+        if inp is not None:
+            self._handle_edges(inp, now)
+        self._apply_param_changes()
+        # motion source: planner trajectory while a switch runs, otherwise teleop
+        request = self._planner_request(now, inp, q_meas)
+        if request is None:
+            request = self.teleop.step(inp, self.q_setpoint)
+        if fb.faults:  # a latched drive fault: the drives quick-stopped; the setpoint follows the measurement
+            request = MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
+        out = self.supervisor.tick(request, inp, now, hb_age, self.armed)
+        self._last_status = out.status
+        if out.status.request_disarm:
+            self._disarm(f"link lost: no operator heartbeat for {hb_age:.1f} s; stopped, disarmed")
+        self.q_setpoint = out.q_setpoint
+        self.track_setpoint = out.track_velocity_rad_s
+        pos_targets = np.where(self._csp, self.q_setpoint[np.maximum(self._master_idx, 0)], np.nan)
+        vel_targets = np.full(len(self._master_idx), np.nan)
+        vel_targets[self._track_idx] = self.track_setpoint
+        fb = self.master.cycle(pos_targets, vel_targets)
+        self._report(stamp_ns, now, out, fb, request, inp, hb_age)
+
+    # ------------------------------------------------------------------ commands and edges
+    def _handle_command(self, cmd: Command, inp: OperatorInput | None, now: float) -> None:
+        assert self.link is not None
+        self.event("INFO", f"command {cmd.kind} from sysid {cmd.source_sysid}")
+        if cmd.kind in ("arm", "disarm"):
+            if self.armed and cmd.source_sysid != self.owner_sysid and not cmd.force:
+                self.link.ack(cmd, MAV_RESULT_DENIED, text=f"robot is owned by sysid {self.owner_sysid}")
+                return
+            if cmd.kind == "arm":
+                ok, why = self._arm(cmd.source_sysid, inp)
+                self.link.ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED, text=None if ok else why)
+            else:
+                self._disarm(f"disarmed by sysid {cmd.source_sysid}")
+                self.link.ack(cmd, MAV_RESULT_ACCEPTED)
+            return
+        if cmd.kind == "estop":
+            self.supervisor.estop.trigger()
+            self.event("WARNING", f"E-STOP commanded by sysid {cmd.source_sysid} (MAV_CMD_DO_FLIGHTTERMINATION)")
+            self.planner.cancel("e-stop")
+            self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="E-STOP latched")
+            return
+        if self.armed and cmd.source_sysid != self.owner_sysid:
+            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"robot is owned by sysid {self.owner_sysid}")
+            return
+        if cmd.kind == "estop_reset":
+            ok = self.supervisor.reset_estop(inp)
+            self.link.ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED,
+                          text="E-STOP reset" if ok else "E-STOP reset refused: sticks must be neutral")
+        elif cmd.kind == "set_mode":
+            name = MODE_BY_NUMBER.get(cmd.mode if cmd.mode is not None else -1)
+            if name is None:
+                self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown mode {cmd.mode}")
+            else:
+                self.teleop.state.request(mode=name)
+                self.link.ack(cmd, MAV_RESULT_ACCEPTED)
+        elif cmd.kind == "fault_reset":
+            self.master.fault_reset()
+            self.event("WARNING", "drive fault reset commanded")
+            self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="drive faults reset")
+        elif cmd.kind == "preset":
+            self._start_preset(cmd, now)
+        else:
+            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"command {cmd.kind} not handled")
+
+    def _handle_edges(self, inp: OperatorInput, now: float) -> None:
+        p = inp.pressed
+        if not p:
+            return
+        if self.armed and inp.source_sysid != self.owner_sysid:
+            return
+        if "estop" in p:  # the supervisor latches it from the same input; the service cancels any switch
+            self.planner.cancel("e-stop")
+            self.event("WARNING", f"E-STOP pressed by sysid {inp.source_sysid}")
+        if "arm_toggle" in p:
+            if self.armed:
+                self._disarm(f"disarmed by operator (sysid {inp.source_sysid})")
+            else:
+                self._arm(inp.source_sysid, inp)
+        if "fault_reset" in p:
+            self.master.fault_reset()
+
+    def _arm(self, sysid: int, inp: OperatorInput | None) -> tuple[bool, str]:
+        if self.supervisor.estop.latched:
+            why = "cannot arm: E-STOP latched (reset it first)"
+            self.event("WARNING", why)
+            return False, why
+        if self.master.faults:
+            why = f"cannot arm: drive fault latched ({self.master.faults[0]})"
+            self.event("WARNING", why)
+            return False, why
+        self.armed, self.owner_sysid = True, sysid
+        self.link.set_armed(True, sysid)
+        self.event("INFO", f"armed by sysid {sysid}")
+        return True, "armed"
+
+    def _disarm(self, why: str, controlled: bool = False) -> None:
+        if not self.armed:
+            return
+        self.armed, self.owner_sysid = False, None
+        self.link.set_armed(False)
+        self.planner.cancel(why)
+        self.event("WARNING", why)
+        self.link.statustext(SEV_WARNING, why[:50])
+
+    # ------------------------------------------------------------------ configuration switches
+    def _start_preset(self, cmd: Command, now: float) -> None:
+        if self.planner.busy:
+            self.link.ack(cmd, MAV_RESULT_DENIED, text="a configuration switch is already running")
+            return
+        names = [n for n in PRESET_NAMES]
+        arms = {0: ("long_arm",), 1: ("short_arm",), 2: ARMS}.get(cmd.arm if cmd.arm is not None else -1)
+        name = names[cmd.preset] if cmd.preset is not None and 0 <= cmd.preset < len(names) else None
+        if arms is None or name is None:
+            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown arm {cmd.arm} or preset {cmd.preset}")
+            return
+        goal = self.q_setpoint.copy()
+        for a in arms:
+            goal = self.presets.apply(goal, a, name)
+        lock = None if len(arms) == 2 else None
+        rid = self.planner.request(self.q_setpoint.copy(), goal, lock_arm=lock, label=f"{'+'.join(arms)}->{name}")
+        self._preset_cmd = cmd
+        self.record("/planner", T.planner_event(time.time_ns(), rid, "request", arms=list(arms), preset=name))
+        self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=0.0, text=f"planning {'+'.join(arms)} -> {name}")
+
+    def _planner_request(self, now: float, inp: OperatorInput | None, q_meas: np.ndarray) -> MotionRequest | None:
+        """The planner as a motion source: hold while planning, the trajectory while executing."""
+        p = self.planner
+        for ev in p.take_events():
+            self._planner_event(ev, now)
+        if p.planning:
+            return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
+        if p.executing:
+            last = self._last_status.codes if self._last_status is not None else ()
+            allowed = (inp is not None and "deadman" in inp.held and self.armed
+                       and not set(last) & BLOCKING_CODES)
+            q_des = p.step(now, self.q_setpoint, allowed)
+            if q_des is None:
+                return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
+            return MotionRequest(source="trajectory", q_desired=q_des)
+        return None
+
+    def _planner_event(self, ev: dict, now: float) -> None:
+        self.record("/planner", T.planner_event(time.time_ns(), ev.get("request_id", 0), ev["kind"],
+                                                **{k: v for k, v in ev.items() if k not in ("kind", "request_id")}))
+        cmd = self._preset_cmd
+        kind = ev["kind"]
+        if kind == "result":
+            ok = ev.get("ok", False)
+            text = ev.get("message", "")
+            self.event("INFO" if ok else "WARNING", f"planner: {text}")
+            if cmd is not None and not ok:
+                self.link.ack(cmd, MAV_RESULT_FAILED, text=text[:50])
+                self._preset_cmd = None
+        elif kind == "done":
+            if cmd is not None:
+                self.link.ack(cmd, MAV_RESULT_ACCEPTED if ev.get("ok") else MAV_RESULT_FAILED,
+                              text=ev.get("message", "")[:50])
+                self._preset_cmd = None
+
+    # ------------------------------------------------------------------ parameters
+    def _apply_param_changes(self) -> None:
+        changes = self.params.take_changes()
+        if not changes:
+            return
+        from onboard.service.service_params import apply_changes
+
+        self.cfg = apply_changes(self.cfg, changes)
+        self.supervisor.configure(self.cfg.safety)
+        self.teleop.cfg = self.cfg.teleop
+        self.event("INFO", "parameters changed: " + ", ".join(f"{k}={v}" for k, v in changes.items()))
+        self._record_params(changed=list(changes))
+
+    # ------------------------------------------------------------------ reporting
+    def event(self, level: str, message: str) -> None:
+        self.record("/events", T.log_event(time.time_ns(), level, message))
+        if level in ("WARNING", "ERROR", "FATAL"):
+            print(f"[onboard] {level}: {message}", flush=True)
+
+    def record(self, topic: str, msg: dict) -> None:
+        if self.recorder is not None:
+            self.recorder.write(topic, msg)
+
+    def _record_start(self) -> None:
+        now = time.time_ns()
+        srdf = self.cfg.model.path(self.cfg.model.srdf)
+        self.record("/robot_description", T.robot_description(self.model.urdf_text, srdf.read_text()))
+        self.record("/config", T.config_message(now, self.cfg.to_log_dict(), source="models/default.toml"))
+
+    def _record_params(self, changed: list[str] | None = None) -> None:
+        self.record("/params", T.params(time.time_ns(), self.params.values(), changed or []))
+
+    def _can_hook(self, bus: str, direction: str, msg: can.Message) -> None:
+        if self.recorder is not None:
+            self.recorder.write(T.can_topic(bus, direction), T.can_frame_from_message(time.time_ns(), bus, msg))
+
+    def _mavlink_hook(self, direction: str, msg, raw: bytes, signing: str) -> None:
+        if self.recorder is not None:
+            self.recorder.write(f"/mavlink/{direction}", T.mavlink_packet_from_message(time.time_ns(), msg, signing))
+
+    def _report(self, stamp_ns: int, now: float, out, fb, request: MotionRequest, inp, hb_age: float) -> None:
+        st = out.status
+        codes = frozenset(st.codes)
+        self.record("/supervisor/status", SR.status_message(stamp_ns, self.tick, st, mode=self.teleop.mode,
+                                                            arm=self.teleop.arm, armed=self.armed,
+                                                            source=request.source))
+        self.record("/setpoints", T.setpoints(stamp_ns, self.tick, self.dt_s, self.model.joint_names, self.q_setpoint,
+                                              TRACK_JOINTS, self.track_setpoint, source=request.source))
+        self.record("/joint_states", T.joint_states(stamp_ns, fb.joint_names, fb.positions, fb.velocities))
+        if now - self._last_tf_s >= 0.05:
+            self._last_tf_s = now
+            self.record("/tf", T.frame_transforms(stamp_ns, self.model.link_poses(self.q_setpoint)))
+        if codes != self._last_codes:
+            added, removed = sorted(codes - self._last_codes), sorted(self._last_codes - codes)
+            msg = "safety: " + " ".join([f"+{c}" for c in added] + [f"-{c}" for c in removed])
+            self.event("INFO", msg)
+            if added:
+                self.link.statustext(SEV_NOTICE, msg[:50])
+            self._last_codes = codes
+        if len(fb.faults) > self._fault_reported:
+            for f in fb.faults[self._fault_reported:]:
+                self.event("ERROR", f"drive fault: {f}")
+                self.link.statustext(SEV_CRITICAL, str(f)[:50])
+            self._fault_reported = len(fb.faults)
+            self.planner.cancel("drive fault")
+        elif not fb.faults:
+            self._fault_reported = 0
+        if now - self._last_telemetry_s >= 1.0 / self.cfg.link.telemetry_rate_hz:
+            self._last_telemetry_s = now
+            self.link.send_telemetry(self._snapshot(out, fb, inp, hb_age))
+
+    def _snapshot(self, out, fb, inp, hb_age: float) -> TelemetrySnapshot:
+        st = out.status
+        m = self.model
+        m.forward(self.q_setpoint)
+        arms = st.arms
+        counters = self.master.counters
+        loads = [bl.worst_case_load for bl in self.master.bus_loads.values()]
+        planner = self.planner.snapshot()
+        return TelemetrySnapshot(
+            joint_positions=dict(zip(fb.joint_names, map(float, fb.positions), strict=True)),
+            joint_velocities=dict(zip(fb.joint_names, map(float, fb.velocities), strict=True)),
+            long_tool_m=tuple(m.frame_position("long_arm_tool")),
+            short_tool_m=tuple(m.frame_position("short_arm_tool")),
+            selected_arm=0 if self.teleop.arm == "long_arm" else 1,
+            mode=MODE_NUMBER.get(self.teleop.mode, 0),
+            active_codes=tuple(sorted(st.codes)),
+            long_walls=frozenset(SR.wall_names(st, "long_arm")),
+            short_walls=frozenset(SR.wall_names(st, "short_arm")),
+            min_distance_m=tuple(arms[a].distance_m if a in arms else math.nan for a in ARMS),
+            min_pair="|".join(SR.closest(st)[1] or ()),
+            threshold_m=self.cfg.safety.threshold_m,
+            collision_state=tuple(arms[a].collision_state if a in arms else 0 for a in ARMS),
+            watchdog_ok=hb_age < self.cfg.safety.link_lost_s and inp is not None
+            and (time.monotonic() - inp.stamp_s) < self.cfg.safety.stale_input_s,
+            input_age_s=(time.monotonic() - inp.stamp_s) if inp is not None else math.inf,
+            estop=self.supervisor.estop.latched,
+            deadman=inp is not None and "deadman" in inp.held,
+            planner_state=planner["state"],
+            planner_progress=planner["progress"],
+            can_state="fault" if fb.faults else ("ok" if fb.enabled else "degraded"),
+            can_bus_load=max(loads) if loads else 0.0,
+            can_error_frames=sum(c.error_frames for c in counters.values()),
+            can_emcy_count=sum(1 for f in fb.faults if "EMCY" in str(f)),
+            can_nodes_ok_mask=int(sum(1 << i for i, s in enumerate(fb.fresh) if s)),
+            can_nodes_expected=len(fb.joint_names),
+            cpu_load=min(1.0, self.stats.max_tick_s / self.dt_s),
+        )
+
+    # ------------------------------------------------------------------ shutdown
+    def shutdown(self) -> None:
+        """Hold, disable the drives, stop the threads, close the log."""
+        try:
+            if self.master is not None:
+                try:
+                    for _ in range(3):
+                        self.master.cycle(np.where(self._csp, self.q_setpoint[np.maximum(self._master_idx, 0)],
+                                                   np.nan), np.where(self._csp, np.nan, 0.0))
+                    self.master.disable()
+                finally:
+                    self.master.shutdown()
+            if self.planner is not None:
+                self.planner.stop()
+            if self.link is not None:
+                self.link.stop()
+            if self.sim_robot is not None:
+                self.sim_robot.stop()
+                for b in getattr(self, "_sim_buses", {}).values():
+                    b.shutdown()
+            for b in getattr(self, "_owned_buses", []):
+                b.shutdown()
+        finally:
+            if self.recorder is not None:
+                ticks, over = self.stats.ticks, self.stats.overruns
+                self.event("INFO", f"shutdown: {ticks} ticks, {over} overruns, worst tick "
+                                   f"{self.stats.max_tick_s * 1e3:.2f} ms")
+                self.recorder.close()
+                self.recorder = None
+
+
+def _replace_url(link_cfg, url: str):
+    import dataclasses
+
+    return dataclasses.replace(link_cfg, url=url)

@@ -1,0 +1,59 @@
+"""``onboard run``: start the service (``--sim`` adds the pybullet drive emulators on a virtual CAN bus)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from onboard.config import ConfigError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="onboard run", description="safety-supervised teleoperation service")
+    ap.add_argument("--config", help="TOML file whose keys override models/default.toml")
+    ap.add_argument("--sim", action="store_true", help="emulated drives + pybullet physics on a virtual CAN bus")
+    ap.add_argument("--gui", action="store_true", help="with --sim: open the pybullet view (needs a display)")
+    ap.add_argument("--mavlink", default=None, help="MAVLink URL (default udpin:0.0.0.0:14550)")
+    ap.add_argument("--can", default=None, help="real buses, e.g. socketcan:can0,can1 (one per configured bus)")
+    ap.add_argument("--log", default=None, help="MCAP file (default logs/<UTC>.mcap)")
+    ap.add_argument("--signing-key", default=None, help="32-byte MAVLink 2 signing key file")
+    ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    ap.add_argument("--params", default=None, help="file where accepted parameter changes persist")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from onboard.link.signing import read_key_file
+    from onboard.service.app import OnboardService, StartupError
+    from onboard.service.config import load_config
+
+    try:
+        cfg = load_config(args.config)
+        key = read_key_file(args.signing_key) if args.signing_key else None
+    except (ConfigError, OSError, ValueError) as e:
+        print(f"onboard: configuration error: {e}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print("onboard: --duration must be > 0", file=sys.stderr)
+        return 2
+    svc = OnboardService(cfg, sim=args.sim, mavlink_url=args.mavlink, can_spec=args.can, log_path=args.log,
+                         signing_key=key, duration_s=args.duration, param_file=args.params)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: svc.request_stop())
+    try:
+        startup = svc.start()
+    except StartupError as e:
+        print(f"onboard: start-up failed: {e}", file=sys.stderr)
+        svc.shutdown()
+        return 1
+    print(f"onboard: ready in {startup:.2f} s (MAVLink {svc.mavlink_url}, log {svc.log_path})", flush=True)
+    code = svc.run()
+    print(f"onboard: stopped after {svc.stats.ticks} ticks ({svc.stats.overruns} overruns), log {svc.log_path}",
+          flush=True)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

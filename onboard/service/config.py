@@ -1,0 +1,77 @@
+"""The service's whole configuration: every layer's section, loaded from ``models/default.toml`` and an optional
+user file whose keys override the defaults (``onboard run --config FILE``)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from onboard.config import (
+    DEFAULT_CONFIG_PATH,
+    ConfigError,
+    LoopConfig,
+    ModelConfig,
+    load_section,
+    read_toml,
+    to_dict,
+)
+from onboard.link.config import LinkConfig
+from onboard.motors.config import MotorsConfig
+from onboard.planning.config import PlannerConfig
+from onboard.record.config import RecordConfig
+from onboard.safety.config import SafetyConfig
+from onboard.teleop.config import TeleopConfig
+
+SECTIONS: dict[str, type] = {
+    "loop": LoopConfig,
+    "model": ModelConfig,
+    "teleop": TeleopConfig,
+    "safety": SafetyConfig,
+    "planning": PlannerConfig,
+    "motors": MotorsConfig,
+    "link": LinkConfig,
+    "record": RecordConfig,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class ServiceConfig:
+    loop: LoopConfig
+    model: ModelConfig
+    teleop: TeleopConfig
+    safety: SafetyConfig
+    planning: PlannerConfig
+    motors: MotorsConfig
+    link: LinkConfig
+    record: RecordConfig
+
+    def to_log_dict(self) -> dict[str, Any]:
+        """The effective configuration for ``/config``; walls also in the shape ``onboard log check`` reads
+        (``safety.walls.<arm>.min_m / max_m``)."""
+        d = to_dict(self)
+        d["safety"]["walls"] = {
+            arm: {"min_m": list(self.safety.wall_box(arm)[0]), "max_m": list(self.safety.wall_box(arm)[1])}
+            for arm in ("long_arm", "short_arm")
+        }
+        return d
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> ServiceConfig:
+    """Defaults from ``models/default.toml``, then ``path``'s keys, then ``overrides`` (a nested dict)."""
+    data = read_toml(DEFAULT_CONFIG_PATH)
+    if path is not None:
+        data = _merge(data, read_toml(path))
+    if overrides:
+        data = _merge(data, overrides)
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        raise ConfigError(f"unknown configuration section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
+    return ServiceConfig(**{name: load_section(cls, data.get(name), name) for name, cls in SECTIONS.items()})

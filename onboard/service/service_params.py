@@ -1,0 +1,87 @@
+"""Teleop and safety settings as MAVLink parameters (the standard parameter protocol, via ``onboard.link``).
+
+Each parameter maps to one configuration key; ranges come from the key's ``rng()`` metadata, so the parameter
+protocol refuses exactly what the configuration loader refuses. Cross-field rules (``d0 < threshold``, wall
+``min < max``) are parameter cross-checks. Accepted changes are applied between ticks with
+:func:`apply_changes`, which re-validates the whole section.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from onboard.config import ConfigError, load_section, to_dict
+from onboard.link.params import ParamStore
+
+# name (<= 16 chars) -> (section, key, index into a vector key or None)
+PARAMS: dict[str, tuple[str, str, int | None]] = {
+    "SAF_STALE_S": ("safety", "stale_input_s", None),
+    "SAF_LINKLOST_S": ("safety", "link_lost_s", None),
+    "SAF_THRESH_M": ("safety", "threshold_m", None),
+    "SAF_D0_M": ("safety", "d0_m", None),
+    "SAF_GND_THR_M": ("safety", "ground_threshold_m", None),
+    "SAF_GND_D0_M": ("safety", "ground_d0_m", None),
+    "SAF_JMARGIN": ("safety", "joint_margin_rad", None),
+    "SAF_VSCALE": ("safety", "velocity_scale", None),
+    "TEL_SPEED_M_S": ("teleop", "max_tool_speed_m_s", None),
+    "TEL_YAW_RATE": ("teleop", "max_tool_yaw_rate_rad_s", None),
+    "TEL_DEADBAND": ("teleop", "deadband", None),
+    "TEL_BASE_SPD": ("teleop", "max_base_speed_m_s", None),
+    "TEL_TURN_RATE": ("teleop", "max_turn_rate_rad_s", None),
+    "TEL_JOINT_TOL": ("teleop", "joint_tolerance_rad", None),
+}
+for _arm, _tag in (("long_arm", "L"), ("short_arm", "S")):
+    for _i, _axis in enumerate("XYZ"):
+        PARAMS[f"WALL_{_tag}_{_axis}MIN"] = ("safety", f"{_arm}_wall_lower_m", _i)
+        PARAMS[f"WALL_{_tag}_{_axis}MAX"] = ("safety", f"{_arm}_wall_upper_m", _i)
+
+
+def _field(cfg_section: Any, key: str) -> dataclasses.Field:
+    return {f.name: f for f in dataclasses.fields(cfg_section)}[key]
+
+
+def register_service_params(store: ParamStore, cfg: Any) -> None:
+    for name, (section, key, idx) in PARAMS.items():
+        sec = getattr(cfg, section)
+        value = getattr(sec, key) if idx is None else getattr(sec, key)[idx]
+        lo, hi = _field(sec, key).metadata.get("range", (None, None))
+        store.register(name, float(value), ptype=float, minimum=lo, maximum=hi,
+                       description=f"{section}.{key}" + ("" if idx is None else f"[{idx}]"))
+
+    def pair(a: str, b: str, what: str):
+        def check(v: dict) -> str:
+            return "" if v[a] < v[b] else f"{what}: {a} = {v[a]:g} must be below {b} = {v[b]:g}"
+        return check
+
+    store.add_check(["SAF_D0_M", "SAF_THRESH_M"], pair("SAF_D0_M", "SAF_THRESH_M", "d0 >= threshold"))
+    store.add_check(["SAF_GND_D0_M", "SAF_GND_THR_M"],
+                    pair("SAF_GND_D0_M", "SAF_GND_THR_M", "ground d0 >= ground threshold"))
+    for tag in ("L", "S"):
+        for axis in "XYZ":
+            lo, hi = f"WALL_{tag}_{axis}MIN", f"WALL_{tag}_{axis}MAX"
+            store.add_check([lo, hi], pair(lo, hi, "wall min > max"))
+
+
+def apply_changes(cfg: Any, changes: dict[str, float]) -> Any:
+    """A new configuration with the parameter changes applied (validated like a file); raises ConfigError."""
+    sections: dict[str, dict[str, Any]] = {}
+    for name, value in changes.items():
+        if name not in PARAMS:
+            continue  # button functions etc. belong to the link
+        section, key, idx = PARAMS[name]
+        d = sections.setdefault(section, to_dict(getattr(cfg, section)))
+        if idx is None:
+            d[key] = value
+        else:
+            vec = list(d[key])
+            vec[idx] = value
+            d[key] = vec
+    out = cfg
+    for section, d in sections.items():
+        cls = type(getattr(cfg, section))
+        try:
+            out = dataclasses.replace(out, **{section: load_section(cls, d, section)})
+        except ConfigError:
+            raise
+    return out
