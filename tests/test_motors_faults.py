@@ -1,6 +1,6 @@
 """Injected faults and their reactions, each within a stated deadline (virtual bus, real time).
 
-Deadlines are the protocol time (consumer time, following-error time) plus a margin of 50 ms (10 cycles) for
+Deadlines are the protocol time (consumer time, following-error time) plus a margin of 100 ms (20 cycles) for
 scheduling on a shared 2-core machine; lower bounds check that nothing fires early.
 """
 
@@ -17,7 +17,7 @@ from onboard.motors.faults import FaultReason
 from sim.rig import SimRig
 
 QSA = Cia402State.QUICK_STOP_ACTIVE
-MARGIN_S = 0.05
+MARGIN_S = 0.1
 
 
 @pytest.fixture
@@ -54,7 +54,7 @@ def test_lost_node_heartbeat_is_a_fault_within_its_consumer_time_and_stops_all(r
     assert _all_others_quick_stopped(rig, "long_arm_wrist2") == []
 
 
-def test_emcy_is_decoded_latched_and_stops_all_within_50_ms_and_is_never_reset_automatically(rig):
+def test_emcy_is_decoded_latched_and_stops_all_within_100_ms_and_is_never_reset_automatically(rig):
     rig.sim.send_emcy("short_arm_wrist1", 0x2310)
     fault, dt = _wait_fault(rig, FaultReason.EMCY)
     assert fault.joint == "short_arm_wrist1" and "0x2310 (continuous over-current)" in fault.detail

@@ -562,15 +562,13 @@ class DriveMaster:
 
     def _check_following_error(self, node: _Node, now: float) -> None:
         """|target latched one SYNC before the sample - sampled actual| > bound for longer than the allowed
-        time
-        (the master-side equivalent of CiA 402 0x6065 following error window / 0x6066 time out)."""
+        time (the master-side equivalent of CiA 402 0x6065 following error window / 0x6066 time out).
+        A cycle without a fresh sample neither starts nor clears the timer."""
         cfg = node.cfg
-        if (
-            node.state is not _S.OPERATION_ENABLED
-            or node.recovering_since_s is not None
-            or not self._fresh[node.index]
-        ):
+        if node.state is not _S.OPERATION_ENABLED or node.recovering_since_s is not None:
             node.fe_since_s = None
+            return
+        if not self._fresh[node.index]:
             return
         if node.csp:
             err = abs(node.prev_target_counts - node.value_counts) / node.counts
