@@ -5,7 +5,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from onboard.link.commands import CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_FLIGHTTERMINATION
-from onboard.link.modes import ARM_NAMES, CMD_FAULT_RESET, CMD_PRESET_SWITCH, MODE_BY_NAME, PRESET_NAMES
+from onboard.link.modes import (
+    ARM_NAMES,
+    CMD_FAULT_RESET,
+    CMD_PRESET_SWITCH,
+    MODE_BY_NAME,
+    MODE_NAMES,
+    PRESET_NAMES,
+)
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 ARM_BY_NAME = {"long": 0, "long_arm": 0, "short": 1, "short_arm": 1, "both": 2}
@@ -51,7 +58,8 @@ def action_command(action: str | Mapping[str, object]) -> tuple[str, int, tuple[
         return "fault_reset", CMD_FAULT_RESET, ()
     if name == "mode":
         mode = _index(spec.get("mode"), MODE_BY_NAME, "mode")
-        return f"mode {mode}", CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode))
+        params = (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode))
+        return f"mode {MODE_NAMES.get(mode, mode)}", CMD_DO_SET_MODE, params
     if name == "preset":
         arm = _index(spec.get("arm", "long"), ARM_BY_NAME, "arm")
         preset = _index(spec.get("preset"), PRESET_BY_NAME, "preset")

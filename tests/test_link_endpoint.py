@@ -256,3 +256,29 @@ def test_statustext_is_rate_limited_and_long_text_is_chunked(tmp_path):
     finally:
         g.close()
         e.stop()
+
+
+def test_timesync_request_is_answered_with_the_echoed_stamp(ep, gcs):
+    gcs.send(gcs.d.MAVLink_timesync_message(0, 123456789))
+    reply = gcs.wait("TIMESYNC")
+    assert reply.ts1 == 123456789 and reply.tc1 > 0
+
+
+def test_mavlink_ftp_is_refused_with_a_nak_so_clients_fall_back(ep, gcs):
+    payload = [0] * 251
+    payload[0], payload[3] = 7, 4                             # seq 7, OpenFileRO
+    gcs.send(gcs.d.MAVLink_file_transfer_protocol_message(0, 1, 1, payload))
+    reply = gcs.wait("FILE_TRANSFER_PROTOCOL")
+    assert reply.payload[0] == 8 and reply.payload[3] == 129 and reply.payload[12] == 10
+
+
+def test_link_config_loads_from_toml_and_rejects_bad_values():
+    from onboard.config import ConfigError, load_section
+    from onboard.link.config import LinkConfig
+
+    cfg = load_section(LinkConfig, {"url": "udpin:0.0.0.0:14551", "telemetry_rate_hz": 10.0}, "link")
+    assert cfg.telemetry_rate_hz == 10.0 and cfg.system_id == 1
+    with pytest.raises(ConfigError, match="link.url"):
+        load_section(LinkConfig, {"url": "tcp:1.2.3.4:5"}, "link")
+    with pytest.raises(ConfigError, match="telemetry_rate_hz"):
+        load_section(LinkConfig, {"telemetry_rate_hz": 500.0}, "link")
