@@ -9,6 +9,7 @@ import pytest
 from onboard.model import RobotModel
 from onboard.planning import (
     ConfigurationSwitch,
+    PlannerConfig,
     PlanningCancelledError,
     SwitchRequest,
     UnknownPresetRequestError,
@@ -96,7 +97,7 @@ def test_deadman_release_mid_path_pauses_and_resume_completes_through_the_superv
     assert all(np.max(np.abs(log[i][1] - log[paused[-1]][1])) < 0.05 for i in paused)  # held, barely moving
     assert not np.allclose(q_pause, goal, atol=1e-3)
     assert states[-1] == "done", switch.status().reason
-    assert np.allclose(q, goal, atol=1e-6)
+    assert np.allclose(q, goal, atol=PlannerConfig().goal_tolerance_rad)
     # the supervisor never had to stop the planned motion for clearance
     for _, qq, _ in log:
         robot, ground = model.min_distance_all(qq)

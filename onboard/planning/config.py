@@ -43,13 +43,13 @@ class PlannerConfig:
     # keep this far inside the joint limits (the supervisor's joint gate margin, safety.joint_margin_rad)
     joint_margin_rad: float = field(default=0.02, metadata=rng(0.0, 0.5))
     resume_tolerance_rad: float = field(default=0.02, metadata=rng(0.0, 0.5))  # beyond: re-plan on resume
+    goal_tolerance_rad: float = field(default=0.001, metadata=rng(1e-6, 0.1))  # arrived: done
     tracking_tolerance_rad: float = field(default=0.2, metadata=rng(0.001, 2.0))  # measured vs desired: abort
 
     def validate(self) -> None:
         if self.simplify_time_s >= self.budget_s:
             raise ConfigError(
-                f"planning.simplify_time_s = {self.simplify_time_s}: must be below "
-                f"planning.budget_s ({self.budget_s})"
+                f"planning.simplify_time_s = {self.simplify_time_s}: must be below planning.budget_s ({self.budget_s})"
             )
         # a dense step coarser than the planner's own motion check would make re-validation weaker than
         # planning

@@ -82,18 +82,12 @@ def validate_dense(validity: StateValidity, waypoints: np.ndarray, step_rad: flo
             q = q_a + (j / n) * (q_b - q_a)
             n_states += 1
             if not validity.within_limits(q):
-                return DenseCheck(
-                    False, n_states, min_robot, min_ground, q, None, None, seg, outside_limits=True
-                )
+                return DenseCheck(False, n_states, min_robot, min_ground, q, None, None, seg, outside_limits=True)
             robot, ground = validity.clearance(q)
             min_robot = min(min_robot, robot.distance_m)
             min_ground = min(min_ground, ground.distance_m)
             if robot.distance_m < validity.threshold_m:
-                return DenseCheck(
-                    False, n_states, min_robot, min_ground, q, robot.pair, robot.distance_m, seg
-                )
+                return DenseCheck(False, n_states, min_robot, min_ground, q, robot.pair, robot.distance_m, seg)
             if ground.distance_m < validity.ground_threshold_m:
-                return DenseCheck(
-                    False, n_states, min_robot, min_ground, q, ground.pair, ground.distance_m, seg
-                )
+                return DenseCheck(False, n_states, min_robot, min_ground, q, ground.pair, ground.distance_m, seg)
     return DenseCheck(True, n_states, min_robot, min_ground)

@@ -13,6 +13,8 @@ q_desired=...)``), or None for "nothing to request, hold". It never talks to mot
   state becomes NEEDS_REPLAN (the arms moved: the owner plans again from where they are).
 - Tracking: if the arms lag the desired configuration by more than ``tracking_tolerance_rad`` (e.g. the
   supervisor is holding them), the executor aborts rather than run ahead.
+- Done: when the trajectory time is over and the measured configuration is within ``goal_tolerance_rad`` of the
+  goal (until then the goal is requested).
 - ``abort(reason)`` (e-stop, stale operator input): stops for good; returns None from then on.
 """
 
@@ -129,9 +131,11 @@ class TrajectoryExecutor:
         q = self._trajectory.position(t)
         self._last_desired = q
         if t >= self._trajectory.duration_s:
-            self.state = ExecutorState.DONE
-            self.reason = "done"
-            return self._waypoints[-1].copy()
+            # done once the arms are at the goal; until then keep requesting it (the supervisor may lag a tick)
+            if float(np.max(np.abs(q_measured - self.goal))) <= self.config.goal_tolerance_rad:
+                self.state = ExecutorState.DONE
+                self.reason = "done"
+            return self.goal.copy()
         return q
 
     def _resume(self, now_s: float, q_measured: np.ndarray) -> bool:
@@ -156,9 +160,7 @@ class TrajectoryExecutor:
         check = validate_dense(self.validity, np.array(rest[:2]), self.config.dense_step_rad)
         if not check.ok:
             self.state = ExecutorState.NEEDS_REPLAN
-            self.reason = (
-                f"path back from where the arms stopped is not clear ({check.describe()}); re-planning"
-            )
+            self.reason = f"path back from where the arms stopped is not clear ({check.describe()}); re-planning"
             return False
         self._trajectory = parameterize(np.array(rest), self._vmax, self._amax, self.config.jerk_limit_rad_s3)
         self._waypoints = self._trajectory.waypoints

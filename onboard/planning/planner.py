@@ -144,9 +144,7 @@ class SwitchPlanner:
         lo = np.minimum(m.lower[free] + cfg.joint_margin_rad, np.minimum(q_start[free], goal[free]))
         hi = np.maximum(m.upper[free] - cfg.joint_margin_rad, np.maximum(q_start[free], goal[free]))
         box = JointBox(free, lo, hi)
-        pad = max(
-            0.0, min(cfg.clearance_pad_m, *self.validity.margins_m(q_start), *self.validity.margins_m(goal))
-        )
+        pad = max(0.0, min(cfg.clearance_pad_m, *self.validity.margins_m(q_start), *self.validity.margins_m(goal)))
         template = q_start.copy()
 
         def is_valid(x: np.ndarray) -> bool:
@@ -161,9 +159,7 @@ class SwitchPlanner:
         last = "no attempt"
         while True:
             if should_stop():
-                raise PlanningCancelledError(
-                    f"switch ({request.describe()}) cancelled before a path was found"
-                )
+                raise PlanningCancelledError(f"switch ({request.describe()}) cancelled before a path was found")
             remaining = deadline - time.perf_counter()
             if remaining <= 0.0:
                 break
@@ -186,9 +182,7 @@ class SwitchPlanner:
                 if not out.solved:
                     last = f"RRT-Connect: {out.status}"
                     if should_stop():
-                        raise PlanningCancelledError(
-                            f"switch ({request.describe()}) cancelled before a path was found"
-                        )
+                        raise PlanningCancelledError(f"switch ({request.describe()}) cancelled before a path was found")
                     break
                 waypoints = np.repeat(template[None, :], len(out.waypoints), axis=0)
                 waypoints[:, free] = out.waypoints

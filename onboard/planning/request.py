@@ -43,14 +43,10 @@ def check_configuration(model: RobotModel, q: np.ndarray, what: str) -> np.ndarr
     return q
 
 
-def resolve_goal(
-    model: RobotModel, presets: Presets | None, q_start: np.ndarray, request: SwitchRequest
-) -> np.ndarray:
+def resolve_goal(model: RobotModel, presets: Presets | None, q_start: np.ndarray, request: SwitchRequest) -> np.ndarray:
     """The full goal configuration: ``q_start`` with the requested arm joints replaced."""
     if request.lock is not None and request.lock not in ARMS:
-        raise BadSwitchRequestError(
-            f"lock={request.lock!r} is not an arm; use one of {', '.join(ARMS)} or none"
-        )
+        raise BadSwitchRequestError(f"lock={request.lock!r} is not an arm; use one of {', '.join(ARMS)} or none")
     goal = np.array(q_start, dtype=float)
     if request.goal_q is not None:
         g = check_configuration(model, request.goal_q, "goal_q")

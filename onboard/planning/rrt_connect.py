@@ -57,9 +57,7 @@ def _to_array(state: ob.State, dim: int) -> np.ndarray:
     return np.array([state[i] for i in range(dim)])
 
 
-def _greedy_shortcut(
-    waypoints: list[np.ndarray], motion_ok: Callable[[np.ndarray, np.ndarray], bool]
-) -> list:
+def _greedy_shortcut(waypoints: list[np.ndarray], motion_ok: Callable[[np.ndarray, np.ndarray], bool]) -> list:
     out = [waypoints[0]]
     i = 0
     while i < len(waypoints) - 1:

@@ -69,9 +69,7 @@ class ConfigurationSwitch:
                 "thread-safe); pass a second instance"
             )
         worker_presets = Presets(worker_model) if presets is not None else None
-        self.planner = SwitchPlanner(
-            worker_model, worker_presets, self.config, threshold_m, ground_threshold_m
-        )
+        self.planner = SwitchPlanner(worker_model, worker_presets, self.config, threshold_m, ground_threshold_m)
         self.validity = StateValidity(model, threshold_m, ground_threshold_m)
         self._lock = threading.Lock()
         self._state = IDLE
@@ -113,9 +111,7 @@ class ConfigurationSwitch:
         self._thread = t
         t.start()
 
-    def _plan_worker(
-        self, q_start: np.ndarray, request: SwitchRequest, rid: int, cancel: threading.Event
-    ) -> None:
+    def _plan_worker(self, q_start: np.ndarray, request: SwitchRequest, rid: int, cancel: threading.Event) -> None:
         try:
             path = self.planner.plan(q_start, request, should_stop=cancel.is_set)
             error = None
@@ -185,9 +181,7 @@ class ConfigurationSwitch:
                 self._reason = f"re-planning: {ex.reason}"
         return q
 
-    def motion_request(
-        self, now_s: float, q_measured: np.ndarray, motion_allowed: bool
-    ) -> MotionRequest | None:
+    def motion_request(self, now_s: float, q_measured: np.ndarray, motion_allowed: bool) -> MotionRequest | None:
         """:meth:`step` wrapped for the supervisor: ``MotionRequest(source="trajectory", q_desired=...)``."""
         q = self.step(now_s, q_measured, motion_allowed)
         return None if q is None else MotionRequest(source="trajectory", q_desired=q)
@@ -201,9 +195,7 @@ class ConfigurationSwitch:
                 progress = self._executor.progress
             else:
                 progress = 1.0 if self._state == DONE else 0.0
-            return SwitchStatus(
-                self._state, self._reason, progress, self._error, self._path, self._request_id
-            )
+            return SwitchStatus(self._state, self._reason, progress, self._error, self._path, self._request_id)
 
     def wait_planned(self, timeout_s: float) -> bool:
         """For tests and tools: wait until the planning thread has finished; True if it did."""

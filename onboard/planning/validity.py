@@ -20,13 +20,9 @@ from onboard.model.robot_model import DistanceResult, RobotModel
 
 
 class StateValidity:
-    def __init__(
-        self, model: RobotModel, threshold_m: float = 0.05, ground_threshold_m: float = 0.02
-    ) -> None:
+    def __init__(self, model: RobotModel, threshold_m: float = 0.05, ground_threshold_m: float = 0.02) -> None:
         if not (threshold_m > 0.0 and ground_threshold_m > 0.0):
-            raise ValueError(
-                f"thresholds must be positive, got robot {threshold_m} m, ground {ground_threshold_m} m"
-            )
+            raise ValueError(f"thresholds must be positive, got robot {threshold_m} m, ground {ground_threshold_m} m")
         self.model = model
         self.threshold_m = float(threshold_m)
         self.ground_threshold_m = float(ground_threshold_m)
