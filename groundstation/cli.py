@@ -79,15 +79,10 @@ def main(argv: list[str] | None = None) -> int:
         if len(argv) != 3:
             print("usage: groundstation hud-png RECORD.json OUT.png", file=sys.stderr)
             return 2
-        from groundstation.gcs_link import load_recorded_messages
+        from groundstation.gcs_link import replay_record
         from groundstation.hud import render_png
-        from groundstation.hud_state import HudState
 
-        state = HudState()
-        last = 0.0
-        for t, msg in load_recorded_messages(argv[1]):
-            state.update(msg, t)
-            last = t
+        state, last = replay_record(argv[1])
         render_png(state, argv[2], now_s=last)
         print(f"wrote {argv[2]}")
         return 0

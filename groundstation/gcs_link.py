@@ -19,6 +19,7 @@ from onboard.link.manual_control import encode_axis
 from onboard.link.signing import SignatureVerifier, attach, enable_outgoing
 from onboard.link.transport import open_transport
 
+SENT_INPUT = "GCS_SENT_INPUT"      # record entries of what we sent (not a MAVLink message)
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 
@@ -71,6 +72,10 @@ class GcsLink:
         """Sticks in [-1, 1] (x forward, y right, z up, r clockwise) and button bits 0..31."""
         self.state.sticks = (x, y, z, r)
         self.state.buttons = buttons
+        if self.recording:
+            self.messages.append({"t_s": round(time.monotonic() - self.t0, 4), "type": SENT_INPUT,
+                                  "src": self.sysid, "fields": {"x": x, "y": y, "z": z, "r": r,
+                                                                "buttons": buttons}})
         self._send(self.d.MAVLink_manual_control_message(
             self.target, encode_axis(x), encode_axis(y), encode_axis(z), encode_axis(r),
             buttons & 0xFFFF, buttons >> 16 & 0xFFFF))
@@ -159,6 +164,24 @@ def _from_json(value: object) -> object:
     if isinstance(value, str):
         return value.encode()
     return value
+
+
+def replay_record(path: str | Path) -> tuple[HudState, float]:
+    """HUD state after replaying a ``--record`` file (telemetry and the inputs that were sent), and the
+    time of the last entry."""
+    data = json.loads(Path(path).read_text())
+    state = HudState()
+    state.input_source = f"recording {Path(path).name}"
+    sent = [e for e in data["messages"] if e["type"] == SENT_INPUT]
+    if sent:
+        f = sent[-1]["fields"]
+        state.sticks = (f["x"], f["y"], f["z"], f["r"])
+        state.buttons = f["buttons"]
+    last = 0.0
+    for t, msg in load_recorded_messages(path):
+        state.update(msg, t)
+        last = t
+    return state, last
 
 
 def load_recorded_messages(path: str | Path, dialect: object | None = None) -> list[tuple[float, object]]:

@@ -77,8 +77,10 @@ class Hud:
         hb_age = now - s.heartbeat_s
         link_ok = hb_age < 2.0
         rtt = f"{s.rtt_ms:.1f} ms" if math.isfinite(s.rtt_ms) else "- ms"
-        self.text(f"link: {'up' if link_ok else 'LOST'}  loss {100 * s.loss:.1f}%  rtt {rtt}", (x, 28),
-                  GREEN if link_ok and s.loss < 0.05 else RED)
+        worst = max(s.loss, s.robot_rx_loss)
+        self.text(f"link: {'up' if link_ok else 'LOST'}  loss down {100 * s.loss:.1f}% "
+                  f"up {100 * s.robot_rx_loss:.1f}%  rtt {rtt}", (x, 28),
+                  GREEN if link_ok and worst < 0.05 else RED)
 
     def _sticks(self, s: HudState, x0: int, y0: int) -> None:
         self.text("sticks and buttons (sent)", (x0, y0), DIM)

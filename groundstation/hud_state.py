@@ -58,6 +58,8 @@ class HudState:
     received: int = 0
     lost: int = 0
     rtt_ms: float = math.nan
+    robot_rx_loss: float = 0.0        # the robot's own measure of what it lost from us (SYS_STATUS)
+    robot_rx_errors: int = 0
     last_seq: int | None = None
     # what we send (filled by the app)
     sticks: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -130,6 +132,9 @@ class HudState:
             self.selected_arm = int(msg.selected_arm)
         elif t == "DUALARM_JOINT_STATE":
             self.joints = dict(zip(JOINT_NAMES, msg.position, strict=True))
+        elif t == "SYS_STATUS":
+            self.robot_rx_loss = int(msg.drop_rate_comm) / 10000.0
+            self.robot_rx_errors = int(msg.errors_comm)
         elif t == "STATUSTEXT":
             sev = SEVERITY_NAMES[msg.severity] if msg.severity < len(SEVERITY_NAMES) else str(msg.severity)
             self.statustext.append(f"{sev}: {msg.text}")

@@ -13,9 +13,8 @@ from test_link_util import make_endpoint  # noqa: E402
 
 from groundstation.app import AppOptions, run  # noqa: E402
 from groundstation.cli import main as gs_main  # noqa: E402
-from groundstation.gcs_link import load_recorded_messages  # noqa: E402
+from groundstation.gcs_link import replay_record  # noqa: E402
 from groundstation.hud import render_png  # noqa: E402
-from groundstation.hud_state import HudState  # noqa: E402
 from onboard.link import endpoint as ep_mod  # noqa: E402
 from onboard.link.telemetry import TelemetrySnapshot  # noqa: E402
 
@@ -102,7 +101,8 @@ def test_scripted_session_arms_drives_switches_preset_and_records_what_came_back
     assert any("preset extended reached" in t for t in result["statustext"])
     assert any(abs(i.x - 0.4) < 1e-9 and abs(i.y + 0.2) < 1e-9 and "deadman" in i.held for i in robot.inputs)
     assert any("mode_cartesian" in i.pressed for i in robot.inputs)
-    assert json.loads(record.read_text())["messages"] and png.exists()
+    recorded = json.loads(record.read_text())["messages"]
+    assert any(m["type"] == "GCS_SENT_INPUT" and m["fields"]["x"] == 0.4 for m in recorded) and png.exists()
     assert result["link"]["lost"] == 0
 
 
@@ -122,11 +122,8 @@ def test_hud_renders_headless_from_a_recorded_telemetry_stream(tmp_path):
         robot.stop.set()
         robot.thread.join()
         ep.stop()
-    state = HudState()
-    last = 0.0
-    for t, msg in load_recorded_messages(record):
-        state.update(msg, t)
-        last = t
+    state, last = replay_record(record)
+    assert state.sticks == (0.0, 0.0, 0.0, 0.0)              # the script ends with neutral sticks
     assert state.armed and "WALL_CONTACT" in state.codes() and state.wall_names(0) == ["x_max", "z_min"]
     assert state.collision_state == (0, 1) and abs(state.threshold_m - 0.05) < 1e-6
     out = render_png(state, tmp_path / "hud.png", now_s=last)

@@ -212,9 +212,12 @@ class MavlinkEndpoint:
         self._wake()
 
     def statustext(self, severity: int, text: str) -> None:
-        with self._lock:
-            self._texts.put(int(severity), text)
+        self._text(int(severity), text)
         self._wake()
+
+    def _text(self, severity: int, text: str) -> None:
+        with self._lock:
+            self._texts.put(severity, text)
 
     def send_telemetry(self, snapshot: TelemetrySnapshot) -> None:
         """Store the latest snapshot; the I/O thread sends it at ``telemetry_rate_hz``. Never blocks."""
@@ -479,13 +482,13 @@ class MavlinkEndpoint:
         except commands.CommandRejected as e:
             self.counters.command_bad_params += 1
             self._send_ack(cmd_id, DENIED, src, comp)
-            self._texts.put(WARNING, str(e))
+            self._text(WARNING, str(e))
             return
         estop_exempt = command.kind == "estop" and self.config.estop_from_any_gcs
         if not estop_exempt and not self._owner_allows(src):
             self.counters.command_denied_authority += 1
             self._send_ack(cmd_id, DENIED, src, comp)
-            self._texts.put(WARNING, f"GCS {src} denied: robot is controlled by GCS {self._owner}")
+            self._text(WARNING, f"GCS {src} denied: robot is controlled by GCS {self._owner}")
             return
         with self._lock:
             if len(self._commands) >= self.config.command_queue_max:
@@ -540,7 +543,7 @@ class MavlinkEndpoint:
             self._send(param_protocol.param_value_message(self.dialect, self.params, name))
         except KeyError:
             self.counters.param_refused += 1
-            self._texts.put(WARNING, f"no parameter {param_protocol.decode_param_id(msg.param_id)!r}")
+            self._text(WARNING, f"no parameter {param_protocol.decode_param_id(msg.param_id)!r}")
 
     def _on_param_set(self, msg: object, now: float) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
@@ -548,20 +551,20 @@ class MavlinkEndpoint:
         name = param_protocol.decode_param_id(msg.param_id)
         if name not in self.params.names():
             self.counters.param_refused += 1
-            self._texts.put(WARNING, f"PARAM_SET refused: no parameter {name!r}")
+            self._text(WARNING, f"PARAM_SET refused: no parameter {name!r}")
             return
         src = msg.get_srcSystem()
         if not self._owner_allows(src):
             self.counters.param_denied_authority += 1
-            self._texts.put(WARNING, f"PARAM_SET {name} refused: robot is controlled by GCS {self._owner}")
+            self._text(WARNING, f"PARAM_SET {name} refused: robot is controlled by GCS {self._owner}")
         elif not param_protocol.type_acceptable(self.params, name, int(msg.param_type)):
             self.counters.param_refused += 1
-            self._texts.put(WARNING, f"PARAM_SET {name} refused: wrong type {int(msg.param_type)}")
+            self._text(WARNING, f"PARAM_SET {name} refused: wrong type {int(msg.param_type)}")
         else:
             result = self.params.set(name, float(msg.param_value))
             if not result.accepted:
                 self.counters.param_refused += 1
-                self._texts.put(WARNING, f"PARAM_SET refused: {result.reason}")
+                self._text(WARNING, f"PARAM_SET refused: {result.reason}")
             elif name.startswith("BTN"):
                 self._functions = button_map.functions_from_store(self.params)
         self._send(param_protocol.param_value_message(self.dialect, self.params, name))
@@ -687,7 +690,7 @@ class MavlinkEndpoint:
                 self._owner = None
                 self.counters.authority_released_link_loss += 1
         if lost:
-            self._texts.put(CRITICAL, f"operator link lost (GCS {owner}): control authority released")
+            self._text(CRITICAL, f"operator link lost (GCS {owner}): control authority released")
 
     def _send_telemetry_now(self) -> None:
         with self._lock:
@@ -704,18 +707,18 @@ class MavlinkEndpoint:
     def _flush_texts(self, now: float) -> None:
         with self._lock:
             snap = self._snapshot
-        if snap is not None:
-            codes = frozenset(snap.active_codes)
-            if codes != self._reported_codes and self._texts.bucket.take(now):
-                added = sorted(codes - self._reported_codes)
-                removed = sorted(self._reported_codes - codes)
-                text = "safety: " + (",".join(sorted(codes)) or "clear")
-                if added or removed:
-                    text += " (" + " ".join([f"+{c}" for c in added] + [f"-{c}" for c in removed]) + ")"
-                self._reported_codes = codes
-                severity = WARNING if added else INFO
-                for raw, text_id, seq in statustext.chunks(text, 0xFFFF):
-                    self._send(self.dialect.MAVLink_statustext_message(severity, raw, text_id, seq))
+            codes = frozenset(snap.active_codes) if snap is not None else self._reported_codes
+            report = codes != self._reported_codes and self._texts.bucket.take(now)
+        if report:
+            added = sorted(codes - self._reported_codes)
+            removed = sorted(self._reported_codes - codes)
+            text = "safety: " + (",".join(sorted(codes)) or "clear")
+            if added or removed:
+                text += " (" + " ".join([f"+{c}" for c in added] + [f"-{c}" for c in removed]) + ")"
+            self._reported_codes = codes
+            severity = WARNING if added else INFO
+            for raw, text_id, seq in statustext.chunks(text, 0xFFFF):
+                self._send(self.dialect.MAVLink_statustext_message(severity, raw, text_id, seq))
         with self._lock:
             due = self._texts.due(now)
         for severity, raw, text_id, seq in due:
