@@ -157,6 +157,11 @@ class LoopConfig:
 
     rate_hz: float = dataclasses.field(default=200.0, metadata=rng(20.0, 1000.0))
     overrun_report_s: float = dataclasses.field(default=5.0, metadata=rng(0.1, 600.0))
+    # Python's thread switch interval: how long the loop may wait for the GIL held by another thread
+    # (simulator, planner, recorder). CPython's default is 5 ms, a whole tick at 200 Hz.
+    gil_switch_interval_s: float = dataclasses.field(default=0.0005, metadata=rng(0.0001, 0.005))
+    # --sim: physics rate of the pybullet twin (issue 5: 1 kHz, at least 240 Hz)
+    sim_physics_hz: float = dataclasses.field(default=1000.0, metadata=rng(240.0, 2000.0))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -18,9 +18,13 @@ def test_each_arm_has_folded_and_extended(presets):
         assert {"folded", "extended"} <= set(presets.names(arm))
 
 
-def test_every_preset_combination_is_within_limits_and_clear_by_the_margin(model, presets):
+@pytest.mark.parametrize("gripper", ["open", "half", "closed"])
+def test_every_preset_combination_is_within_limits_and_clear_by_the_margin(model, presets, gripper):
     for long_name, short_name in itertools.product(presets.names("long_arm"), presets.names("short_arm")):
         q = presets.configuration(long_name, short_name)
+        for j in ("long_arm_gripper", "short_arm_gripper"):
+            k = model.q_index(j)
+            q[k] = {"open": 0.0, "half": 0.5 * model.upper[k], "closed": model.upper[k]}[gripper]
         assert model.within_limits(q), (long_name, short_name)
         for arm in ARMS:
             r = model.min_distance(q, arm)

@@ -14,6 +14,7 @@ MAVLink I/O, the planner, the recorder and the simulator run in their own thread
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 import uuid
@@ -29,7 +30,8 @@ from onboard.link.params import ParamStore
 from onboard.link.telemetry import TelemetrySnapshot
 from onboard.model import ARMS, TRACK_JOINTS, Presets, RobotModel
 from onboard.motors.master import DriveMaster
-from onboard.planning.worker import PlannerWorker
+from onboard.planning.request import SwitchRequest
+from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING, ConfigurationSwitch
 from onboard.record import topics as T
 from onboard.record.recorder import Recorder
 from onboard.safety.motion_request import MotionRequest
@@ -59,7 +61,13 @@ class LoopStats:
     ticks: int = 0
     overruns: int = 0
     max_tick_s: float = 0.0
-    tick_s: list[float] = field(default_factory=list)  # last ticks' compute time, for the bench
+    tick_s: list[float] = field(default_factory=list)  # ticks' compute time (s), for the bench
+    phase_s: dict[str, list[float]] = field(default_factory=dict)  # per phase of the tick (s)
+
+    def add_phase(self, name: str, dt_s: float) -> None:
+        lst = self.phase_s.setdefault(name, [])
+        if len(lst) < 200_000:
+            lst.append(dt_s)
 
 
 def parse_can_spec(spec: str) -> tuple[str, list[str]]:
@@ -107,7 +115,12 @@ class OnboardService:
         self.master: DriveMaster | None = None
         self.link: MavlinkEndpoint | None = None
         self.recorder: Recorder | None = None
-        self.planner: PlannerWorker | None = None
+        self.switch: ConfigurationSwitch | None = None
+        self._switch_cmd: Command | None = None
+        self._switch_rid = 0
+        self._switch_state = ""
+        self._switch_t0 = 0.0
+        self.last_planning_s = math.nan
         self.exit_code = 0
 
     # ------------------------------------------------------------------ start-up
@@ -132,26 +145,33 @@ class OnboardService:
         self._csp = self._master_idx >= 0
         self._track_idx = [self.master.joint_names.index(j) for j in TRACK_JOINTS]
         for bus, load in self.master.bus_loads.items():
-            self.event("INFO", f"CAN bus {bus}: worst-case load {load}")
+            self.event("INFO", load.describe())
+        self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
+        self.teleop = TeleopController(self.model, self.presets, cfg.teleop, self.dt_s)
+        # the planner gets its own model: RobotModel keeps scratch data and is not thread-safe
+        self.switch = ConfigurationSwitch(
+            self.model, self.presets, cfg.planning, threshold_m=cfg.safety.threshold_m,
+            ground_threshold_m=cfg.safety.ground_threshold_m,
+            planner_model=RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)))
+        self.params = ParamStore(path=Path(self.param_file) if self.param_file else None)
+        register_service_params(self.params, cfg)
+        try:
+            self.link = MavlinkEndpoint(_replace_url(cfg.link, self.mavlink_url), self.params,
+                                        signing_key=self.signing_key, packet_hook=self._mavlink_hook)
+        except OSError as e:
+            raise StartupError(f"MAVLink {self.mavlink_url}: {e}") from e
+        self.link.start()
+        self._record_params()
+        # bring-up last: from here on the drives watch the master's heartbeat, which the loop produces
         try:
             fb = self.master.bring_up()
         except Exception as e:
             raise StartupError(f"drive bring-up: {e}") from e
         q_meas = self._measured_q(fb, q0)
-        self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
         self.supervisor.seed(q_meas)
-        self.teleop = TeleopController(self.model, self.presets, cfg.teleop, self.dt_s)
-        # the planner gets its own model: RobotModel keeps scratch data and is not thread-safe
-        self.planner = PlannerWorker(RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)),
-                                     cfg.planning, cfg.safety)
         self.q_setpoint = q_meas.copy()
+        self.q_measured = q_meas.copy()
         self.track_setpoint = np.zeros(2)
-        self.params = ParamStore(path=Path(self.param_file) if self.param_file else None)
-        register_service_params(self.params, cfg)
-        self.link = MavlinkEndpoint(_replace_url(cfg.link, self.mavlink_url), self.params,
-                                    signing_key=self.signing_key, packet_hook=self._mavlink_hook)
-        self.link.start()
-        self._record_params()
         self.startup_s = time.monotonic() - t0
         self.event("INFO", f"ready in {self.startup_s:.2f} s: {len(self.master.joint_names)} drives enabled, "
                            f"MAVLink on {self.mavlink_url}, log {self.log_path}")
@@ -170,7 +190,8 @@ class OnboardService:
                          for n, c in chans.items()}
             initial = {j: float(q0[self.model.q_index(j)]) for j in self.model.joint_names}
             self.sim_robot = SimulatedRobot(self.cfg.motors, buses=sim_buses, realtime=self.sim_realtime,
-                                            initial_positions=initial).start()
+                                            initial_positions=initial,
+                                            physics_hz=self.cfg.loop.sim_physics_hz).start()
             self._sim_buses = sim_buses
             self._owned_buses = list(master_buses.values())
             return master_buses
@@ -203,6 +224,7 @@ class OnboardService:
     def run(self) -> int:
         """The fixed-rate loop until stopped (signal, ``--duration``); then shut down. Returns the exit code."""
         period = self.dt_s
+        sys.setswitchinterval(self.cfg.loop.gil_switch_interval_s)
         self.started_s = time.monotonic()
         next_t = self.started_s
         last_report = self.started_s
@@ -240,11 +262,13 @@ class OnboardService:
 
     def step(self, now: float) -> None:
         """One tick (see the module docstring)."""
-        assert self.master is not None and self.link is not None and self.planner is not None
+        assert self.master is not None and self.link is not None and self.switch is not None
         self.tick += 1
         stamp_ns = time.time_ns()
+        clock = time.perf_counter
+        t0 = clock()
         fb = self.master.feedback()
-        q_meas = self._measured_q(fb, self.q_setpoint)
+        self.q_measured = self._measured_q(fb, self.q_setpoint)
         inp = self.link.take_input()
         if inp is not None and inp.seq != self._last_input_seq:
             self._last_input_seq = inp.seq
@@ -255,13 +279,16 @@ class OnboardService:
         if inp is not None:
             self._handle_edges(inp, now)
         self._apply_param_changes()
-        # motion source: planner trajectory while a switch runs, otherwise teleop
-        request = self._planner_request(now, inp, q_meas)
+        t1 = clock()
+        # motion source: the planned trajectory while a switch runs, otherwise teleop
+        request = self._planner_request(now, inp)
         if request is None:
-            request = self.teleop.step(inp, self.q_setpoint)
+            request = self.teleop.step(_without_presets(inp), self.q_setpoint)
         if fb.faults:  # a latched drive fault: the drives quick-stopped; the setpoint follows the measurement
             request = MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
+        t2 = clock()
         out = self.supervisor.tick(request, inp, now, hb_age, self.armed)
+        t3 = clock()
         self._last_status = out.status
         if out.status.request_disarm:
             self._disarm(f"link lost: no operator heartbeat for {hb_age:.1f} s; stopped, disarmed")
@@ -271,7 +298,15 @@ class OnboardService:
         vel_targets = np.full(len(self._master_idx), np.nan)
         vel_targets[self._track_idx] = self.track_setpoint
         fb = self.master.cycle(pos_targets, vel_targets)
+        t4 = clock()
         self._report(stamp_ns, now, out, fb, request, inp, hb_age)
+        t5 = clock()
+        st = self.stats
+        st.add_phase("input_commands", t1 - t0)
+        st.add_phase("motion_source", t2 - t1)
+        st.add_phase("supervisor", t3 - t2)
+        st.add_phase("can_cycle", t4 - t3)
+        st.add_phase("report", t5 - t4)
 
     # ------------------------------------------------------------------ commands and edges
     def _handle_command(self, cmd: Command, inp: OperatorInput | None, now: float) -> None:
@@ -291,7 +326,7 @@ class OnboardService:
         if cmd.kind == "estop":
             self.supervisor.estop.trigger()
             self.event("WARNING", f"E-STOP commanded by sysid {cmd.source_sysid} (MAV_CMD_DO_FLIGHTTERMINATION)")
-            self.planner.cancel("e-stop")
+            self.switch.cancel("e-stop")
             self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="E-STOP latched")
             return
         if self.armed and cmd.source_sysid != self.owner_sysid:
@@ -309,11 +344,10 @@ class OnboardService:
                 self.teleop.state.request(mode=name)
                 self.link.ack(cmd, MAV_RESULT_ACCEPTED)
         elif cmd.kind == "fault_reset":
-            self.master.fault_reset()
-            self.event("WARNING", "drive fault reset commanded")
+            self._fault_reset(f"commanded by sysid {cmd.source_sysid}")
             self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="drive faults reset")
         elif cmd.kind == "preset":
-            self._start_preset(cmd, now)
+            self._preset_from_command(cmd)
         else:
             self.link.ack(cmd, MAV_RESULT_DENIED, text=f"command {cmd.kind} not handled")
 
@@ -324,7 +358,7 @@ class OnboardService:
         if self.armed and inp.source_sysid != self.owner_sysid:
             return
         if "estop" in p:  # the supervisor latches it from the same input; the service cancels any switch
-            self.planner.cancel("e-stop")
+            self.switch.cancel("e-stop")
             self.event("WARNING", f"E-STOP pressed by sysid {inp.source_sysid}")
         if "arm_toggle" in p:
             if self.armed:
@@ -332,7 +366,18 @@ class OnboardService:
             else:
                 self._arm(inp.source_sysid, inp)
         if "fault_reset" in p:
-            self.master.fault_reset()
+            self._fault_reset(f"button of sysid {inp.source_sysid}")
+        for name in PRESET_NAMES:
+            if f"preset_{name}" in p:
+                self._start_preset(None, (self.teleop.arm,), name)
+
+    def _fault_reset(self, why: str) -> None:
+        """Explicit drive fault reset (CiA 402 fault-reset edge; never automatic). The drives stopped where
+        they were, so the supervisor restarts from the measured positions: no jump back to the old setpoint."""
+        self.master.fault_reset()
+        self.supervisor.seed(self.q_measured)
+        self.q_setpoint = self.supervisor.q_setpoint
+        self.event("WARNING", f"drive fault reset ({why}); setpoints re-seeded from the measured positions")
 
     def _arm(self, sysid: int, inp: OperatorInput | None) -> tuple[bool, str]:
         if self.supervisor.estop.latched:
@@ -353,64 +398,82 @@ class OnboardService:
             return
         self.armed, self.owner_sysid = False, None
         self.link.set_armed(False)
-        self.planner.cancel(why)
+        self.switch.cancel(why)
         self.event("WARNING", why)
         self.link.statustext(SEV_WARNING, why[:50])
 
     # ------------------------------------------------------------------ configuration switches
-    def _start_preset(self, cmd: Command, now: float) -> None:
-        if self.planner.busy:
-            self.link.ack(cmd, MAV_RESULT_DENIED, text="a configuration switch is already running")
+    def _start_preset(self, cmd: Command | None, arms: tuple[str, ...], name: str) -> None:
+        """Plan (OMPL RRT-Connect, both arms' joint space) and then execute a switch of ``arms`` to preset
+        ``name``; ``cmd`` is the MAVLink command to answer, None for a gamepad button."""
+        st = self.switch.status()
+        if st.state in (PLANNING, EXECUTING, PAUSED):
+            if cmd is not None:
+                self.link.ack(cmd, MAV_RESULT_DENIED, text="a configuration switch is already running")
             return
-        names = [n for n in PRESET_NAMES]
+        req = SwitchRequest(**{a: name for a in arms})
+        rid = self.switch.request(self.q_setpoint, req)
+        self._switch_cmd, self._switch_rid, self._switch_state = cmd, rid, PLANNING
+        self._switch_t0 = time.monotonic()
+        self.record("/planner", T.planner_event(time.time_ns(), rid, "request", arms=list(arms), preset=name,
+                                                start=self.q_setpoint.tolist()))
+        self.event("INFO", f"configuration switch {rid}: {req.describe()}")
+        if cmd is not None:
+            self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=0.0, text=f"planning {'+'.join(arms)} -> {name}")
+
+    def _preset_from_command(self, cmd: Command) -> None:
         arms = {0: ("long_arm",), 1: ("short_arm",), 2: ARMS}.get(cmd.arm if cmd.arm is not None else -1)
-        name = names[cmd.preset] if cmd.preset is not None and 0 <= cmd.preset < len(names) else None
+        name = PRESET_NAMES[cmd.preset] if cmd.preset is not None and 0 <= cmd.preset < len(PRESET_NAMES) else None
         if arms is None or name is None:
             self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown arm {cmd.arm} or preset {cmd.preset}")
             return
-        goal = self.q_setpoint.copy()
-        for a in arms:
-            goal = self.presets.apply(goal, a, name)
-        lock = None if len(arms) == 2 else None
-        rid = self.planner.request(self.q_setpoint.copy(), goal, lock_arm=lock, label=f"{'+'.join(arms)}->{name}")
-        self._preset_cmd = cmd
-        self.record("/planner", T.planner_event(time.time_ns(), rid, "request", arms=list(arms), preset=name))
-        self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=0.0, text=f"planning {'+'.join(arms)} -> {name}")
+        self._start_preset(cmd, arms, name)
 
-    def _planner_request(self, now: float, inp: OperatorInput | None, q_meas: np.ndarray) -> MotionRequest | None:
-        """The planner as a motion source: hold while planning, the trajectory while executing."""
-        p = self.planner
-        for ev in p.take_events():
-            self._planner_event(ev, now)
-        if p.planning:
+    def _planner_request(self, now: float, inp: OperatorInput | None) -> MotionRequest | None:
+        """The switch as a motion source: hold while planning, the trajectory while executing; None when no
+        switch runs (teleop drives)."""
+        st = self.switch.status()
+        self._report_switch(st, now)
+        if st.state == PLANNING:
             return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
-        if p.executing:
+        if st.state in (EXECUTING, PAUSED):
             last = self._last_status.codes if self._last_status is not None else ()
             allowed = (inp is not None and "deadman" in inp.held and self.armed
                        and not set(last) & BLOCKING_CODES)
-            q_des = p.step(now, self.q_setpoint, allowed)
+            q_des = self.switch.step(now, self.q_setpoint, allowed)
             if q_des is None:
                 return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
             return MotionRequest(source="trajectory", q_desired=q_des)
         return None
 
-    def _planner_event(self, ev: dict, now: float) -> None:
-        self.record("/planner", T.planner_event(time.time_ns(), ev.get("request_id", 0), ev["kind"],
-                                                **{k: v for k, v in ev.items() if k not in ("kind", "request_id")}))
-        cmd = self._preset_cmd
-        kind = ev["kind"]
-        if kind == "result":
-            ok = ev.get("ok", False)
-            text = ev.get("message", "")
-            self.event("INFO" if ok else "WARNING", f"planner: {text}")
-            if cmd is not None and not ok:
-                self.link.ack(cmd, MAV_RESULT_FAILED, text=text[:50])
-                self._preset_cmd = None
-        elif kind == "done":
-            if cmd is not None:
-                self.link.ack(cmd, MAV_RESULT_ACCEPTED if ev.get("ok") else MAV_RESULT_FAILED,
-                              text=ev.get("message", "")[:50])
-                self._preset_cmd = None
+    def _report_switch(self, st, now: float) -> None:
+        """Answer the preset command (IN_PROGRESS with progress, then ACCEPTED or FAILED) and log results."""
+        if st.request_id != self._switch_rid or self._switch_rid == 0:
+            return
+        cmd = self._switch_cmd
+        if st.state != self._switch_state:
+            prev, self._switch_state = self._switch_state, st.state
+            elapsed = time.monotonic() - self._switch_t0
+            fields = {"state": st.state, "reason": st.reason, "elapsed_s": elapsed}
+            if st.path is not None and prev == PLANNING:
+                fields.update(path_length_rad=float(st.path.length_rad), waypoints=st.path.waypoints,
+                              **{k: v for k, v in getattr(st.path, "timings", {}).items()})
+                self.last_planning_s = getattr(st.path, "planning_time_s", elapsed)
+            self.record("/planner", T.planner_event(time.time_ns(), st.request_id, "result", **fields))
+            level = "WARNING" if st.state == FAILED else "INFO"
+            self.event(level, f"configuration switch {st.request_id}: {st.state}: {st.reason}")
+            if st.state in (DONE, FAILED):
+                if cmd is not None:
+                    ok = st.state == DONE
+                    self.link.ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_FAILED,
+                                  text=("switch done" if ok else f"switch failed: {st.reason}")[:50])
+                elif st.state == FAILED:
+                    self.link.statustext(SEV_WARNING, f"switch failed: {st.reason}"[:50])
+                self._switch_rid = 0
+                return
+        if cmd is not None and now - self._last_progress_ack_s >= 0.5:
+            self._last_progress_ack_s = now
+            self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=float(st.progress))
 
     # ------------------------------------------------------------------ parameters
     def _apply_param_changes(self) -> None:
@@ -476,7 +539,7 @@ class OnboardService:
                 self.event("ERROR", f"drive fault: {f}")
                 self.link.statustext(SEV_CRITICAL, str(f)[:50])
             self._fault_reported = len(fb.faults)
-            self.planner.cancel("drive fault")
+            self.switch.cancel("drive fault")
         elif not fb.faults:
             self._fault_reported = 0
         if now - self._last_telemetry_s >= 1.0 / self.cfg.link.telemetry_rate_hz:
@@ -489,8 +552,8 @@ class OnboardService:
         m.forward(self.q_setpoint)
         arms = st.arms
         counters = self.master.counters
-        loads = [bl.worst_case_load for bl in self.master.bus_loads.values()]
-        planner = self.planner.snapshot()
+        loads = [bl.load for bl in self.master.bus_loads.values()]
+        sw = self.switch.status()
         return TelemetrySnapshot(
             joint_positions=dict(zip(fb.joint_names, map(float, fb.positions), strict=True)),
             joint_velocities=dict(zip(fb.joint_names, map(float, fb.velocities), strict=True)),
@@ -510,8 +573,8 @@ class OnboardService:
             input_age_s=(time.monotonic() - inp.stamp_s) if inp is not None else math.inf,
             estop=self.supervisor.estop.latched,
             deadman=inp is not None and "deadman" in inp.held,
-            planner_state=planner["state"],
-            planner_progress=planner["progress"],
+            planner_state=_PLANNER_STATE.get(sw.state, "idle"),
+            planner_progress=float(sw.progress),
             can_state="fault" if fb.faults else ("ok" if fb.enabled else "degraded"),
             can_bus_load=max(loads) if loads else 0.0,
             can_error_frames=sum(c.error_frames for c in counters.values()),
@@ -533,8 +596,8 @@ class OnboardService:
                     self.master.disable()
                 finally:
                     self.master.shutdown()
-            if self.planner is not None:
-                self.planner.stop()
+            if self.switch is not None:
+                self.switch.cancel("service shutdown")
             if self.link is not None:
                 self.link.stop()
             if self.sim_robot is not None:
@@ -550,6 +613,20 @@ class OnboardService:
                                    f"{self.stats.max_tick_s * 1e3:.2f} ms")
                 self.recorder.close()
                 self.recorder = None
+
+
+_PLANNER_STATE = {PLANNING: "planning", EXECUTING: "moving", PAUSED: "moving", DONE: "succeeded",
+                  FAILED: "failed"}
+_PRESET_EDGES = frozenset(f"preset_{n}" for n in PRESET_NAMES)
+
+
+def _without_presets(inp: OperatorInput | None) -> OperatorInput | None:
+    """Preset buttons start a planned switch (paper 4.4), so teleop does not see them."""
+    if inp is None or not (inp.pressed & _PRESET_EDGES):
+        return inp
+    import dataclasses
+
+    return dataclasses.replace(inp, pressed=inp.pressed - _PRESET_EDGES)
 
 
 def _replace_url(link_cfg, url: str):
