@@ -33,7 +33,6 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 from onboard.link import button_map, commands, param_protocol, statustext
 from onboard.link.config import LinkConfig
@@ -724,8 +723,3 @@ class MavlinkEndpoint:
         for severity, raw, text_id, seq in due:
             self._send(self.dialect.MAVLink_statustext_message(severity, raw, text_id, seq))
 
-
-def load_endpoint(config: LinkConfig, params_path: str | Path | None = None,
-                  **kwargs: object) -> MavlinkEndpoint:
-    """Convenience for tools: an endpoint with a fresh store persisted at ``params_path``."""
-    return MavlinkEndpoint(config, ParamStore(Path(params_path) if params_path else None), **kwargs)
