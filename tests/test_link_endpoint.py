@@ -282,3 +282,11 @@ def test_link_config_loads_from_toml_and_rejects_bad_values():
         load_section(LinkConfig, {"url": "tcp:1.2.3.4:5"}, "link")
     with pytest.raises(ConfigError, match="telemetry_rate_hz"):
         load_section(LinkConfig, {"telemetry_rate_hz": 500.0}, "link")
+
+
+def test_command_int_is_handled_like_command_long(ep, gcs):
+    gcs.send(gcs.d.MAVLink_command_int_message(1, 1, 0, 176, 0, 0, 1, 1, 0, 0, 0, 0, 0))
+    (cmd,) = wait_for(ep.take_commands)
+    assert (cmd.kind, cmd.mode) == ("set_mode", 1)
+    ep.ack(cmd, ep_mod.ACCEPTED)
+    assert gcs.wait("COMMAND_ACK", pred=lambda m: m.command == 176).result == ep_mod.ACCEPTED
