@@ -13,13 +13,18 @@ from dataclasses import dataclass, field
 from onboard.link.modes import MODE_NAMES
 from onboard.link.telemetry import CAN_STATES, JOINT_NAMES, PLANNER_STATES, WALL_NAMES
 
-SAFETY_CODE_BITS = (
-    (1, "NOT_ARMED"), (2, "ESTOP"), (4, "DEADMAN_RELEASED"), (8, "WATCHDOG_TIMEOUT"), (16, "LINK_LOST"),
-    (32, "WALL_CONTACT"), (64, "COLLISION_LIMITED"), (128, "COLLISION_INPUT_WHILE_LIMITED"),
-    (256, "JOINT_POSITION_LIMIT"), (512, "JOINT_VELOCITY_LIMIT"), (1024, "JOINT_ACCELERATION_LIMIT"),
-    (2048, "IK_SINGULAR"), (4096, "PLANNER_BUSY"), (8192, "PLANNER_FAILED"), (16384, "CAN_FAULT"),
-    (32768, "DRIVE_FAULT"), (65536, "FAULT_LATCHED"), (1 << 31, "OTHER"),
-)
+
+
+def _safety_code_bits() -> tuple[tuple[int, str], ...]:
+    """(bit, name) of every DUALARM_SAFETY_CODE, from the dialect XML (the single source)."""
+    from onboard.link.dialect_loader import load_dialect
+
+    enum = load_dialect().enums["DUALARM_SAFETY_CODE"]
+    return tuple(sorted((int(v), e.name.removeprefix("DUALARM_SAFETY_CODE_")) for v, e in enum.items()
+                        if e.name.startswith("DUALARM_SAFETY_CODE_") and not e.name.endswith("_ENUM_END")))
+
+
+SAFETY_CODE_BITS = _safety_code_bits()
 SEVERITY_NAMES = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
 
 

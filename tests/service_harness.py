@@ -54,6 +54,16 @@ class Operator:
         for t in self._threads:
             t.start()
 
+    def connect(self, timeout_s: float = 5.0) -> Operator:
+        """Wait until the robot's HEARTBEAT arrives (so ours has reached it too)."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if self.messages("HEARTBEAT"):
+                time.sleep(0.05)
+                return self
+            time.sleep(0.02)
+        raise TimeoutError("no HEARTBEAT from the robot")
+
     # -------------------------------------------------------------- operator actions
     def hold(self, *buttons: str) -> None:
         self.held |= set(buttons)

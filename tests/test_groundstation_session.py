@@ -64,7 +64,7 @@ class RobotSide:
                 else:
                     self.ep.ack(preset, ep_mod.ACCEPTED, text="preset extended reached")
                     preset = None
-            codes = ("WALL_CONTACT",) if self.ep.armed else ("NOT_ARMED",)
+            codes = ("WALL_CONTACT",) if self.ep.armed else ("DISARMED",)
             self.ep.send_telemetry(TelemetrySnapshot(
                 active_codes=codes,
                 long_walls=frozenset({"x_max", "z_min"}) if self.ep.armed else frozenset(),

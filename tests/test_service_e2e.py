@@ -19,7 +19,7 @@ pytestmark = pytest.mark.timeout(120)
 @pytest.fixture
 def run(tmp_path):
     r = ServiceRun(tmp_path)
-    op = Operator(r.port)
+    op = Operator(r.port).connect()
     r.op = op
     yield r
     op.close()

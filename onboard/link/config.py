@@ -33,6 +33,11 @@ class LinkConfig:
     peer_timeout_s: float = field(default=10.0, metadata=rng(1.0, 600.0))
     param_file: str = "state/params.json"                              # persisted parameter values
     select_timeout_s: float = field(default=0.005, metadata=rng(0.0005, 0.1))
+    # receive budget: datagrams parsed per second (token bucket of `rx_burst`); beyond it datagrams are read and
+    # dropped unparsed (counted as rx_over_budget), so a flood cannot starve the control loop of CPU. A gamepad
+    # sends 50/s; the default leaves room for many ground stations and parameter downloads.
+    rx_budget_datagrams_s: float = field(default=3000.0, metadata=rng(100.0, 1e6))
+    rx_burst: int = field(default=500, metadata=rng(1, 100_000))
 
     def validate(self) -> None:
         scheme = self.url.split(":", 1)[0]

@@ -63,6 +63,7 @@ class LinkCounters:
     """Every packet the endpoint refused, by reason, and some totals."""
 
     datagrams: int = 0
+    rx_over_budget: int = 0         # datagrams read and dropped unparsed beyond the receive budget (a flood)
     packets_in: int = 0
     packets_out: int = 0
     bad_prefix: int = 0             # garbage bytes before a frame marker
@@ -259,6 +260,12 @@ class MavlinkEndpoint:
             return math.inf if t is None else now - t
         return min((now - t for t in beats.values()), default=math.inf)
 
+    def heartbeat_age_s(self, sysid: int) -> float:
+        """Age of the last HEARTBEAT from ground station ``sysid``; inf if it never sent one."""
+        with self._lock:
+            t = self._heartbeats.get(sysid)
+        return math.inf if t is None else time.monotonic() - t
+
     def counters_dict(self) -> dict[str, int]:
         with self._lock:
             out = dataclasses.asdict(self.counters)
@@ -277,6 +284,7 @@ class MavlinkEndpoint:
         next_hb = next_tm = time.monotonic()
         next_window = next_hb + 2.0
         fd = self.transport.fileno()
+        tokens, t_tokens = float(cfg.rx_burst), time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
             timeout = max(0.0, min(cfg.select_timeout_s, next_hb - now, next_tm - now))
@@ -290,11 +298,18 @@ class MavlinkEndpoint:
                 except OSError:
                     pass
             if fd in ready:
+                now = time.monotonic()
+                tokens = min(cfg.rx_burst, tokens + (now - t_tokens) * cfg.rx_budget_datagrams_s)
+                t_tokens = now
                 for _ in range(1024):
                     got = self.transport.recv()
                     if got is None:
                         break
-                    self._on_bytes(got[0], got[1], time.monotonic())
+                    if tokens >= 1.0:
+                        tokens -= 1.0
+                        self._on_bytes(got[0], got[1], time.monotonic())
+                    else:
+                        self.counters.rx_over_budget += 1
             now = time.monotonic()
             self._flush_outbox()
             if now >= next_hb:

@@ -252,8 +252,15 @@ def _check_derivatives(
     prev_q: dict[str, float] = {}
     prev_v: dict[str, float] = {}
     nv = na = nt = 0
+    reseeds: list[float] = []
+    t0 = rows[0][0] if rows else 0
     for t_log, msg in rows:
         t = _msg_time(t_log, msg)
+        if msg.get("reseeded"):
+            # the service restarted its setpoints from the measured positions (after a drive fault reset the
+            # drives hold where they stopped): a new segment, no finite difference across it
+            prev_t, prev_tick, prev_q, prev_v = None, None, {}, {}
+            reseeds.append((t_log - t0) * 1e-9)
         if topic == "/setpoints":
             names, pos = msg.get("joint_names", []), msg.get("positions", [])
             tick, period = msg.get("tick"), msg.get("period_s")
@@ -312,6 +319,9 @@ def _check_derivatives(
                     )
         prev_t, prev_tick, prev_q, prev_v = t, tick, q, v_now
     rep.checked["velocity"], rep.checked["acceleration"], rep.checked["track_velocity"] = nv, na, nt
+    if reseeds:
+        rep.notes.append(f"{len(reseeds)} setpoint re-seed(s) from measured positions (drive fault reset) at "
+                         + ", ".join(f"t={x:.3f} s" for x in reseeds) + ": derivatives restart there")
 
 
 def format_report(rep: CheckReport) -> str:

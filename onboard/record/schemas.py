@@ -236,6 +236,8 @@ SETPOINTS = _obj(
         "track_names": _STR_LIST,
         "track_velocities": _NUM_LIST,
         "source": _STR,
+        "reseeded": {"type": "boolean",
+                     "description": "setpoints restarted from the measured positions (after a drive fault reset)"},
     },
     ["timestamp", "tick", "period_s", "joint_names", "positions", "track_names", "track_velocities"],
 )

@@ -111,6 +111,7 @@ class OnboardService:
         self._last_telemetry_s = 0.0
         self._fault_reported = 0
         self._last_status = None
+        self._reseeded = False
         self.sim_robot = None
         self.master: DriveMaster | None = None
         self.link: MavlinkEndpoint | None = None
@@ -120,6 +121,8 @@ class OnboardService:
         self._switch_rid = 0
         self._switch_state = ""
         self._switch_t0 = 0.0
+        self._switch_status = None
+        self._switch_failed_s = -math.inf
         self.last_planning_s = math.nan
         self.exit_code = 0
 
@@ -270,10 +273,14 @@ class OnboardService:
         fb = self.master.feedback()
         self.q_measured = self._measured_q(fb, self.q_setpoint)
         inp = self.link.take_input()
+        if self.armed and inp is not None and inp.source_sysid != self.owner_sysid:
+            inp = None  # control authority: only the ground station that armed drives (the link counts the rest)
         if inp is not None and inp.seq != self._last_input_seq:
             self._last_input_seq = inp.seq
             self.record("/operator/input", T.operator_input(stamp_ns, inp))
         hb_age = self.link.operator_heartbeat_age_s()
+        if self.armed and self.link.owner_sysid != self.owner_sysid:
+            hb_age = math.inf  # the link released our owner's authority (its heartbeat went stale): link lost
         for cmd in self.link.take_commands():
             self._handle_command(cmd, inp, now)
         if inp is not None:
@@ -289,6 +296,7 @@ class OnboardService:
         t2 = clock()
         out = self.supervisor.tick(request, inp, now, hb_age, self.armed)
         t3 = clock()
+        self._add_service_codes(out.status, fb, now)
         self._last_status = out.status
         if out.status.request_disarm:
             self._disarm(f"link lost: no operator heartbeat for {hb_age:.1f} s; stopped, disarmed")
@@ -307,6 +315,19 @@ class OnboardService:
         st.add_phase("supervisor", t3 - t2)
         st.add_phase("can_cycle", t4 - t3)
         st.add_phase("report", t5 - t4)
+
+    def _add_service_codes(self, st, fb, now: float) -> None:
+        """Reasons for holding that the service knows and the supervisor does not: drive faults, planning."""
+        if fb.faults:
+            st.add("DRIVE_FAULT")
+        sw = self._switch_status
+        if sw is not None:
+            if sw.state == PLANNING:
+                st.add("PLANNING")
+            elif sw.state in (EXECUTING, PAUSED):
+                st.add("PLANNED_MOTION")
+            elif sw.state == FAILED and now - self._switch_failed_s < 5.0:
+                st.add("PLANNER_FAILED")
 
     # ------------------------------------------------------------------ commands and edges
     def _handle_command(self, cmd: Command, inp: OperatorInput | None, now: float) -> None:
@@ -377,11 +398,16 @@ class OnboardService:
         self.master.fault_reset()
         self.supervisor.seed(self.q_measured)
         self.q_setpoint = self.supervisor.q_setpoint
+        self._reseeded = True
         self.event("WARNING", f"drive fault reset ({why}); setpoints re-seeded from the measured positions")
 
     def _arm(self, sysid: int, inp: OperatorInput | None) -> tuple[bool, str]:
         if self.supervisor.estop.latched:
             why = "cannot arm: E-STOP latched (reset it first)"
+            self.event("WARNING", why)
+            return False, why
+        if not self.link.heartbeat_age_s(sysid) <= self.cfg.safety.link_lost_s:
+            why = f"cannot arm: no HEARTBEAT from sysid {sysid} (a ground station must send heartbeats)"
             self.event("WARNING", why)
             return False, why
         if self.master.faults:
@@ -433,6 +459,7 @@ class OnboardService:
         """The switch as a motion source: hold while planning, the trajectory while executing; None when no
         switch runs (teleop drives)."""
         st = self.switch.status()
+        self._switch_status = st
         self._report_switch(st, now)
         if st.state == PLANNING:
             return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
@@ -460,6 +487,8 @@ class OnboardService:
                               **{k: v for k, v in getattr(st.path, "timings", {}).items()})
                 self.last_planning_s = getattr(st.path, "planning_time_s", elapsed)
             self.record("/planner", T.planner_event(time.time_ns(), st.request_id, "result", **fields))
+            if st.state == FAILED:
+                self._switch_failed_s = now
             level = "WARNING" if st.state == FAILED else "INFO"
             self.event(level, f"configuration switch {st.request_id}: {st.state}: {st.reason}")
             if st.state in (DONE, FAILED):
@@ -521,8 +550,12 @@ class OnboardService:
         self.record("/supervisor/status", SR.status_message(stamp_ns, self.tick, st, mode=self.teleop.mode,
                                                             arm=self.teleop.arm, armed=self.armed,
                                                             source=request.source))
-        self.record("/setpoints", T.setpoints(stamp_ns, self.tick, self.dt_s, self.model.joint_names, self.q_setpoint,
-                                              TRACK_JOINTS, self.track_setpoint, source=request.source))
+        sp = T.setpoints(stamp_ns, self.tick, self.dt_s, self.model.joint_names, self.q_setpoint,
+                         TRACK_JOINTS, self.track_setpoint, source=request.source)
+        if self._reseeded:
+            sp["reseeded"] = True
+            self._reseeded = False
+        self.record("/setpoints", sp)
         self.record("/joint_states", T.joint_states(stamp_ns, fb.joint_names, fb.positions, fb.velocities))
         if now - self._last_tf_s >= 0.05:
             self._last_tf_s = now

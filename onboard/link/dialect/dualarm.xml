@@ -36,23 +36,27 @@
     </enum>
     <enum name="DUALARM_SAFETY_CODE" bitmask="true">
       <description>Every reason motion is slowed or halted (bits of DUALARM_SAFETY_STATUS.active_codes).</description>
-      <entry value="1" name="DUALARM_SAFETY_CODE_NOT_ARMED"><description>Disarmed: motion held.</description></entry>
-      <entry value="2" name="DUALARM_SAFETY_CODE_ESTOP"><description>Emergency stop active or latched.</description></entry>
-      <entry value="4" name="DUALARM_SAFETY_CODE_DEADMAN_RELEASED"><description>Deadman not held: motion held.</description></entry>
-      <entry value="8" name="DUALARM_SAFETY_CODE_WATCHDOG_TIMEOUT"><description>Operator input too old: motion held.</description></entry>
-      <entry value="16" name="DUALARM_SAFETY_CODE_LINK_LOST"><description>Operator heartbeat lost.</description></entry>
-      <entry value="32" name="DUALARM_SAFETY_CODE_WALL_CONTACT"><description>A tool is at a virtual wall; the outward component is cleared.</description></entry>
-      <entry value="64" name="DUALARM_SAFETY_CODE_COLLISION_LIMITED"><description>Self-collision distance below threshold: motion limited.</description></entry>
-      <entry value="128" name="DUALARM_SAFETY_CODE_COLLISION_INPUT_WHILE_LIMITED"><description>Operator input while limited (state 2).</description></entry>
-      <entry value="256" name="DUALARM_SAFETY_CODE_JOINT_POSITION_LIMIT"><description>A joint at its position limit.</description></entry>
-      <entry value="512" name="DUALARM_SAFETY_CODE_JOINT_VELOCITY_LIMIT"><description>A joint velocity clamped.</description></entry>
-      <entry value="1024" name="DUALARM_SAFETY_CODE_JOINT_ACCELERATION_LIMIT"><description>A joint acceleration clamped.</description></entry>
-      <entry value="2048" name="DUALARM_SAFETY_CODE_IK_SINGULAR"><description>IK near a singularity: motion slowed.</description></entry>
-      <entry value="4096" name="DUALARM_SAFETY_CODE_PLANNER_BUSY"><description>A planned move owns the arms; teleop ignored.</description></entry>
-      <entry value="8192" name="DUALARM_SAFETY_CODE_PLANNER_FAILED"><description>The last preset switch failed.</description></entry>
-      <entry value="16384" name="DUALARM_SAFETY_CODE_CAN_FAULT"><description>CAN bus or node fault.</description></entry>
-      <entry value="32768" name="DUALARM_SAFETY_CODE_DRIVE_FAULT"><description>A drive reports a fault (CiA 402).</description></entry>
-      <entry value="65536" name="DUALARM_SAFETY_CODE_FAULT_LATCHED"><description>A latched fault waits for a fault reset.</description></entry>
+      <entry value="1" name="DUALARM_SAFETY_CODE_STALE_INPUT"><description>Operator input older than safety.stale_input_s: motion held.</description></entry>
+      <entry value="2" name="DUALARM_SAFETY_CODE_LINK_LOST"><description>No operator heartbeat for safety.link_lost_s: controlled stop, then disarm.</description></entry>
+      <entry value="4" name="DUALARM_SAFETY_CODE_WAIT_FOR_NEUTRAL"><description>After stale input or link loss: sticks must return to neutral before motion resumes.</description></entry>
+      <entry value="8" name="DUALARM_SAFETY_CODE_DISARMED"><description>Disarmed: motion held.</description></entry>
+      <entry value="16" name="DUALARM_SAFETY_CODE_DEADMAN_RELEASED"><description>Deadman not held: motion held.</description></entry>
+      <entry value="32" name="DUALARM_SAFETY_CODE_ESTOP_LATCHED"><description>Emergency stop latched until an explicit reset with sticks neutral.</description></entry>
+      <entry value="64" name="DUALARM_SAFETY_CODE_WALL_CONTACT"><description>A tool or wall frame is at a virtual wall; the outward component is cleared.</description></entry>
+      <entry value="128" name="DUALARM_SAFETY_CODE_DECELERATE_FOR_WALL"><description>Outward motion slowed to stop at a wall.</description></entry>
+      <entry value="256" name="DUALARM_SAFETY_CODE_DECELERATE_FOR_COLLISION"><description>Approaching motion scaled down between the threshold and d0 (paper 4.3 state 1/2).</description></entry>
+      <entry value="512" name="DUALARM_SAFETY_CODE_HALT_FOR_COLLISION"><description>Approaching motion halted at d0.</description></entry>
+      <entry value="1024" name="DUALARM_SAFETY_CODE_DECELERATE_FOR_SINGULARITY"><description>IK near a singularity: motion slowed.</description></entry>
+      <entry value="2048" name="DUALARM_SAFETY_CODE_HALT_FOR_SINGULARITY"><description>IK at a singularity: motion toward it halted.</description></entry>
+      <entry value="4096" name="DUALARM_SAFETY_CODE_JOINT_BOUND"><description>A joint at its position limit (minus the margin).</description></entry>
+      <entry value="8192" name="DUALARM_SAFETY_CODE_VELOCITY_LIMITED"><description>A joint velocity clamped.</description></entry>
+      <entry value="16384" name="DUALARM_SAFETY_CODE_ACCELERATION_LIMITED"><description>A joint acceleration clamped.</description></entry>
+      <entry value="32768" name="DUALARM_SAFETY_CODE_FINAL_CHECK_HOLD"><description>The candidate setpoint failed the exact check: brake or hold instead.</description></entry>
+      <entry value="65536" name="DUALARM_SAFETY_CODE_FAULT"><description>Non-finite or malformed request or input: hold.</description></entry>
+      <entry value="131072" name="DUALARM_SAFETY_CODE_DRIVE_FAULT"><description>A CAN drive fault is latched (heartbeat, EMCY, following error): quick stop until a fault reset.</description></entry>
+      <entry value="262144" name="DUALARM_SAFETY_CODE_PLANNING"><description>A configuration switch is being planned: the arms hold.</description></entry>
+      <entry value="524288" name="DUALARM_SAFETY_CODE_PLANNED_MOTION"><description>A planned configuration switch moves the arms; teleop ignored.</description></entry>
+      <entry value="1048576" name="DUALARM_SAFETY_CODE_PLANNER_FAILED"><description>The last configuration switch failed (see STATUSTEXT).</description></entry>
       <entry value="2147483648" name="DUALARM_SAFETY_CODE_OTHER"><description>A code this dialect does not name; see STATUSTEXT.</description></entry>
     </enum>
     <enum name="DUALARM_WALL" bitmask="true">

@@ -1,0 +1,154 @@
+"""Faults during motion, end to end (UDP loopback, virtual CAN with emulated drives, real MCAP): each gives
+its named reaction, nothing moves that should not, and every run's log passes ``onboard log check``."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from onboard.record.tools import main as log_main
+from tests.service_harness import Operator, ServiceRun
+
+pytestmark = pytest.mark.timeout(120)
+
+FLOOD = """
+import os, socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+port, n, t0 = int(sys.argv[1]), 0, time.monotonic()
+while time.monotonic() - t0 < 1.0:
+    s.sendto(os.urandom(64) if n % 3 else b"\\xfd\\x09\\x00\\x00" + os.urandom(20), ("127.0.0.1", port))
+    n += 1
+print(n)
+"""
+
+
+@pytest.fixture
+def make_run(tmp_path):
+    runs = []
+
+    def make(overrides=None):
+        path = tmp_path / f"run{len(runs)}"
+        path.mkdir()
+        r = ServiceRun(path, overrides=overrides)
+        r.op = Operator(r.port).connect()
+        runs.append(r)
+        return r
+
+    yield make
+    for r in runs:
+        r.op.close()
+        assert r.stop() == 0
+        assert log_main(["check", str(r.log_path)]) == 0, f"onboard log check found violations in {r.log_path}"
+
+
+def _moving(r: ServiceRun, s: float = 0.3) -> bool:
+    q0 = r.svc.q_setpoint.copy()
+    time.sleep(s)
+    return not np.allclose(r.svc.q_setpoint, q0, atol=1e-6)
+
+
+def test_link_loss_holds_at_once_then_stops_and_disarms(make_run):
+    r = make_run({"safety": {"link_lost_s": 2.0}})  # > the 1 s heartbeat period
+    op = r.op
+    assert op.arm() == 0
+    op.hold("LB")
+    op.stick(z=1.0)
+    assert _moving(r)
+    op.sending = False
+    op.heartbeats = False
+    t0 = time.monotonic()
+    r.wait_for(lambda: "STALE_INPUT" in r.codes(), 1.0, "STALE_INPUT")
+    assert time.monotonic() - t0 < 0.3 + 0.2
+    time.sleep(0.15)  # braking within the acceleration limits, then hold
+    assert not _moving(r, 0.2), "arms moved on stale input"
+    r.wait_for(lambda: not r.svc.armed, 4.0, "disarm after link loss")
+    assert "LINK_LOST" in r.codes() or "DISARMED" in r.codes()
+    # resuming needs the operator back and arming again: fresh input alone does not move
+    op.sending = op.heartbeats = True
+    time.sleep(0.3)
+    assert not _moving(r, 0.3)
+
+
+def test_a_drive_that_stops_its_heartbeat_is_a_latched_fault_stop_reported_to_the_operator(make_run):
+    r = make_run()
+    op = r.op
+    assert op.arm() == 0
+    op.hold("LB")
+    op.stick(z=1.0)
+    assert _moving(r)
+    r.svc.sim_robot.stop_heartbeat("long_arm_elbow")
+    r.wait_for(lambda: bool(r.svc.master.faults), 1.0, "a latched drive fault")
+    fault = str(r.svc.master.faults[0])
+    assert "long_arm_elbow" in fault
+    time.sleep(0.3)  # the setpoints brake within the acceleration limits, then hold
+    assert not _moving(r, 0.3), "setpoints moved while a drive fault is latched"
+    assert "DRIVE_FAULT" in r.codes()
+    r.wait_for(lambda: any("long_arm_elbow" in t for t in op.statustexts()), 2.0, "STATUSTEXT naming the joint")
+    # a fault is never reset by itself; an explicit reset (MAV_CMD_USER_2) clears it once the node is back
+    op.neutral()
+    r.svc.sim_robot.stop_heartbeat("long_arm_elbow", stopped=False)
+    time.sleep(0.3)
+    assert r.svc.master.faults, "fault cleared without a command"
+    assert op.command(31011)[-1].result == 0
+    r.wait_for(lambda: not r.svc.master.faults, 2.0, "faults cleared after the reset command")
+
+
+def test_following_error_is_a_fault_stop(make_run):
+    r = make_run()
+    op = r.op
+    assert op.arm() == 0
+    r.svc.sim_robot.inject_following_error("long_arm_shoulder")
+    op.hold("LB")
+    op.stick(x=1.0)
+    r.wait_for(lambda: bool(r.svc.master.faults), 5.0, "following-error fault")
+    assert any("long_arm_shoulder" in str(f) for f in r.svc.master.faults)
+    op.neutral()
+
+
+def test_a_flood_of_garbage_datagrams_is_counted_and_the_loop_keeps_its_rate(make_run):
+    r = make_run()
+    op = r.op
+    assert op.arm() == 0
+    ticks0, t0 = r.svc.stats.ticks, time.monotonic()
+    time.sleep(1.0)
+    base_rate = (r.svc.stats.ticks - ticks0) / (time.monotonic() - t0)
+    ticks1, t1 = r.svc.stats.ticks, time.monotonic()
+    # the flood comes from another process, as it would from another machine
+    flood = subprocess.run([sys.executable, "-c", FLOOD, str(r.port)], capture_output=True, text=True, timeout=30)
+    flood_rate = (r.svc.stats.ticks - ticks1) / (time.monotonic() - t1)
+    n = int(flood.stdout.strip() or 0)
+    assert n > 1000
+    assert flood_rate > 0.7 * base_rate, f"loop rate {flood_rate:.0f}/s under flood vs {base_rate:.0f}/s"
+    counters = r.svc.link.counters_dict()
+    assert sum(v for k, v in counters.items() if "bad" in k or "crc" in k or "garbage" in k or "parse" in k) > 0, counters
+    assert counters["rx_over_budget"] > 0
+    # the operator's own packets may have been lost in the flood (STALE_INPUT): resuming takes neutral sticks
+    op.neutral()
+    time.sleep(0.3)
+    op.hold("LB")
+    op.stick(z=1.0)
+    assert _moving(r), "the operator cannot drive after the flood"
+    op.neutral()
+
+
+def test_a_second_ground_station_cannot_take_over(make_run):
+    r = make_run()
+    op = r.op
+    assert op.arm() == 0
+    intruder = Operator(r.port, sysid=200).connect()
+    try:
+        intruder.hold("LB")
+        intruder.stick(z=1.0)
+        assert intruder.arm() == 2  # MAV_RESULT_DENIED
+        assert not _moving(r, 0.5), "the second ground station moved the robot"
+        assert r.svc.owner_sysid == 255
+    finally:
+        intruder.close()
+    op.hold("LB")
+    op.stick(z=1.0)
+    assert _moving(r)
+    op.neutral()
