@@ -14,7 +14,6 @@ from onboard.link.modes import MODE_NAMES
 from onboard.link.telemetry import CAN_STATES, JOINT_NAMES, PLANNER_STATES, WALL_NAMES
 
 
-
 def _safety_code_bits() -> tuple[tuple[int, str], ...]:
     """(bit, name) of every DUALARM_SAFETY_CODE, from the dialect XML (the single source)."""
     from onboard.link.dialect_loader import load_dialect

@@ -99,8 +99,8 @@ class Operator:
                 self.conn.mav.command_long_send(1, 1, command, 0, *p)
                 next_send = time.monotonic() + 0.5
             time.sleep(0.01)
-        raise TimeoutError(f"no final COMMAND_ACK for command {command} within {timeout_s} s: "
-                           f"{[(m.result, m.progress) for _, m in self.received[start:] if m.get_type() == 'COMMAND_ACK']}")
+        got = [(m.result, m.progress) for _, m in self.received[start:] if m.get_type() == "COMMAND_ACK"]
+        raise TimeoutError(f"no final COMMAND_ACK for command {command} within {timeout_s} s: {got}")
 
     def arm(self) -> int:
         return self.command(400, 1.0)[-1].result

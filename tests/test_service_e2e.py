@@ -92,3 +92,45 @@ def test_deadman_release_holds_and_e_stop_latches_until_reset_with_neutral_stick
     time.sleep(0.1)
     op.press("BACK")
     run.wait_for(lambda: "ESTOP_LATCHED" not in run.codes(), 2.0, "e-stop reset")
+
+
+def test_preset_switch_plans_and_moves_both_arms_with_progress_acks_and_pauses_on_deadman_release(run):
+    op = run.op
+    assert op.arm() == 0
+    op.hold("LB")
+    m, presets = run.svc.model, run.svc.presets
+    idx = m.planning_q_indices
+    start = len(op.received)
+    # MAV_CMD_USER_1 = DUALARM_CMD_PRESET_SWITCH: param1 arm (2 both), param2 preset (1 extended)
+    op.conn.mav.command_long_send(1, 1, 31010, 0, 2, 1, 0, 0, 0, 0, 0)
+    run.wait_for(lambda: "PLANNED_MOTION" in run.codes(), 10.0, "the planned motion to start")
+    time.sleep(0.5)
+    op.release("LB")
+    run.wait_for(lambda: run.svc.switch.status().state == "paused", 2.0, "the switch to pause")
+    time.sleep(0.2)
+    q_paused = run.svc.q_setpoint.copy()
+    time.sleep(0.4)
+    assert np.allclose(run.svc.q_setpoint, q_paused), "arms moved with the deadman released"
+    op.hold("LB")
+    run.wait_for(lambda: run.svc.switch.status().state == "done", 30.0, "the switch to finish")
+    goal = presets.configuration("extended", "extended")
+    assert np.max(np.abs(run.svc.q_setpoint[idx] - goal[idx])) < 2e-3
+
+    def acks():
+        return [mm for _, mm in op.received[start:] if mm.get_type() == "COMMAND_ACK" and mm.command == 31010]
+
+    run.wait_for(lambda: acks() and acks()[-1].result == 0, 2.0, "COMMAND_ACK ACCEPTED")
+    acks = acks()
+    assert acks[0].result == 5  # IN_PROGRESS first
+    assert any(0 < a.progress < 100 for a in acks if a.result == 5)
+
+
+def test_a_preset_switch_request_with_an_unknown_preset_is_denied_without_motion(run):
+    op = run.op
+    assert op.arm() == 0
+    op.hold("LB")
+    q0 = run.svc.q_setpoint.copy()
+    acks = op.command(31010, 0, 7)
+    assert acks[-1].result in (2, 4)  # DENIED / FAILED
+    time.sleep(0.3)
+    assert np.allclose(run.svc.q_setpoint, q0)

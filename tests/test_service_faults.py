@@ -124,7 +124,7 @@ def test_a_flood_of_garbage_datagrams_is_counted_and_the_loop_keeps_its_rate(mak
     assert n > 1000
     assert flood_rate > 0.7 * base_rate, f"loop rate {flood_rate:.0f}/s under flood vs {base_rate:.0f}/s"
     counters = r.svc.link.counters_dict()
-    assert sum(v for k, v in counters.items() if "bad" in k or "crc" in k or "garbage" in k or "parse" in k) > 0, counters
+    assert counters["bad_prefix"] + counters["bad_crc"] + counters["malformed"] + counters["truncated"] > 0, counters
     assert counters["rx_over_budget"] > 0
     # the operator's own packets may have been lost in the flood (STALE_INPUT): resuming takes neutral sticks
     op.neutral()

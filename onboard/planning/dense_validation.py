@@ -36,6 +36,9 @@ def densify(waypoints: np.ndarray, step_rad: float) -> np.ndarray:
     return np.concatenate(parts)
 
 
+WALL_TOLERANCE_M = 5e-4  # = safety.wall_tolerance_m: a frame this far outside a wall still counts as inside
+
+
 @dataclass(frozen=True)
 class DenseCheck:
     """Outcome of :func:`validate_dense`. Distances cover the states checked (all of them when ``ok``)."""
@@ -83,6 +86,9 @@ def validate_dense(validity: StateValidity, waypoints: np.ndarray, step_rad: flo
             n_states += 1
             if not validity.within_limits(q):
                 return DenseCheck(False, n_states, min_robot, min_ground, q, None, None, seg, outside_limits=True)
+            excess, frame = validity.wall_excess(q)
+            if excess > WALL_TOLERANCE_M:
+                return DenseCheck(False, n_states, min_robot, min_ground, q, (frame, "wall"), -excess, seg)
             robot, ground = validity.clearance(q)
             min_robot = min(min_robot, robot.distance_m)
             min_ground = min(min_ground, ground.distance_m)

@@ -25,6 +25,10 @@ class GoalOutsideLimitsError(PlanningError):
     """A goal joint value lies outside the joint's limits."""
 
 
+class GoalOutsideWallsError(PlanningError):
+    """The goal puts a walled frame (a tool, or an extra frame such as the wrist) outside its workspace walls."""
+
+
 class StartOutsideLimitsError(PlanningError):
     """The arms are outside their joint limits now; a planned path cannot start there."""
 

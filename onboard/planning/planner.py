@@ -30,10 +30,11 @@ import numpy as np
 from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
 from onboard.planning.config import PlannerConfig
-from onboard.planning.dense_validation import DenseCheck, validate_dense
+from onboard.planning.dense_validation import WALL_TOLERANCE_M, DenseCheck, validate_dense
 from onboard.planning.errors import (
     GoalInCollisionError,
     GoalOutsideLimitsError,
+    GoalOutsideWallsError,
     NoPathFoundError,
     PlanningCancelledError,
     StartInCollisionError,
@@ -43,6 +44,8 @@ from onboard.planning.request import SwitchRequest, check_configuration, resolve
 from onboard.planning.rrt_connect import JointBox, plan_rrt_connect
 from onboard.planning.time_parameterization import JointTrajectory, parameterize
 from onboard.planning.validity import StateValidity
+from onboard.safety.config import SafetyConfig
+from onboard.safety.walls import Walls
 
 
 @dataclass(frozen=True)
@@ -84,11 +87,14 @@ class SwitchPlanner:
         config: PlannerConfig | None = None,
         threshold_m: float = 0.05,
         ground_threshold_m: float = 0.02,
+        safety: SafetyConfig | None = None,
     ) -> None:
         self.model = model
         self.presets = presets
         self.config = config or PlannerConfig()
-        self.validity = StateValidity(model, threshold_m, ground_threshold_m)
+        # with the safety config, planned paths also stay inside the supervisor's workspace walls
+        walls = Walls(model, safety, 0.005) if safety is not None else None
+        self.validity = StateValidity(model, threshold_m, ground_threshold_m, walls)
 
     # ------------------------------------------------------------------ checks
     def check_request(self, q_start: np.ndarray, request: SwitchRequest) -> np.ndarray:
@@ -115,6 +121,12 @@ class SwitchPlanner:
             raise GoalInCollisionError(
                 f"goal ({request.describe()}) is in collision: {bad.body_arm} - {bad.body_other} at "
                 f"{bad.distance_m:.4f} m (threshold {self._threshold_for(bad):.3f} m); choose another goal"
+            )
+        excess, frame = self.validity.wall_excess(goal)
+        if excess > WALL_TOLERANCE_M:
+            raise GoalOutsideWallsError(
+                f"goal ({request.describe()}) puts {frame} {excess:.3f} m outside its workspace walls; "
+                "choose another goal or widen the walls (safety.*_wall_*_m)"
             )
         return goal
 
@@ -145,12 +157,14 @@ class SwitchPlanner:
         hi = np.maximum(m.upper[free] - cfg.joint_margin_rad, np.maximum(q_start[free], goal[free]))
         box = JointBox(free, lo, hi)
         pad = max(0.0, min(cfg.clearance_pad_m, *self.validity.margins_m(q_start), *self.validity.margins_m(goal)))
+        wall_pad = max(0.0, min(cfg.clearance_pad_m, -self.validity.wall_excess(q_start)[0],
+                                -self.validity.wall_excess(goal)[0]))
         template = q_start.copy()
 
         def is_valid(x: np.ndarray) -> bool:
             q = template.copy()
             q[free] = x
-            return self.validity.is_clear(q, pad)
+            return self.validity.is_clear(q, pad, wall_pad)
 
         attempts = 0
         dense_failures = 0

@@ -33,6 +33,7 @@ from onboard.planning.executor import ExecutorState, TrajectoryExecutor
 from onboard.planning.planner import PlannedPath, SwitchPlanner
 from onboard.planning.request import SwitchRequest
 from onboard.planning.validity import StateValidity
+from onboard.safety.config import SafetyConfig
 from onboard.safety.motion_request import MotionRequest
 
 IDLE, PLANNING, EXECUTING, PAUSED, DONE, FAILED = "idle", "planning", "executing", "paused", "done", "failed"
@@ -57,6 +58,7 @@ class ConfigurationSwitch:
         threshold_m: float = 0.05,
         ground_threshold_m: float = 0.02,
         planner_model: RobotModel | None = None,
+        safety: SafetyConfig | None = None,
     ) -> None:
         """``model``: the control loop's model (used in ``step`` for the resume check). ``planner_model``: a
         separate instance for the worker thread (built from the same URDF when not given)."""
@@ -69,7 +71,9 @@ class ConfigurationSwitch:
                 "thread-safe); pass a second instance"
             )
         worker_presets = Presets(worker_model) if presets is not None else None
-        self.planner = SwitchPlanner(worker_model, worker_presets, self.config, threshold_m, ground_threshold_m)
+        # with ``safety``, planned paths also stay inside the supervisor's workspace walls
+        self.planner = SwitchPlanner(worker_model, worker_presets, self.config, threshold_m, ground_threshold_m,
+                                     safety)
         self.validity = StateValidity(model, threshold_m, ground_threshold_m)
         self._lock = threading.Lock()
         self._state = IDLE

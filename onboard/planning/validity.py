@@ -6,7 +6,10 @@ within its limits and
     d_robot(q)  >= threshold_m         (each arm vs the other arm, base, tracks, flippers, its own far links)
     d_ground(q) >= ground_threshold_m  (each arm vs the ground plane z = 0)
 
-with the pairs of :class:`RobotModel` (SRDF-disabled pairs skipped), i.e. the pairs the supervisor watches.
+with the pairs of :class:`RobotModel` (SRDF-disabled pairs skipped), i.e. the pairs the supervisor watches,
+and, when ``walls`` is given, every walled frame (tools and the configured extra frames) inside its arm's
+workspace box and radial bound (paper eq. 2-4), computed by the supervisor's own :class:`Walls`: a planned
+path the supervisor would stop at a wall is no path.
 The planner searches with the thresholds raised by a small pad (:meth:`is_clear`, an early-exit collision
 query with coal's per-pair security margin); the exact check (:meth:`violation`) uses the minimum distance
 itself (:meth:`RobotModel.min_distance_all`, the same distances as the supervisor's ``min_distance`` per arm).
@@ -17,21 +20,42 @@ from __future__ import annotations
 import numpy as np
 
 from onboard.model.robot_model import DistanceResult, RobotModel
+from onboard.safety.walls import Walls
 
 
 class StateValidity:
-    def __init__(self, model: RobotModel, threshold_m: float = 0.05, ground_threshold_m: float = 0.02) -> None:
+    def __init__(self, model: RobotModel, threshold_m: float = 0.05, ground_threshold_m: float = 0.02,
+                 walls: Walls | None = None) -> None:
         if not (threshold_m > 0.0 and ground_threshold_m > 0.0):
             raise ValueError(f"thresholds must be positive, got robot {threshold_m} m, ground {ground_threshold_m} m")
         self.model = model
         self.threshold_m = float(threshold_m)
         self.ground_threshold_m = float(ground_threshold_m)
+        if walls is not None and walls.model is not model:
+            raise ValueError("walls must be built on the same RobotModel instance as the validity checker")
+        self.walls = walls
+
+    def wall_excess(self, q: np.ndarray) -> tuple[float, str]:
+        """(largest distance (m) of a walled frame outside its box or radial bound, that frame); <= 0 inside.
+        Without walls: (-inf, "")."""
+        if self.walls is None:
+            return -np.inf, ""
+        self.model.forward(q)
+        ex = self.walls.excess(self.walls.positions())
+        k = int(np.argmax(ex))
+        return float(ex[k]), self.walls.frames[k][1]
+
+    def within_walls(self, q: np.ndarray, pad_m: float = 0.0) -> bool:
+        return self.wall_excess(q)[0] <= -pad_m
 
     def within_limits(self, q: np.ndarray) -> bool:
         return self.model.within_limits(q)
 
-    def is_clear(self, q: np.ndarray, pad_m: float = 0.0) -> bool:
-        """No pair closer than its threshold + ``pad_m`` (fast: stops at the first pair that is)."""
+    def is_clear(self, q: np.ndarray, pad_m: float = 0.0, wall_pad_m: float = 0.0) -> bool:
+        """No pair closer than its threshold + ``pad_m`` (fast: stops at the first pair that is), and every
+        walled frame at least ``wall_pad_m`` inside its walls."""
+        if self.walls is not None and not self.within_walls(q, wall_pad_m):
+            return False
         return self.model.is_clear(q, self.threshold_m + pad_m, self.ground_threshold_m + pad_m)
 
     def clearance(self, q: np.ndarray) -> tuple[DistanceResult, DistanceResult]:

@@ -147,7 +147,7 @@ class OnboardService:
                                      for j in self.master.joint_names])
         self._csp = self._master_idx >= 0
         self._track_idx = [self.master.joint_names.index(j) for j in TRACK_JOINTS]
-        for bus, load in self.master.bus_loads.items():
+        for load in self.master.bus_loads.values():
             self.event("INFO", load.describe())
         self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
         self.teleop = TeleopController(self.model, self.presets, cfg.teleop, self.dt_s)
@@ -155,7 +155,8 @@ class OnboardService:
         self.switch = ConfigurationSwitch(
             self.model, self.presets, cfg.planning, threshold_m=cfg.safety.threshold_m,
             ground_threshold_m=cfg.safety.ground_threshold_m,
-            planner_model=RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)))
+            planner_model=RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)),
+            safety=cfg.safety)
         self.params = ParamStore(path=Path(self.param_file) if self.param_file else None)
         register_service_params(self.params, cfg)
         try:
@@ -467,7 +468,9 @@ class OnboardService:
             last = self._last_status.codes if self._last_status is not None else ()
             allowed = (inp is not None and "deadman" in inp.held and self.armed
                        and not set(last) & BLOCKING_CODES)
-            q_des = self.switch.step(now, self.q_setpoint, allowed)
+            # trajectory time is loop time (ticks x period): a late tick slows the motion instead of letting the
+            # trajectory run ahead of what the supervisor may pass in one tick
+            q_des = self.switch.step(self.tick * self.dt_s, self.q_setpoint, allowed)
             if q_des is None:
                 return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
             return MotionRequest(source="trajectory", q_desired=q_des)
