@@ -11,11 +11,21 @@ The track joints are continuous (nq = 2 each in Pinocchio) and do not change the
 cylinders on their axis), so they are locked at 0 and the model's configuration vector ``q`` holds the 16
 joints in :attr:`RobotModel.joint_names`: both arms, both grippers and both flippers.
 
+Distance queries are exact but do not compute every pair: each collision object is covered by a few
+spheres (its containing cylinder cut into pieces), so ``|c_i - c_j| - r_i - r_j`` over the sphere pairs of
+two objects is a lower bound of their distance (vectorised over all pairs in numpy, once per ``q``). A
+minimum-distance query evaluates the pairs with coal in increasing order of that bound and stops when the next
+bound exceeds the best exact distance found (branch and bound): the result is the same closest pair as
+evaluating every pair, and every skipped pair is provably farther. Collision checks with a margin skip the
+pairs whose bound is beyond the margin.
+
 No I/O beyond reading the model files at construction, no time.
 """
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +51,11 @@ TRACK_JOINTS = ("left_track", "right_track")
 GROUND_NAME = "ground"
 GROUND_HALF_THICKNESS_M = 0.5
 GROUND_HALF_SIZE_M = 20.0
+# Pruning slack (m): a pair is skipped only if its sphere bound exceeds the best distance (or the margin) by
+# more than this, which covers the GJK tolerance of the exact distances it is compared with (coal with
+# warm-started GJK returns results that differ by up to ~3e-6 m between calls at the same q).
+BOUND_SLACK_M = 1e-5
+MAX_SPHERES_PER_OBJECT = 2
 
 
 class ModelError(RuntimeError):
@@ -68,6 +83,28 @@ class DistanceResult:
 def _geom_link(name: str) -> str:
     """Pinocchio names collision objects ``<link>_<k>``; the ground is ours."""
     return name.rsplit("_", 1)[0] if name != GROUND_NAME else name
+
+
+def containing_cylinder(shape: coal.CollisionGeometry) -> tuple[np.ndarray, float, float]:
+    """(unit axis in the object's frame, half length H, radius rho) of a cylinder, centred on the object's
+    origin, that contains the primitive: box (half extents a >= b >= c along its largest axis,
+    rho = sqrt(b^2 + c^2), the half diagonal of the cross-section), cylinder (itself), capsule (H = half length
+    + radius), sphere (H = 0)."""
+    if isinstance(shape, coal.Box):
+        h = np.array(shape.halfSide, dtype=float)
+        k = int(np.argmax(h))
+        axis = np.zeros(3)
+        axis[k] = 1.0
+        rest = np.delete(h, k)
+        return axis, float(h[k]), float(np.hypot(rest[0], rest[1]))
+    if isinstance(shape, coal.Capsule):
+        return np.array([0.0, 0.0, 1.0]), float(shape.halfLength + shape.radius), float(shape.radius)
+    if isinstance(shape, coal.Cylinder):
+        return np.array([0.0, 0.0, 1.0]), float(shape.halfLength), float(shape.radius)
+    if isinstance(shape, coal.Sphere):
+        return np.array([0.0, 0.0, 1.0]), 0.0, float(shape.radius)
+    raise ModelError(f"no bounding volume for collision shape {type(shape).__name__}; "
+                     "use box, cylinder, capsule or sphere")
 
 
 def read_disabled_pairs(srdf_path: Path) -> set[frozenset[str]]:
@@ -136,15 +173,27 @@ class RobotModel:
         self._data_robot = {a: self._masked_data(self.robot_pairs[a]) for a in ARMS}
         self._data_ground = {a: self._masked_data(self.group_ground_pairs[a]) for a in ARMS}
         self._horizon: dict[int, float] = {}
+        self._build_bounds()
+        # pairs with an exact result from the last query on each GeometryData (None: every active pair)
+        self._evaluated: dict[int, set[int] | None] = {}
 
     def _masked_data(self, pairs: list[int]) -> pin.GeometryData:
+        """GeometryData with exactly ``pairs`` active. GJK starts from coal's default guess, not from the
+        previous result of the pair (``enable_cached_gjk_guess``, on by default): an exact distance then
+        depends only on ``q``, not on which pairs were evaluated at earlier configurations (the warm start
+        moves results by up to ~3e-6 m), so every query that evaluates a pair returns the same number."""
         gd = self.geom.createData()
         active = set(pairs)
-        for k in range(len(self.geom.collisionPairs)):
-            if k in active:
-                gd.activateCollisionPair(k)
-            else:
-                gd.deactivateCollisionPair(k)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)   # coal 3 still honours the old flag
+            for k in range(len(self.geom.collisionPairs)):
+                if k in active:
+                    gd.activateCollisionPair(k)
+                else:
+                    gd.deactivateCollisionPair(k)
+                req = gd.distanceRequests[k]
+                req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+                req.enable_cached_gjk_guess = False
         return gd
 
     # ------------------------------------------------------------------ set-up
@@ -187,6 +236,118 @@ class RobotModel:
                             for a in ARMS}
         self._group_pairs_np = {a: np.array(v, dtype=int) for a, v in self.group_pairs.items()}
         self._is_ground_pair = np.array([GROUND_NAME in pl for pl in self.pair_links])
+
+    def _build_bounds(self) -> None:
+        """Bounding spheres of every collision object (see module docstring). The containing cylinder of
+        half length H and radius rho is cut into n = ceil(H / rho) pieces (at most MAX_SPHERES_PER_OBJECT); a
+        piece (half length H/n) lies in the sphere of radius sqrt((H/n)^2 + rho^2) at its centre. Sphere
+        centres are stored in the parent joint's frame."""
+        joints, centres, radii, owner = [], [], [], []
+        spheres_of: dict[int, list[int]] = {}
+        for gid, g in enumerate(self.geom.geometryObjects):
+            if gid == self.ground_geom_id:
+                continue
+            axis, H, rho = containing_cylinder(g.geometry)
+            n = 1 if H <= rho else min(math.ceil(H / rho), MAX_SPHERES_PER_OBJECT)
+            half = H / n
+            spheres_of[gid] = []
+            for k in range(n):
+                c = g.placement.act(axis * (-H + (2 * k + 1) * half))
+                spheres_of[gid].append(len(radii))
+                joints.append(g.parentJoint)
+                centres.append(np.array(c))
+                radii.append(math.hypot(half, rho))
+                owner.append(gid)
+        self._sph_radius = np.array(radii)
+        self._sph_joint = np.array(joints, dtype=int)
+        # centres in base_link as one product: (stacked joint placements oMi, 4 njoints x 4) @ (homogeneous
+        # local centres, 4 x S), then the entry (4 j_s + r, s), r = 0..2, of each sphere s
+        self._sph_local_h = np.vstack([np.array(centres).T, np.ones(len(radii))])
+        rows = 4 * self._sph_joint[None, :] + np.arange(3)[:, None]            # 3 x S
+        self._sph_flat = (rows * len(radii) + np.arange(len(radii))[None, :]).ravel()
+        # sphere pairs of every robot pair, grouped by pair (np.minimum.reduceat), and the arm spheres of
+        # every ground pair (bound: lowest sphere bottom, z_c - r)
+        sa, sb, starts, robot_k = [], [], [], []
+        gs, gstarts, ground_k = [], [], []
+        for k, p in enumerate(self.geom.collisionPairs):
+            i, j = p.first, p.second
+            if self.ground_geom_id in (i, j):
+                other = j if i == self.ground_geom_id else i
+                gstarts.append(len(gs))
+                gs += spheres_of[other]
+                ground_k.append(k)
+                continue
+            starts.append(len(sa))
+            for a in spheres_of[i]:
+                for b in spheres_of[j]:
+                    sa.append(a)
+                    sb.append(b)
+            robot_k.append(k)
+        self._sp_a, self._sp_b = np.array(sa, dtype=int), np.array(sb, dtype=int)
+        self._sp_rsum = self._sph_radius[self._sp_a] + self._sph_radius[self._sp_b]
+        self._robot_k = np.array(robot_k, dtype=int)
+        # one sphere pair per robot pair (one sphere per object): no reduction needed
+        self._sp_starts = None if len(sa) == len(robot_k) else np.array(starts, dtype=int)
+        self._gs, self._gs_starts = np.array(gs, dtype=int), np.array(gstarts, dtype=int)
+        self._ground_k = np.array(ground_k, dtype=int)
+        self._bound_key: bytes | None = None
+        self._bound: np.ndarray = np.zeros(len(self.geom.collisionPairs))
+        self._subset_pairs = {(a, g): np.array(self.group_ground_pairs[a] if g else self.robot_pairs[a],
+                                               dtype=int) for a in ARMS for g in (False, True)}
+
+    def pair_lower_bounds(self, q: np.ndarray) -> np.ndarray:
+        """Per collision pair (index into ``geom.collisionPairs``): a lower bound (m) of its distance at
+        ``q`` from the bounding spheres; ``-inf`` when spheres of the two objects overlap (the overlap of
+        spheres bounds no penetration depth, and coal reports penetration as a negative distance). Needs
+        ``self.data`` at ``q`` (the callers run FK first); cached per ``q`` value."""
+        key = np.asarray(q, dtype=float).tobytes()
+        if key == self._bound_key:
+            return self._bound
+        T = np.concatenate([M.homogeneous for M in self.data.oMi.tolist()])     # 4 njoints x 4
+        c = (T @ self._sph_local_h).take(self._sph_flat).reshape(3, -1)
+        diff = c.take(self._sp_a, axis=1)
+        diff -= c.take(self._sp_b, axis=1)
+        lb = np.sqrt(np.einsum("ij,ij->j", diff, diff))
+        lb -= self._sp_rsum
+        out = self._bound
+        out[self._robot_k] = lb if self._sp_starts is None else np.minimum.reduceat(lb, self._sp_starts)
+        out[self._ground_k] = np.minimum.reduceat(c[2].take(self._gs) - self._sph_radius.take(self._gs),
+                                                  self._gs_starts)
+        out[out < 0.0] = -np.inf
+        self._bound_key = key
+        return out
+
+    def _closest_pair(self, gd: pin.GeometryData, pairs: np.ndarray, q: np.ndarray) -> int:
+        """Index of the closest pair among ``pairs`` at ``q``: the same pair (first index among equal
+        distances) as ``pin.computeDistances`` over them, by branch and bound on :meth:`pair_lower_bounds`.
+        Updates the placements of ``gd`` (FK of ``q``)."""
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, gd, q)
+        lb = self.pair_lower_bounds(q).take(pairs)
+        # upper bound: the exact distance of the pair with the lowest bound; then only pairs whose bound is
+        # below it can be closer; they are evaluated in increasing order of bound until the bound passes the
+        # best distance found
+        i0 = int(np.argmin(lb))
+        best_k = int(pairs[i0])
+        best_d = pin.computeDistance(self.geom, gd, best_k).min_distance
+        done = {best_k}
+        cand = np.flatnonzero(lb <= best_d + BOUND_SLACK_M)
+        if len(cand) > 1:
+            lb_c = lb.take(cand)
+            order = np.argsort(lb_c)
+            for bound, k in zip(lb_c.take(order).tolist(), pairs.take(cand.take(order)).tolist(), strict=True):
+                if bound > best_d + BOUND_SLACK_M:
+                    break
+                if k in done:
+                    continue
+                done.add(k)
+                d = pin.computeDistance(self.geom, gd, k).min_distance
+                if d < best_d or (d == best_d and k < best_k):
+                    best_d, best_k = d, k
+        if not math.isfinite(best_d):   # non-finite configuration: no usable bound, evaluate everything
+            self._evaluated[id(gd)] = None
+            return int(pin.computeDistances(self.geom, gd))
+        self._evaluated[id(gd)] = done
+        return best_k
 
     # ------------------------------------------------------------------ configuration helpers
     def q_index(self, joint: str) -> int:
@@ -256,6 +417,7 @@ class RobotModel:
         for gd, pairs in ((self._data_robot[arm], self.robot_pairs[arm]),
                           (self._data_ground[arm], self.group_ground_pairs[arm])):
             pin.computeDistances(self.model, self.data, self.geom, gd, q)
+            self._evaluated[id(gd)] = None
             out += [(k, gd.distanceResults[k].min_distance) for k in pairs]
         index = {k: d for k, d in out}
         return np.array([index[k] for k in self.group_pairs[arm]])
@@ -273,18 +435,34 @@ class RobotModel:
     def min_distance(self, q: np.ndarray, arm: str, ground: bool = False) -> DistanceResult:
         """Exact closest pair of ``arm`` against the rest of the robot (``ground=False``: other arm, base,
         tracks, flippers, its own non-adjacent links) or against the ground plane (``ground=True``).
-        Runs FK for ``q``; one C++ call over all the subset's pairs."""
-        gd = self._data_ground[arm] if ground else self._data_robot[arm]
-        k = pin.computeDistances(self.model, self.data, self.geom, gd, q)
-        return self._result(arm, gd, int(k))
+        Runs FK for ``q``; exact distances only for the pairs the sphere bounds cannot rule out (module
+        docstring): the same closest pair as evaluating every pair of the subset."""
+        if ground:   # a few analytic half-space distances: one C++ call is cheaper than any pruning
+            gd = self._data_ground[arm]
+            k = int(pin.computeDistances(self.model, self.data, self.geom, gd, q))
+            self._evaluated[id(gd)] = None
+            return self._result(arm, gd, k)
+        gd = self._data_robot[arm]
+        k = self._closest_pair(gd, self._subset_pairs[(arm, False)], q)
+        return self._result(arm, gd, k)
 
     def last_pair_results(self, arm: str, pair_indices: list[int],
                           ground: bool = False) -> list[DistanceResult]:
         """Results of the given pairs from the last :meth:`min_distance` call for the same ``arm`` and
         ``ground`` (that call computes every pair of the subset; this reads a few without recomputing).
-        Added for the safety supervisor (issue 3), which watches the few pairs that were recently closest."""
+        Added for the safety supervisor (issue 3), which watches the few pairs that were recently closest.
+        A pair the last call skipped (provably farther than its closest pair) is evaluated now, exactly, at
+        the placements of that call, so no result is stale."""
         gd = self._data_ground[arm] if ground else self._data_robot[arm]
-        return [self._result(arm, gd, int(k)) for k in pair_indices]
+        done = self._evaluated.get(id(gd))
+        out = []
+        for k in pair_indices:
+            k = int(k)
+            if done is not None and k not in done:
+                pin.computeDistance(self.geom, gd, k)
+                done.add(k)
+            out.append(self._result(arm, gd, k))
+        return out
 
     def near_pairs(self, q: np.ndarray, arm: str, horizon_m: float, ground: bool = False) -> list[DistanceResult]:
         """Every pair of ``arm`` closer than ``horizon_m``, closest first, with exact distances and witness
@@ -298,10 +476,13 @@ class RobotModel:
             self._horizon[id(gd)] = horizon_m
         pin.computeCollisions(self.model, self.data, self.geom, gd, q, False)
         out = []
+        done: set[int] = set()
         for k in pairs:
             if gd.collisionResults[k].isCollision():
                 pin.computeDistance(self.geom, gd, k)
+                done.add(k)
                 out.append(self._result(arm, gd, k))
+        self._evaluated[id(gd)] = done
         out.sort(key=lambda r: r.distance_m)
         return out
 
@@ -331,14 +512,15 @@ class RobotModel:
         return {f.name: self.data.oMf[i] for i, f in enumerate(self.model.frames) if f.type == pin.FrameType.BODY}
 
     # ------------------------------------------------------------------ whole-robot queries (planning)
-    def _all_arms_data(self) -> tuple[pin.GeometryData, pin.GeometryData, list[int], list[int]]:
+    def _all_arms_data(self) -> tuple[pin.GeometryData, pin.GeometryData, np.ndarray, np.ndarray]:
         """GeometryData with every robot pair of both arms active, one with every ground pair (built once)."""
         cached = getattr(self, "_all_arms_cache", None)
         if cached is None:
             robot = sorted(set(self.robot_pairs["long_arm"]) | set(self.robot_pairs["short_arm"]))
             ground = sorted(set(self.group_ground_pairs["long_arm"])
                             | set(self.group_ground_pairs["short_arm"]))
-            cached = (self._masked_data(robot), self._masked_data(ground), robot, ground)
+            cached = (self._masked_data(robot), self._masked_data(ground), np.array(robot, dtype=int),
+                      np.array(ground, dtype=int))
             self._all_arms_cache = cached
         return cached
 
@@ -352,23 +534,35 @@ class RobotModel:
         distance as :meth:`min_distance` for each arm, so ``min_distance_all(q)[0].distance_m`` equals
         ``min(min_distance(q, arm).distance_m for arm in ARMS)`` (likewise for the ground; equal within GJK's
         tolerance, ~1e-9 m), with one FK and two C++ calls instead of four."""
-        gd_robot, gd_ground, _, _ = self._all_arms_data()
-        k_robot = int(pin.computeDistances(self.model, self.data, self.geom, gd_robot, q))
+        gd_robot, gd_ground, robot, ground = self._all_arms_data()
+        k_robot = self._closest_pair(gd_robot, robot, q)
         pin.updateGeometryPlacements(self.model, self.data, self.geom, gd_ground)
         k_ground = int(pin.computeDistances(self.geom, gd_ground))
+        self._evaluated[id(gd_ground)] = None
         return self._result_any_arm(gd_robot, k_robot), self._result_any_arm(gd_ground, k_ground)
 
     def is_clear(self, q: np.ndarray, margin_m: float, ground_margin_m: float) -> bool:
         """True if every arm pair is at least ``margin_m`` apart and every arm body at least
         ``ground_margin_m`` above the ground: :meth:`in_collision` negated, as one early-exit collision query
-        (coal's ``security_margin`` per pair) that stops at the first pair closer than its margin."""
+        (coal's ``security_margin`` per pair) that stops at the first pair closer than its margin. Pairs whose
+        sphere bound is beyond their margin (+ BOUND_SLACK_M) cannot collide and are not queried."""
         gd = getattr(self, "_clear_data", None)
         if gd is None or self._clear_margins != (margin_m, ground_margin_m):
             _, _, robot, ground = self._all_arms_data()
-            gd = self._masked_data(robot + ground)
+            gd = self._masked_data(robot.tolist() + ground.tolist())
             for k in robot:
-                gd.collisionRequests[k].security_margin = margin_m
+                gd.collisionRequests[int(k)].security_margin = margin_m
             for k in ground:
-                gd.collisionRequests[k].security_margin = ground_margin_m
+                gd.collisionRequests[int(k)].security_margin = ground_margin_m
+            pairs = np.concatenate([robot, ground])
+            margins = np.concatenate([np.full(len(robot), margin_m), np.full(len(ground), ground_margin_m)])
             self._clear_data, self._clear_margins = gd, (margin_m, ground_margin_m)
-        return not pin.computeCollisions(self.model, self.data, self.geom, gd, q, True)
+            self._clear_pairs, self._clear_margin_per_pair = pairs, margins + BOUND_SLACK_M
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, gd, q)
+        lb = self.pair_lower_bounds(q)[self._clear_pairs]
+        with np.errstate(invalid="ignore"):
+            near = ~(lb >= self._clear_margin_per_pair)      # NaN (non-finite q) counts as near
+        for k in self._clear_pairs[near].tolist():           # ascending pair order, as computeCollisions
+            if pin.computeCollision(self.geom, gd, k):
+                return False
+        return True

@@ -1,0 +1,64 @@
+"""The pruned distance queries (sphere bounds + branch and bound) give what evaluating every pair gives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from onboard.model.robot_model import ARMS
+
+
+def _all_pairs(model, arm, q):
+    gd = model._masked_data(model.robot_pairs[arm])
+    k = int(pin.computeDistances(model.model, model.data, model.geom, gd, q))
+    d = np.array([gd.distanceResults[p].min_distance for p in model.robot_pairs[arm]])
+    return k, gd.distanceResults[k].min_distance, d
+
+
+def test_sphere_bound_of_every_pair_is_below_its_exact_distance(model):
+    rng = np.random.default_rng(7)
+    for i in range(80):
+        q = model.random_q(rng) * (0.3 if i % 2 else 1.0)   # compact and spread-out configurations
+        for arm in ARMS:
+            _, _, d = _all_pairs(model, arm, q)
+            model.forward(q)
+            lb = model.pair_lower_bounds(q)[model.robot_pairs[arm]]
+            assert np.all(lb <= d + 1e-12)
+            assert np.all(np.isneginf(lb[d < 0.0])), "penetrating pairs carry no bound"
+
+
+def test_min_distance_returns_the_same_pair_and_distance_as_every_pair_evaluated(model, presets):
+    rng = np.random.default_rng(8)
+    qs = [model.random_q(rng) * (0.3 if i % 2 else 1.0) for i in range(150)]
+    qs += [presets.configuration(a, b) for a in ("folded", "extended") for b in ("folded", "extended")]
+    for q in qs:
+        for arm in ARMS:
+            k, d, _ = _all_pairs(model, arm, q)
+            r = model.min_distance(q, arm)
+            assert r.pair_index == k
+            assert r.distance_m == d
+
+
+def test_watched_pairs_skipped_by_the_last_query_are_evaluated_exactly(model, presets):
+    q = presets.configuration("folded", "folded")
+    arm = "long_arm"
+    r = model.min_distance(q, arm)
+    skipped = [k for k in model.robot_pairs[arm] if k not in model._evaluated[id(model._data_robot[arm])]]
+    assert skipped, "the bound prunes pairs at the folded preset"
+    _, _, d = _all_pairs(model, arm, q)
+    exact = dict(zip(model.robot_pairs[arm], d, strict=True))
+    model.min_distance(q, arm)
+    got = model.last_pair_results(arm, skipped[:10] + [r.pair_index])
+    for res in got:
+        assert res.distance_m == exact[res.pair_index]
+
+
+def test_is_clear_matches_the_unpruned_collision_query(model):
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        q = model.random_q(rng) * 0.6
+        expected = not model.in_collision(q, 0.05, 0.02)
+        robot, ground = model.min_distance_all(q)
+        if min(abs(robot.distance_m - 0.05), abs(ground.distance_m - 0.02)) < 1e-6:
+            continue
+        assert model.is_clear(q, 0.05, 0.02) == expected
