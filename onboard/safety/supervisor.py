@@ -77,7 +77,8 @@ class Supervisor:
         self.q = q
         self.dq_last = np.zeros(self.model.nq)
         self.track = np.zeros(2)
-        self._meas = self.collision.measure(q)
+        self._meas = self.collision.measure(q)       # FK of the joints at q
+        pin.updateFramePlacements(self.model.model, self.model.data)
         self._excess = self.walls.excess(self.walls.positions())
 
     @property
@@ -111,7 +112,9 @@ class Supervisor:
         return ""
 
     def _check(self, q_cand: np.ndarray) -> tuple[bool, dict[str, ArmMeasure], np.ndarray]:
-        meas = self.collision.measure(q_cand)              # runs FK at q_cand
+        meas = self.collision.measure(q_cand)              # runs FK of the joints at q_cand
+        # the walled frames at q_cand too (the distance queries update joint placements, not frames)
+        pin.updateFramePlacements(self.model.model, self.model.data)
         excess = self.walls.excess(self.walls.positions())
         tol = self.cfg.wall_tolerance_m
         walls_ok = bool(np.all((excess <= tol) | (excess <= self._excess + 1e-9)))
