@@ -209,14 +209,14 @@
   </joint>
   <link name="long_arm_hand_link">
     <inertial>
-      <origin xyz="0 0 0.0967" rpy="0 0 0"/>
+      <origin xyz="0 0 0.0892" rpy="0 0 0"/>
       <mass value="0.8"/>
-      <inertia ixx="0.00124167" ixy="0" ixz="0" iyy="0.000708333" iyz="0" izz="0.00138667"/>
+      <inertia ixx="0.00112667" ixy="0" ixz="0" iyy="0.000593333" iyz="0" izz="0.00138667"/>
     </inertial>
-    <visual><origin xyz="0 0 0.0967" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.065"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 -0.054 0.1792" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.0967" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.065"/></geometry></collision>
-    <collision><origin xyz="0 -0.054 0.1792" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry></collision>
+    <visual><origin xyz="0 0 0.0892" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 -0.054 0.1642" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.0892" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry></collision>
+    <collision><origin xyz="0 -0.054 0.1642" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry></collision>
   </link>
   <joint name="long_arm_wrist3" type="revolute">
     <parent link="long_arm_wrist2_link"/><child link="long_arm_hand_link"/>
@@ -236,7 +236,7 @@
   </link>
   <joint name="long_arm_gripper" type="prismatic">
     <parent link="long_arm_hand_link"/><child link="long_arm_finger_link"/>
-    <origin xyz="0 0.054 0.1292" rpy="0 0 0"/>
+    <origin xyz="0 0.054 0.1142" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="0.08" effort="60" velocity="0.1"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -246,7 +246,7 @@
   </link>
   <joint name="long_arm_tool_joint" type="fixed">
     <parent link="long_arm_hand_link"/><child link="long_arm_tool"/>
-    <origin xyz="0 0 0.2042" rpy="0 0 0"/>
+    <origin xyz="0 0 0.1892" rpy="0 0 0"/>
   </joint>
   <link name="short_arm_base">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-07" ixy="0" ixz="0" iyy="1e-07" iyz="0" izz="1e-07"/></inertial>

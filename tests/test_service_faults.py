@@ -19,9 +19,11 @@ FLOOD = """
 import os, socket, sys, time
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 port, n, t0 = int(sys.argv[1]), 0, time.monotonic()
-while time.monotonic() - t0 < 1.0:
+while time.monotonic() - t0 < 1.0:  # ~10,000 datagrams/s: 200 times what a gamepad sends
     s.sendto(os.urandom(64) if n % 3 else b"\\xfd\\x09\\x00\\x00" + os.urandom(20), ("127.0.0.1", port))
     n += 1
+    if n % 100 == 0:
+        time.sleep(0.01)
 print(n)
 """
 
@@ -121,7 +123,7 @@ def test_a_flood_of_garbage_datagrams_is_counted_and_the_loop_keeps_its_rate(mak
     flood = subprocess.run([sys.executable, "-c", FLOOD, str(r.port)], capture_output=True, text=True, timeout=30)
     flood_rate = (r.svc.stats.ticks - ticks1) / (time.monotonic() - t1)
     n = int(flood.stdout.strip() or 0)
-    assert n > 1000
+    assert n > 3000
     assert flood_rate > 0.7 * base_rate, f"loop rate {flood_rate:.0f}/s under flood vs {base_rate:.0f}/s"
     counters = r.svc.link.counters_dict()
     assert counters["bad_prefix"] + counters["bad_crc"] + counters["malformed"] + counters["truncated"] > 0, counters

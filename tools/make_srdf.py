@@ -7,6 +7,8 @@ is disabled when it is
 - **always** in contact: penetrating in every one of N seeded random configurations;
 - **rigid**: at the same distance (within 0.1 mm) in every sample: no joint changes it (e.g. the forearm and
   the wrist-pitch sphere across the wrist roll), so checking it could only report a constant;
+- **shielded** (by hand, listed in ``MANUAL`` with the reason): the gripper jaw and the wrist-pitch link,
+  which the palm always separates;
 - **never** close: in none of the N samples closer than ``NEVER_MARGIN_M``. MoveIt uses contact (0 m) here; we
   demand 0.10 m, twice the self-collision threshold, so that a pair the sampler happened to miss cannot be hiding
   just beyond it. Only pairs involving an arm link are considered: base-to-base pairs never move.
@@ -28,6 +30,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from onboard.model.robot_model import GROUND_NAME, SRDF_PATH, URDF_PATH, RobotModel  # noqa: E402
 
+# Pairs disabled by hand, with the reason (MoveIt users do the same in the SRDF): the moving jaw slides on top
+# of the palm, which always lies between it and the wrist-pitch link, so that pair can never touch; its
+# distance (>= the palm thickness) only changes with the gripper opening.
+MANUAL = {
+    frozenset(("long_arm_finger_link", "long_arm_wrist2_link")): "Shielded",
+    frozenset(("short_arm_finger_link", "short_arm_wrist2_link")): "Shielded",
+}
 SEED = 20261212
 SAMPLES = 20000
 NEVER_MARGIN_M = 0.10
@@ -54,6 +63,7 @@ def adjacent_pairs(urdf_path: Path) -> set[frozenset[str]]:
 def compute(samples: int = SAMPLES, seed: int = SEED) -> dict[frozenset[str], str]:
     model = RobotModel(URDF_PATH, srdf_path=None)
     reasons: dict[frozenset[str], str] = {p: "Adjacent" for p in adjacent_pairs(URDF_PATH)}
+    reasons.update({p: r for p, r in MANUAL.items() if p not in reasons})
     n_pairs = len(model.geom.collisionPairs)
     min_d = np.full(n_pairs, np.inf)
     max_d = np.full(n_pairs, -np.inf)

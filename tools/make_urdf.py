@@ -216,7 +216,7 @@ def build() -> str:
                 axis=Y_AXIS, limits=(-1.75, 1.75, 150.0, 1.0))
     # --- long arm on a turret at the top rear of the base (reach ~1.55 m from the shoulder)
     arm(u, "long_arm", (-0.15, 0, 0.30), "long", base_r=0.12, base_h=0.12, shoulder_z=0.16,
-        upper_l=0.75, upper_r=0.045, fore_l=0.52, fore_r=0.038, wrist_l=0.10, hand=(0.08, 0.12, 0.065),
+        upper_l=0.75, upper_r=0.045, fore_l=0.52, fore_r=0.038, wrist_l=0.10, hand=(0.08, 0.12, 0.05),
         tool_l=0.10, yaw_limit=math.pi, mass_scale=1.0, yaw_name="turret",
         limits={"yaw": (150.0, 1.0), "shoulder": (-2.0, 2.0, 200.0, 0.8), "elbow": (-2.6, 2.6, 120.0, 1.0),
                 "wrist1": (-math.pi, math.pi, 30.0, 2.0), "wrist2": (-2.0, 2.0, 30.0, 2.0),
