@@ -49,9 +49,10 @@ class JointGate:
         a_lo, a_hi = dq_last - self.a_step, dq_last + self.a_step
         lo2, hi2 = np.maximum(lo, a_lo), np.minimum(hi, a_hi)
         infeasible = lo2 > hi2
-        out = np.clip(dq, lo2, hi2)
+        out = np.minimum(np.maximum(dq, lo2), hi2)          # = np.clip, without its overhead
         if np.any(infeasible):   # keep position and velocity, as close to the acceleration box as possible
-            out = np.where(infeasible, np.clip(np.clip(dq, a_lo, a_hi), lo, hi), out)
+            out = np.where(infeasible, np.minimum(np.maximum(np.minimum(np.maximum(dq, a_lo), a_hi), lo), hi),
+                           out)
         if status is not None:
             clipped = np.abs(out - dq) > 1e-12
             if np.any(clipped):

@@ -22,6 +22,7 @@ check of the candidate makes the invariant ``d >= d0`` hold regardless of pairs 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,7 +106,7 @@ class SelfCollision:
                     n = np.array([0.0, 0.0, 1.0])
                 else:
                     diff = r.point_arm - r.point_other
-                    norm = float(np.linalg.norm(diff))
+                    norm = math.sqrt(float(diff @ diff))
                     if norm < 1e-9:
                         continue  # touching: no usable normal; the final check keeps it from getting worse
                     n = diff / norm if r.distance_m >= 0 else -diff / norm
@@ -115,7 +116,7 @@ class SelfCollision:
                 g = n @ Jrel
                 approach = float(-(g @ dq_req))
                 gap = max(r.distance_m - d0, 0.0)
-                s = float(np.clip((r.distance_m - d0) / (thr - d0), 0.0, 1.0))
+                s = min(max((r.distance_m - d0) / (thr - d0), 0.0), 1.0)
                 brake = float(np.sqrt(2.0 * c.collision_brake_accel_m_s2 * gap)) * dt
                 allowed = min(s * max(approach, 0.0), brake, gap)
                 rows.append(-g)

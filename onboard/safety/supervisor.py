@@ -143,8 +143,8 @@ class Supervisor:
         q = self.q
         if move:
             dq_req = np.asarray(request.q_desired, dtype=float) - q
-            track_target = np.clip(np.asarray(request.track_velocity_rad_s, dtype=float),
-                                   -self.cfg.track_velocity_limit_rad_s, self.cfg.track_velocity_limit_rad_s)
+            lim = self.cfg.track_velocity_limit_rad_s
+            track_target = np.minimum(np.maximum(np.asarray(request.track_velocity_rad_s, dtype=float), -lim), lim)
             if np.any(track_target != request.track_velocity_rad_s):
                 st.add(VELOCITY_LIMITED)
             st.condition_number = float(request.condition_number)
@@ -187,7 +187,7 @@ class Supervisor:
         # tracks: velocity and acceleration limits (quick stop for e-stop / lost link)
         quick = st.estop_latched or st.link_lost
         a = self.cfg.track_quick_stop_rad_s2 if quick else self.cfg.track_accel_limit_rad_s2
-        self.track = self.track + np.clip(track_target - self.track, -a * dt, a * dt)
+        self.track = self.track + np.minimum(np.maximum(track_target - self.track, -a * dt), a * dt)
         # commit
         self.q = q + dq
         self.dq_last = dq

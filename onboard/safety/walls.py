@@ -18,6 +18,8 @@ constraint ``n^T J_f dq <= s`` on the joint step (see ``projection.py``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -49,33 +51,42 @@ class Walls:
             self.frames.append(("long_arm" if fr.startswith("long_arm_") else "short_arm", fr))
         self._fid = [model.frame_ids[f] for _, f in self.frames]
         self._bid = {a: model.frame_ids[f"{a}_base"] for a in ARMS}
+        # per walled frame, stacked once (vectorised excess / faces): its arm's box and radial bound
+        self._frame_arm = [a for a, _ in self.frames]
+        self._base_of = [self._bid[a] for a in self._frame_arm]
+        self._lo = np.array([self.lower[a] for a in self._frame_arm])
+        self._hi = np.array([self.upper[a] for a in self._frame_arm])
+        self._rad = np.array([self.radius[a] for a in self._frame_arm])
+        self._normals = np.zeros((7, 3))
+        self._normals[:3] = -np.eye(3)
+        self._normals[3:6] = np.eye(3)
 
     # ------------------------------------------------------------------ geometry from model.data
-    def positions(self) -> list[np.ndarray]:
-        """Every walled frame's position in its arm base frame (after ``model.forward``)."""
-        d = self.model.data
-        out = []
-        for (arm, _), fid in zip(self.frames, self._fid, strict=True):
-            B = d.oMf[self._bid[arm]]
-            out.append(B.rotation.T @ (d.oMf[fid].translation - B.translation))
+    def positions(self) -> np.ndarray:
+        """Every walled frame's position in its arm base frame (after ``model.forward``), one row each."""
+        oMf = self.model.data.oMf.tolist()
+        base = {b: oMf[b] for b in self._bid.values()}
+        out = np.empty((len(self.frames), 3))
+        for i, (b, fid) in enumerate(zip(self._base_of, self._fid, strict=True)):
+            B = base[b]
+            out[i] = B.actInv(oMf[fid].translation)         # R_b^T (p - p_b)
         return out
 
-    def excess(self, positions: list[np.ndarray]) -> np.ndarray:
+    def excess(self, positions: np.ndarray) -> np.ndarray:
         """Per frame: how far (m) it is outside its box or radial bound (<= 0 inside)."""
-        out = np.empty(len(self.frames))
-        for i, ((arm, _), p) in enumerate(zip(self.frames, positions, strict=True)):
-            out[i] = max(np.max(p - self.upper[arm]), np.max(self.lower[arm] - p),
-                         float(np.linalg.norm(p)) - self.radius[arm])
-        return out
+        p = np.asarray(positions, dtype=float)
+        box = np.maximum(np.max(p - self._hi, axis=1), np.max(self._lo - p, axis=1))
+        return np.maximum(box, np.sqrt(np.einsum("ij,ij->i", p, p)) - self._rad)
 
     def _faces(self, arm: str, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Outward normals (7 x 3: six faces + radial) and distances to them (7,)."""
-        n = np.zeros((7, 3))
-        n[:3] = -np.eye(3)
-        n[3:6] = np.eye(3)
-        r = float(np.linalg.norm(p))
+        n = self._normals.copy()
+        r = math.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
         n[6] = p / r if r > 1e-9 else 0.0
-        dist = np.concatenate([p - self.lower[arm], self.upper[arm] - p, [self.radius[arm] - r]])
+        dist = np.empty(7)
+        dist[:3] = p - self.lower[arm]
+        dist[3:6] = self.upper[arm] - p
+        dist[6] = self.radius[arm] - r
         return n, dist
 
     def _allowed_step(self, dist: np.ndarray) -> np.ndarray:
@@ -115,12 +126,15 @@ class Walls:
         m = self.model
         rows: list[np.ndarray] = []
         bounds: list[float] = []
-        for (arm, frame), fid, p in zip(self.frames, self._fid, positions, strict=True):
+        p_all = np.asarray(positions, dtype=float)
+        # a frame farther than 0.05 m from all its faces adds no row: find them in one vectorised test
+        margin = np.minimum(np.min(p_all - self._lo, axis=1), np.min(self._hi - p_all, axis=1))
+        margin = np.minimum(margin, self._rad - np.sqrt(np.einsum("ij,ij->i", p_all, p_all)))
+        for i in np.flatnonzero(margin < 0.05).tolist():
+            (arm, frame), fid, p = self.frames[i], self._fid[i], p_all[i]
             n, dist = self._faces(arm, p)
             allowed = self._allowed_step(dist)
             near = dist < 0.05
-            if not np.any(near):
-                continue
             Rb = m.data.oMf[self._bid[arm]].rotation
             Jp = Rb.T @ pin.getFrameJacobian(m.model, m.data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
             rows_f = n @ Jp

@@ -28,8 +28,8 @@ class BaseDrive:
     def step(self, forward: float, turn_ccw: float) -> np.ndarray:
         """``forward``, ``turn_ccw`` in [-1, 1]; returns (left, right) sprocket speeds in rad/s."""
         c = self.cfg
-        target = np.array([np.clip(forward, -1, 1) * c.max_base_speed_m_s,
-                           np.clip(turn_ccw, -1, 1) * c.max_turn_rate_rad_s])
+        target = np.array([min(max(forward, -1.0), 1.0) * c.max_base_speed_m_s,
+                           min(max(turn_ccw, -1.0), 1.0) * c.max_turn_rate_rad_s])
         max_step = np.array([c.base_accel_m_s2, c.turn_accel_rad_s2]) * self.dt_s
         self.v_omega = slew(self.v_omega, target, max_step)
         return self.track_speeds(*self.v_omega)

@@ -16,6 +16,7 @@ never scaled, so the operator can always back out of a singularity.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,9 @@ class IkStep:
     condition_number: float
     speed_scale: float          # 1 = no singularity slow-down
     codes: tuple[str, ...]
+
+
+_EYE6 = np.eye(6)
 
 
 class CartesianIk:
@@ -61,15 +65,18 @@ class CartesianIk:
         s = np.linalg.svd(self.w[:, None] * J, compute_uv=False)
         return float(s[0] / s[-1]) if s[-1] > 1e-12 else float("inf")
 
-    def step(self, arm: str, q: np.ndarray, twist: np.ndarray, dt_s: float) -> IkStep:
+    def step(self, arm: str, q: np.ndarray, twist: np.ndarray, dt_s: float,
+             jacobian: np.ndarray | None = None) -> IkStep:
+        """One DLS step; ``jacobian``: the arm Jacobian at ``q`` if the caller has it already
+        (:meth:`arm_jacobian`), so it is not computed twice per tick."""
         cfg = self.cfg
-        J, _ = self.arm_jacobian(arm, q)
+        J = self.arm_jacobian(arm, q)[0] if jacobian is None else jacobian
         kappa = self.condition(J)
         k_dec, k_halt = cfg.singularity_decelerate_condition, cfg.singularity_halt_condition
-        ramp = float(np.clip((kappa - k_dec) / (k_halt - k_dec), 0.0, 1.0)) if np.isfinite(kappa) else 1.0
+        ramp = min(max((kappa - k_dec) / (k_halt - k_dec), 0.0), 1.0) if math.isfinite(kappa) else 1.0
         lam = cfg.damping_min + (cfg.damping_max - cfg.damping_min) * ramp
         JtW = J.T * self.w2
-        M = np.linalg.solve(JtW @ J + lam * lam * np.eye(6), JtW) * dt_s
+        M = np.linalg.solve(JtW @ J + lam * lam * _EYE6, JtW) * dt_s
         dq = M @ twist
         scale, codes = 1.0, ()
         if ramp > 0.0 and np.any(dq):

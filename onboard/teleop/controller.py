@@ -116,7 +116,7 @@ class TeleopController:
         turn = float("track_left" in held) - float("track_right" in held)
         if mode == "base":
             fwd, turn = fwd + ax[0], turn - ax[3]
-        req.track_velocity_rad_s = self.base.step(float(np.clip(fwd, -1, 1)), float(np.clip(turn, -1, 1)))
+        req.track_velocity_rad_s = self.base.step(min(max(fwd, -1.0), 1.0), min(max(turn, -1.0), 1.0))
         q_des = req.q_desired
         rate = self.cfg.flipper_speed_rad_s * self.dt_s
         q_des[self._flipper_idx[0]] += rate * (("flipper_front_up" in held) - ("flipper_front_down" in held))
@@ -146,15 +146,15 @@ class TeleopController:
         if not np.any(self.twist):
             self._R_ref = None
             return MotionRequest(source="hold", q_desired=q_des, arm=arm)
-        _, R = self.ik.arm_jacobian(arm, q)
+        J, R = self.ik.arm_jacobian(arm, q)
         if self._R_ref is None:
             self._R_ref = R.copy()
         self._R_ref = pin.exp3(np.array([0.0, 0.0, self.twist[5] * self.dt_s])) @ self._R_ref
         w_corr = c.orientation_gain_1_s * pin.log3(self._R_ref @ R.T)
         lim = c.max_tool_yaw_rate_rad_s
         twist = self.twist.copy()
-        twist[3:] = np.clip(self.twist[3:] + w_corr, -lim, lim)
-        step = self.ik.step(arm, q, twist, self.dt_s)
+        twist[3:] = np.minimum(np.maximum(self.twist[3:] + w_corr, -lim), lim)
+        step = self.ik.step(arm, q, twist, self.dt_s, jacobian=J)
         q_des[self.model.arm_q_indices[arm]] += step.dq_arm
         dq_per_twist = np.zeros((self.model.nq, 6))
         dq_per_twist[self.model.arm_q_indices[arm]] = step.dq_per_twist

@@ -7,4 +7,4 @@ import numpy as np
 
 
 def slew(current: np.ndarray, target: np.ndarray, max_step: float | np.ndarray) -> np.ndarray:
-    return current + np.clip(target - current, -max_step, max_step)
+    return current + np.minimum(np.maximum(target - current, -max_step), max_step)   # = np.clip, cheaper
