@@ -236,6 +236,8 @@ class RobotModel:
                             for a in ARMS}
         self._group_pairs_np = {a: np.array(v, dtype=int) for a, v in self.group_pairs.items()}
         self._is_ground_pair = np.array([GROUND_NAME in pl for pl in self.pair_links])
+        self._pair_ij = [(p.first, p.second) for p in self.geom.collisionPairs]
+        self._geom_arm = [self._link_arm.get(link) for link in self.geom_link]
 
     def _build_bounds(self) -> None:
         """Bounding spheres of every collision object (see module docstring). The containing cylinder of
@@ -424,10 +426,9 @@ class RobotModel:
 
     def _result(self, arm: str, gd: pin.GeometryData, pair_index: int) -> DistanceResult:
         r = gd.distanceResults[pair_index]
-        p = self.geom.collisionPairs[pair_index]
-        i, j = p.first, p.second
-        pi, pj = np.array(r.getNearestPoint1()), np.array(r.getNearestPoint2())
-        if self._link_arm.get(self.geom_link[i]) != arm:  # put the arm body first
+        i, j = self._pair_ij[pair_index]
+        pi, pj = r.getNearestPoint1(), r.getNearestPoint2()     # fresh arrays (copies of coal's vectors)
+        if self._geom_arm[i] != arm:  # put the arm body first
             i, j, pi, pj = j, i, pj, pi
         return DistanceResult(float(r.min_distance), self.geom_link[i], self.geom_link[j], pi, pj, pair_index,
                               i, j)

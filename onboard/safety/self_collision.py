@@ -40,6 +40,9 @@ class ArmMeasure:
     watched: list[DistanceResult] = field(default_factory=list)   # robot and ground pairs within the watch
 
 
+_UP = np.array([0.0, 0.0, 1.0])
+
+
 class SelfCollision:
     def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float) -> None:
         self.model, self.cfg, self.dt_s = model, cfg, dt_s
@@ -77,15 +80,25 @@ class SelfCollision:
                 return False
         return True
 
-    def _point_jacobian(self, geom_id: int, point: np.ndarray) -> np.ndarray:
+    def _normal_gradient(self, geom_id: int, point: np.ndarray, n: np.ndarray,
+                         cache: dict[int, tuple[np.ndarray, np.ndarray]]) -> np.ndarray | None:
+        """``n^T J_p`` (nq,) for the point ``p`` on geometry ``geom_id``, without forming ``J_p``: with the
+        parent joint's Jacobian [J_v; J_w] (LOCAL_WORLD_ALIGNED at its origin o) and r = p - o,
+        J_p = J_v + [w x r] columns, so n^T J_p = n^T J_v + (r x n)^T J_w. None for a static body.
+        ``cache`` holds (Jacobian, origin) per joint for this tick."""
         m = self.model
         joint = m.geom.geometryObjects[geom_id].parentJoint
         if joint == 0:
-            return np.zeros((3, m.nq))
-        J = pin.getJointJacobian(m.model, m.data, joint, pin.LOCAL_WORLD_ALIGNED)
-        r = point - m.data.oMi[joint].translation
-        rx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-        return J[:3] - rx @ J[3:]
+            return None
+        hit = cache.get(joint)
+        if hit is None:
+            hit = (pin.getJointJacobian(m.model, m.data, joint, pin.LOCAL_WORLD_ALIGNED),
+                   np.array(m.data.oMi[joint].translation))
+            cache[joint] = hit
+        J, o = hit
+        r = point - o
+        rn = np.array([r[1] * n[2] - r[2] * n[1], r[2] * n[0] - r[0] * n[2], r[0] * n[1] - r[1] * n[0]])
+        return n @ J[:3] + rn @ J[3:]
 
     def constraints(self, meas: dict[str, ArmMeasure], dq_req: np.ndarray, status: SupervisorStatus,
                     report: bool = True) -> tuple[list[np.ndarray], list[float], dict[str, int]]:
@@ -95,6 +108,7 @@ class SelfCollision:
         rows: list[np.ndarray] = []
         bounds: list[float] = []
         states: dict[str, int] = {}
+        jac_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for arm in ARMS:
             am = meas[arm]
             margin = min(am.robot.distance_m - c.threshold_m, am.ground.distance_m - c.ground_threshold_m)
@@ -103,17 +117,20 @@ class SelfCollision:
                 ground = self.model.is_ground_pair(r.pair_index)
                 thr, d0 = (c.ground_threshold_m, c.ground_d0_m) if ground else (c.threshold_m, c.d0_m)
                 if ground:
-                    n = np.array([0.0, 0.0, 1.0])
+                    n = _UP
                 else:
                     diff = r.point_arm - r.point_other
                     norm = math.sqrt(float(diff @ diff))
                     if norm < 1e-9:
                         continue  # touching: no usable normal; the final check keeps it from getting worse
                     n = diff / norm if r.distance_m >= 0 else -diff / norm
-                Jrel = self._point_jacobian(r.geom_arm, r.point_arm)
+                g = self._normal_gradient(r.geom_arm, r.point_arm, n, jac_cache)
+                if g is None:
+                    g = np.zeros(self.model.nq)
                 if r.geom_other >= 0 and not ground:
-                    Jrel = Jrel - self._point_jacobian(r.geom_other, r.point_other)
-                g = n @ Jrel
+                    g_o = self._normal_gradient(r.geom_other, r.point_other, n, jac_cache)
+                    if g_o is not None:
+                        g = g - g_o
                 approach = float(-(g @ dq_req))
                 gap = max(r.distance_m - d0, 0.0)
                 s = min(max((r.distance_m - d0) / (thr - d0), 0.0), 1.0)
