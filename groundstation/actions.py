@@ -63,6 +63,9 @@ def action_command(action: str | Mapping[str, object]) -> tuple[str, int, tuple[
     if name == "preset":
         arm = _index(spec.get("arm", "long"), ARM_BY_NAME, "arm")
         preset = _index(spec.get("preset"), PRESET_BY_NAME, "preset")
-        return f"preset {ARM_NAMES.get(arm, arm)} {preset}", CMD_PRESET_SWITCH, (float(arm), float(preset))
+        params = (float(arm), float(preset))
+        if "seed" in spec:  # param3: seed of a random safe configuration (preset "random")
+            params += (float(_index(spec["seed"], {}, "seed")),)
+        return f"preset {ARM_NAMES.get(arm, arm)} {preset}", CMD_PRESET_SWITCH, params
     raise UnknownActionError(f"unknown action {name!r}; use arm, disarm, estop, estop_reset, fault_reset, "
                              "mode <cartesian|joint|base>, preset <long|short|both> <folded|extended|N>")

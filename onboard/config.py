@@ -161,7 +161,9 @@ class LoopConfig:
     # (simulator, planner, recorder). CPython's default is 5 ms, a whole tick at 200 Hz.
     gil_switch_interval_s: float = dataclasses.field(default=0.0005, metadata=rng(0.0001, 0.005))
     # --sim: physics rate of the pybullet twin (issue 5: 1 kHz, at least 240 Hz)
-    sim_physics_hz: float = dataclasses.field(default=1000.0, metadata=rng(240.0, 2000.0))
+    # (500 Hz in the service: the emulated drives and pybullet share the service's Python process and GIL; at
+    # 1 kHz they lose steps on a loaded 2-core machine and the joints lag into following-error faults)
+    sim_physics_hz: float = dataclasses.field(default=500.0, metadata=rng(240.0, 2000.0))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,18 +1,308 @@
-"""``./run demo``: the simulated end-to-end system (filled in by the service issue).
+"""``./run demo``: the whole system, simulated, replaying the paper's experiments.
 
-Until the service lands: print the model summary and render the robot."""
+Starts ``onboard run --sim`` (emulated CiA 402 drives on pybullet, python-can virtual bus, MCAP log) and the
+ground station in headless ``--script`` mode (MAVLink over UDP loopback), with a scripted session:
+
+1. arm; drive the base (tracks forward, then a turn);
+2. Cartesian motion of the long arm up into its virtual wall: it stops at the wall (paper 5.1), then backs off;
+3. the long arm is folded again by a planned switch (button X), then pushed forward toward the short arm: it
+   stops at the self-collision threshold, then backs away (paper 5.2);
+4. the short arm (button RB) pushed down toward the front flipper: it stops at the threshold, then backs away;
+5. configuration switches through the planner: folded -> random safe configuration -> extended -> folded
+   (paper 5.3), with the deadman released for a moment during the last one (the switch pauses, then resumes);
+6. an e-stop (GUIDE) latches; a reset (BACK) with the sticks neutral clears it; disarm.
+
+Then it prints a table (each step: expected and observed statuses, minimum distance reached, wall error,
+planning time), writes the MCAP log, the ``onboard log plot`` PNG and the HUD's last frame, and runs
+``onboard log check`` on the log. Exit code 0 only if every step behaved as expected and the check passed.
+"""
 
 from __future__ import annotations
 
+import argparse
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
 import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
 
-from onboard.model.summary import main as summary
-from sim.render import main as render
+from onboard.config import REPO_ROOT
+
+RANDOM_SEED = 6  # seed of the random safe configuration (any seed works if the planner finds a path in 2 s)
+
+
+@dataclass
+class Step:
+    name: str
+    at_s: float
+    until_s: float
+    expect: tuple[str, ...]          # codes that must be seen in the window (any one of a "|" group)
+    script: list[dict] = field(default_factory=list)
+    check: str = ""                  # extra check: "tracks", "wall", "collision", "switch", "pause"
+
+
+def scenario() -> list[Step]:
+    lb = ["LB"]
+    s: list[Step] = []
+    s.append(Step("arm", 0.5, 2.0, (), [{"at_s": 0.5, "command": "arm"}], check="armed"))
+    s.append(Step("drive the base (tracks)", 2.0, 5.0, (), [
+        {"at_s": 2.0, "hold": lb + ["DPAD_UP"]},
+        {"at_s": 3.5, "hold": lb + ["DPAD_LEFT"]},
+        {"at_s": 4.3, "hold": lb}], check="tracks"))
+    s.append(Step("long arm up into the wall (5.1)", 5.0, 9.5, ("WALL_CONTACT",), [
+        {"at_s": 5.0, "sticks": {"z": 1.0}}], check="wall"))
+    s.append(Step("back off the wall", 9.5, 10.5, (), [
+        {"at_s": 9.5, "sticks": {"z": -1.0}},
+        {"at_s": 10.3, "sticks": {"z": 0.0}}], check="away_wall"))
+    s.append(Step("fold the long arm (X, planned)", 10.5, 19.0, ("PLANNED_MOTION",), [
+        {"at_s": 10.7, "press": ["X"]}], check="switch"))
+    s.append(Step("long arm toward the short arm (5.2)", 19.0, 23.5,
+                  ("DECELERATE_FOR_COLLISION|HALT_FOR_COLLISION",), [
+                      {"at_s": 19.0, "sticks": {"x": 1.0}}], check="collision"))
+    s.append(Step("back away from the short arm", 23.5, 24.5, (), [
+        {"at_s": 23.5, "sticks": {"x": -1.0}},
+        {"at_s": 24.3, "sticks": {"x": 0.0}}], check="away"))
+    s.append(Step("short arm down toward the flipper (5.2)", 24.5, 29.5,
+                  ("DECELERATE_FOR_COLLISION|HALT_FOR_COLLISION",), [
+                      {"at_s": 24.6, "press": ["RB"]},
+                      {"at_s": 25.2, "sticks": {"z": -1.0}}], check="collision"))
+    s.append(Step("back away from the flipper", 29.5, 30.5, (), [
+        {"at_s": 29.5, "sticks": {"z": 1.0}},
+        {"at_s": 30.3, "sticks": {"z": 0.0}}], check="away"))
+    s.append(Step("switch to a random safe configuration (5.3)", 30.5, 40.5, ("PLANNED_MOTION",), [
+        {"at_s": 30.6, "command": {"name": "preset", "arm": "both", "preset": "random",
+                                "seed": RANDOM_SEED}}], check="switch"))
+    s.append(Step("switch to extended (5.3)", 40.5, 50.5, ("PLANNED_MOTION",), [
+        {"at_s": 40.6, "command": {"name": "preset", "arm": "both", "preset": "extended"}}], check="switch"))
+    s.append(Step("switch to folded, deadman released mid-way", 50.5, 62.0,
+                  ("PLANNED_MOTION", "DEADMAN_RELEASED"), [
+                      {"at_s": 50.6, "command": {"name": "preset", "arm": "both", "preset": "folded"}},
+                      {"at_s": 53.5, "hold": []},
+                      {"at_s": 55.0, "hold": lb}], check="switch_pause"))
+    s.append(Step("e-stop latches", 62.0, 64.0, ("ESTOP_LATCHED",), [
+        {"at_s": 62.2, "press": ["GUIDE"]}], check="estop"))
+    s.append(Step("e-stop reset with sticks neutral", 64.0, 66.0, (), [
+        {"at_s": 64.2, "press": ["BACK"]}], check="estop_reset"))
+    s.append(Step("disarm", 66.0, 67.5, ("DISARMED",), [{"at_s": 66.2, "command": "disarm"}]))
+    return s
+
+
+def script_toml(steps: list[Step]) -> str:
+    lines = [f"duration_s = {steps[-1].until_s + 0.5}", ""]
+    entries = sorted((e for st in steps for e in st.script), key=lambda e: e["at_s"])
+    for e in entries:
+        lines.append("[[step]]")
+        for k, v in e.items():
+            lines.append(f"{k} = {_toml(v)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml(v: object) -> str:
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + " }"
+    raise TypeError(v)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ---------------------------------------------------------------------------------------------- analysis
+@dataclass
+class StepResult:
+    step: Step
+    codes: set[str]
+    ok: bool
+    observed: str
+    min_distance_m: float
+    wall_error_mm: float
+    planning_s: float
+    notes: str = ""
+
+
+def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResult]:
+    from onboard.model import ARMS, RobotModel
+    from onboard.record.reader import read_log
+    from onboard.service.config import load_config
+
+    log = read_log(log_path)
+    status = log.topic("/supervisor/status")
+    setpoints = log.topic("/setpoints")
+    planner = log.topic("/planner")
+    inputs = log.topic("/operator/input")
+    sent = [m for m in gs_record.get("messages", []) if m.get("type") == "SENT_INPUT"]
+    # script time 0 = the first MANUAL_CONTROL the ground station sent; the log stamps its arrival
+    t_first_sent = sent[0]["t_s"] if sent else 0.0
+    t0_ns = (inputs[0][0] if inputs else status[0][0]) - int(t_first_sent * 1e9)
+    cfg = load_config()
+    model = RobotModel()
+    lower = {a: cfg.safety.wall_box(a)[0] for a in ARMS}
+    upper = {a: cfg.safety.wall_box(a)[1] for a in ARMS}
+
+    def window(rows, st):
+        a, b = t0_ns + int(st.at_s * 1e9), t0_ns + int(st.until_s * 1e9)
+        return [m for t, m in rows if a <= t < b]
+
+    out = []
+    for st in steps:
+        ws = window(status, st)
+        codes = {c for m in ws for c in m.get("active_codes", [])}
+        dmin = min((m["min_distance_m"] for m in ws if m.get("min_distance_m") is not None), default=math.nan)
+        wall_err = -math.inf
+        track_max = 0.0
+        sps = window(setpoints, st)
+        for m in sps[:: max(1, len(sps) // 200)]:
+            q = model.q_from_dict(dict(zip(m["joint_names"], m["positions"], strict=True)))
+            model.forward(q)
+            for a in ARMS:
+                p = model.tool_position_in_arm_base(a)
+                wall_err = max(wall_err, max(max(p[i] - upper[a][i], lower[a][i] - p[i]) for i in range(3)))
+            track_max = max(track_max, max((abs(v) for v in m.get("track_velocities", [])), default=0.0))
+        plans = [m for m in window(planner, st) if m.get("kind") == "result" and m.get("state") == "executing"]
+        planning_s = min((p.get("elapsed_s", math.nan) for p in plans), default=math.nan)
+        ok = all(any(alt in codes for alt in group.split("|")) for group in st.expect)
+        notes = ""
+        if st.check == "tracks":
+            ok = ok and track_max > 0.5
+            notes = f"track speed up to {track_max:.1f} rad/s"
+        elif st.check in ("switch", "switch_pause"):
+            done = [m for m in window(planner, st) if m.get("kind") == "result" and m.get("state") == "done"]
+            ok = ok and bool(done)
+            notes = "switch done" if done else "switch did not finish"
+            if st.check == "switch_pause":
+                paused = [m for m in window(planner, st) if m.get("state") == "paused"]
+                ok = ok and bool(paused)
+                notes += ", paused on deadman release" if paused else ", never paused"
+        elif st.check == "wall":
+            ok = ok and wall_err <= 1e-3
+        elif st.check == "armed":
+            ok = any(m.get("armed") for m in ws)
+        elif st.check == "estop_reset":
+            last = ws[-1]["active_codes"] if ws else []
+            ok = "ESTOP_LATCHED" not in last
+            notes = "cleared" if ok else "still latched"
+        shown = sorted(c for c in codes if c not in ("NO_WARNING",))
+        out.append(StepResult(st, codes, ok, ", ".join(shown) or "NO_WARNING", dmin, wall_err * 1e3, planning_s,
+                              notes))
+    return out
+
+
+def format_table(results: list[StepResult]) -> str:
+    hdr = f"{'step':<46s} {'result':<6s} {'min dist':>8s} {'wall err':>9s} {'plan':>7s}  expected / observed"
+    lines = [hdr, "-" * len(hdr)]
+    for r in results:
+        exp = " & ".join(r.step.expect) or "-"
+        d = "" if math.isnan(r.min_distance_m) else f"{r.min_distance_m * 1e3:6.1f}mm"
+        w = "" if math.isinf(r.wall_error_mm) else f"{r.wall_error_mm:+7.1f}mm"
+        p = "" if math.isnan(r.planning_s) else f"{r.planning_s:5.2f}s"
+        lines.append(f"{r.step.name:<46s} {'PASS' if r.ok else 'FAIL':<6s} {d:>8s} {w:>9s} {p:>7s}  "
+                     f"expected {exp}; observed {r.observed}" + (f" ({r.notes})" if r.notes else ""))
+    lines.append("min dist: smallest self-collision distance of either arm in the step (threshold 50 mm, d0 40 mm); "
+                 "wall err: largest tool position beyond a wall (negative: inside); plan: planning time")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------- the run
+def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    steps = scenario()
+    script_path = out_dir / "demo_script.toml"
+    script_path.write_text(script_toml(steps))
+    log_path, gs_json, plot_png, hud_png = (out_dir / "demo.mcap", out_dir / "groundstation.json",
+                                            out_dir / "demo_plot.png", out_dir / "demo_hud.png")
+    for p in (log_path, gs_json, plot_png, hud_png):
+        p.unlink(missing_ok=True)
+    port = _free_port()
+    env = dict(os.environ, MAVLINK20="1", SDL_VIDEODRIVER=os.environ.get("SDL_VIDEODRIVER", "dummy"),
+               PYTHONPATH=str(REPO_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    py = sys.executable
+    onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", "--mavlink", f"udpin:127.0.0.1:{port}",
+                   "--log", str(log_path), "--params", str(out_dir / "params.json"),
+                   "--duration", str(steps[-1].until_s + 60)]
+    if gui:
+        onboard_cmd.append("--gui")
+    say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+    say(f"[demo] starting: {' '.join(onboard_cmd[2:])}")
+    onboard = subprocess.Popen(onboard_cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                               cwd=REPO_ROOT)
+    onboard_out: list[str] = []
+    try:
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end:
+            line = onboard.stdout.readline()
+            if not line and onboard.poll() is not None:
+                break
+            onboard_out.append(line)
+            if "ready in" in line:
+                say(f"[demo] {line.strip()}")
+                break
+        else:
+            raise RuntimeError("onboard did not report ready within 30 s")
+        if onboard.poll() is not None:
+            raise RuntimeError("onboard exited during start-up:\n" + "".join(onboard_out))
+        gs_cmd = [py, "-m", "groundstation.cli", "--url", f"udpout:127.0.0.1:{port}", "--script", str(script_path),
+                  "--record", str(gs_json), "--hud-png", str(hud_png)]
+        if not gui:
+            gs_cmd.append("--no-hud")
+        say(f"[demo] ground station: {' '.join(gs_cmd[2:])}  ({steps[-1].until_s:.0f} s scripted session)")
+        gs = subprocess.run(gs_cmd, capture_output=True, text=True, env=env, cwd=REPO_ROOT,
+                            timeout=steps[-1].until_s + 120)
+        if gs.returncode != 0:
+            raise RuntimeError(f"ground station failed ({gs.returncode}):\n{gs.stdout}\n{gs.stderr}")
+    finally:
+        if onboard.poll() is None:
+            onboard.send_signal(signal.SIGINT)
+        try:
+            rest, _ = onboard.communicate(timeout=30)
+            onboard_out.append(rest or "")
+        except subprocess.TimeoutExpired:
+            onboard.kill()
+            onboard_out.append("[demo] onboard did not stop within 30 s: killed\n")
+    (out_dir / "onboard.log").write_text("".join(onboard_out))
+    for line in "".join(onboard_out).splitlines():
+        if re.search(r"stopped after|ERROR|FATAL", line):
+            say(f"[onboard] {line}")
+    record = json.loads(gs_json.read_text())
+    results = analyse(steps, log_path, record)
+    table = format_table(results)
+    say("\n" + table + "\n")
+    (out_dir / "summary.txt").write_text(table + "\n")
+    from onboard.record.tools import main as log_main
+
+    log_main(["plot", str(log_path), "-o", str(plot_png)])
+    say(f"[demo] wrote {log_path}, {plot_png}, {hud_png}, {gs_json}")
+    say("[demo] onboard log check:")
+    check = log_main(["check", str(log_path)])
+    ok = all(r.ok for r in results) and check == 0 and onboard.returncode == 0
+    say(f"[demo] {'all steps as expected' if ok else 'SOME STEPS FAILED'}; log check "
+        f"{'passed' if check == 0 else 'FOUND VIOLATIONS'}; onboard exit code {onboard.returncode}")
+    return 0 if ok else 1
 
 
 def main(argv: list[str] | None = None) -> int:
-    summary([])
-    return render(["-o", "docs/robot.png"])
+    ap = argparse.ArgumentParser(prog="./run demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="logs/demo", help="output folder (MCAP, PNGs, summary)")
+    ap.add_argument("--gui", action="store_true", help="open the pybullet view and the HUD (needs a display)")
+    args = ap.parse_args(argv)
+    if args.gui and not os.environ.get("DISPLAY"):
+        print("[demo] --gui needs a display (DISPLAY is not set); running headless", file=sys.stderr)
+        args.gui = False
+    return run_demo(REPO_ROOT / args.out if not os.path.isabs(args.out) else Path(args.out), gui=args.gui)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,8 @@ ARM_NAMES = {ARM_LONG: "long_arm", ARM_SHORT: "short_arm", ARM_BOTH: "both"}
 
 PRESET_FOLDED = 0
 PRESET_EXTENDED = 1
-PRESET_NAMES = {PRESET_FOLDED: "folded", PRESET_EXTENDED: "extended"}
+PRESET_RANDOM = 255              # a seeded random safe configuration of both arms (paper 5.3)
+PRESET_NAMES = {PRESET_FOLDED: "folded", PRESET_EXTENDED: "extended", PRESET_RANDOM: "random"}
 
 CMD_PRESET_SWITCH = 31010       # MAV_CMD_USER_1, dialect DUALARM_CMD_PRESET_SWITCH
 CMD_FAULT_RESET = 31011         # MAV_CMD_USER_2, dialect DUALARM_CMD_FAULT_RESET

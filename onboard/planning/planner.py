@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -40,6 +40,7 @@ from onboard.planning.errors import (
     StartInCollisionError,
     StartOutsideLimitsError,
 )
+from onboard.planning.random_configuration import random_safe_configuration
 from onboard.planning.request import SwitchRequest, check_configuration, resolve_goal
 from onboard.planning.rrt_connect import JointBox, plan_rrt_connect
 from onboard.planning.time_parameterization import JointTrajectory, parameterize
@@ -61,6 +62,8 @@ class PlannedPath:
     search_time_s: float  # RRT-Connect + shortcutting, all attempts
     validation_time_s: float  # dense re-validation, all attempts
     total_time_s: float  # the whole request, checks included
+    threshold_m: float = 0.05  # clearance this path keeps (below the nominal one only if the start was nearer)
+    ground_threshold_m: float = 0.02
 
     @property
     def length_rad(self) -> float:
@@ -89,7 +92,12 @@ class SwitchPlanner:
         ground_threshold_m: float = 0.02,
         safety: SafetyConfig | None = None,
     ) -> None:
+        """``safety``: the supervisor's config. With it, paths stay inside its walls, and a start that is already
+        nearer than the threshold (the supervisor lets teleop stop anywhere down to d0) is accepted down to
+        ``d0``; the path then keeps at least the start's own clearance and never less than d0."""
         self.model = model
+        self.floor_m = safety.d0_m if safety is not None else threshold_m
+        self.ground_floor_m = safety.ground_d0_m if safety is not None else ground_threshold_m
         self.presets = presets
         self.config = config or PlannerConfig()
         # with the safety config, planned paths also stay inside the supervisor's workspace walls
@@ -101,6 +109,12 @@ class SwitchPlanner:
         """Step 1 of the module docstring; returns the full goal configuration."""
         m = self.model
         q_start = check_configuration(m, q_start, "start configuration")
+        if request.random_seed is not None:
+            # paper 5.3: a random configuration that is safe (thresholds + pad) and inside the walls
+            rng = np.random.default_rng(request.random_seed)
+            request = replace(request, goal_q=random_safe_configuration(m, self.validity, rng, q_start,
+                                                                        margin_rad=self.config.joint_margin_rad),
+                              random_seed=None)
         goal = resolve_goal(m, self.presets, q_start, request)
         err = joint_limit_error(m, q_start, "start configuration", StartOutsideLimitsError)
         if err:
@@ -108,14 +122,15 @@ class SwitchPlanner:
         err = joint_limit_error(m, goal, "goal", GoalOutsideLimitsError)
         if err:
             raise err
-        bad = self.validity.violation(q_start)
-        if bad is not None:
-            raise StartInCollisionError(
-                f"the arms are in collision now: {bad.body_arm} - {bad.body_other} at {bad.distance_m:.4f} m "
-                f"(threshold {self._threshold_for(bad):.3f} m); move them apart in joint mode first",
-                bad.pair,
-                bad.distance_m,
-            )
+        robot, ground = self.validity.clearance(q_start)
+        for bad, floor in ((robot, self.floor_m), (ground, self.ground_floor_m)):
+            if bad.distance_m < floor:
+                raise StartInCollisionError(
+                    f"the arms are in collision now: {bad.body_arm} - {bad.body_other} at {bad.distance_m:.4f} m "
+                    f"(below {floor:.3f} m); move them apart in joint mode first",
+                    bad.pair,
+                    bad.distance_m,
+                )
         bad = self.validity.violation(goal)
         if bad is not None:
             raise GoalInCollisionError(
@@ -156,15 +171,28 @@ class SwitchPlanner:
         lo = np.minimum(m.lower[free] + cfg.joint_margin_rad, np.minimum(q_start[free], goal[free]))
         hi = np.maximum(m.upper[free] - cfg.joint_margin_rad, np.maximum(q_start[free], goal[free]))
         box = JointBox(free, lo, hi)
-        pad = max(0.0, min(cfg.clearance_pad_m, *self.validity.margins_m(q_start), *self.validity.margins_m(goal)))
-        wall_pad = max(0.0, min(cfg.clearance_pad_m, -self.validity.wall_excess(q_start)[0],
-                                -self.validity.wall_excess(goal)[0]))
+        # a start inside the limited zone (d0 <= d < threshold): keep at least its own clearance (1 mm less, for
+        # numerical slack), never less than d0
+        d_robot, d_ground = (r.distance_m for r in self.validity.clearance(q_start))
+        thr = min(self.validity.threshold_m, max(self.floor_m, d_robot - 1e-3))
+        gthr = min(self.validity.ground_threshold_m, max(self.ground_floor_m, d_ground - 1e-3))
+        validity = (self.validity if (thr, gthr) == (self.validity.threshold_m, self.validity.ground_threshold_m)
+                    else StateValidity(m, thr, gthr, self.validity.walls))
+        # the pad is at most half the start's and goal's own margins, so both stay strictly valid
+        pad = max(0.0, min(cfg.clearance_pad_m, *(0.5 * x for x in (*validity.margins_m(q_start),
+                                                                    *validity.margins_m(goal)))))
+        # a start at a wall (within its tolerance) is valid: the pad may go down to minus that tolerance
+        def wall_room(e: float) -> float:  # inside (e < 0): half the room; at/over the wall: just its excess
+            return -0.5 * e if e < 0 else -e - 1e-4
+
+        wall_pad = max(-WALL_TOLERANCE_M - 1e-4, min(cfg.clearance_pad_m, wall_room(validity.wall_excess(q_start)[0]),
+                                                     wall_room(validity.wall_excess(goal)[0])))
         template = q_start.copy()
 
         def is_valid(x: np.ndarray) -> bool:
             q = template.copy()
             q[free] = x
-            return self.validity.is_clear(q, pad, wall_pad)
+            return validity.is_clear(q, pad, wall_pad)
 
         attempts = 0
         dense_failures = 0
@@ -202,7 +230,7 @@ class SwitchPlanner:
                 waypoints[:, free] = out.waypoints
                 waypoints[-1] = np.where(np.isin(np.arange(m.nq), free), goal, template)
             tv = time.perf_counter()
-            dense = validate_dense(self.validity, waypoints, cfg.dense_step_rad)
+            dense = validate_dense(validity, waypoints, cfg.dense_step_rad)
             validate_s += time.perf_counter() - tv
             if not dense.ok:
                 dense_failures += 1
@@ -224,6 +252,8 @@ class SwitchPlanner:
                 search_s,
                 validate_s,
                 time.perf_counter() - t0,
+                thr,
+                gthr,
             )
         raise NoPathFoundError(
             f"no collision-free path for ({request.describe()}) within {deadline - t0:.2f} s "

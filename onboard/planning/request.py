@@ -22,11 +22,14 @@ class SwitchRequest:
     short_arm: str | None = None
     goal_q: np.ndarray | None = None
     lock: str | None = None
+    random_seed: int | None = None  # goal: a seeded random safe configuration of both arms (paper 5.3)
 
     def describe(self) -> str:
         parts = [f"{a}={n}" for a, n in (("long_arm", self.long_arm), ("short_arm", self.short_arm)) if n]
         if self.goal_q is not None:
             parts.append("explicit goal")
+        if self.random_seed is not None:
+            parts.append(f"random safe configuration (seed {self.random_seed})")
         if self.lock:
             parts.append(f"lock={self.lock}")
         return ", ".join(parts) or "no change"

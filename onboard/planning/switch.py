@@ -130,8 +130,10 @@ class ConfigurationSwitch:
                 self._state, self._reason, self._error = FAILED, str(error), error
             else:
                 self._path = path
+                # resume checks keep the clearance the path was planned with
+                validity = StateValidity(self.model, path.threshold_m, path.ground_threshold_m)
                 self._executor = TrajectoryExecutor(
-                    path.waypoints, path.trajectory, self.validity, self.config, self.model.velocity_limit
+                    path.waypoints, path.trajectory, validity, self.config, self.model.velocity_limit
                 )
                 self._state, self._reason = EXECUTING, f"executing {request.describe()}"
 

@@ -13,6 +13,7 @@ MAVLink I/O, the planner, the recorder and the simulator run in their own thread
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import threading
@@ -26,6 +27,7 @@ import numpy as np
 
 from onboard.link.commands import Command
 from onboard.link.endpoint import MavlinkEndpoint
+from onboard.link.modes import PRESET_RANDOM
 from onboard.link.params import ParamStore
 from onboard.link.telemetry import TelemetrySnapshot
 from onboard.model import ARMS, TRACK_JOINTS, Presets, RobotModel
@@ -111,6 +113,7 @@ class OnboardService:
         self._last_telemetry_s = 0.0
         self._fault_reported = 0
         self._last_status = None
+        self._last_tick_start = 0.0
         self._reseeded = False
         self.sim_robot = None
         self.master: DriveMaster | None = None
@@ -229,6 +232,11 @@ class OnboardService:
         """The fixed-rate loop until stopped (signal, ``--duration``); then shut down. Returns the exit code."""
         period = self.dt_s
         sys.setswitchinterval(self.cfg.loop.gil_switch_interval_s)
+        # Everything allocated at start-up (model, URDF, dialect, numpy, pybullet bindings) moves to the
+        # permanent generation: a full collection then scans only what the run itself allocates (measured:
+        # a 49 ms gen-2 pause without this, a real-time stall of ten ticks).
+        gc.collect()
+        gc.freeze()
         self.started_s = time.monotonic()
         next_t = self.started_s
         last_report = self.started_s
@@ -238,8 +246,14 @@ class OnboardService:
                 if self.duration_s is not None and now - self.started_s >= self.duration_s:
                     break
                 t_tick = time.perf_counter()
+                gap = t_tick - self._last_tick_start if self._last_tick_start else 0.0
+                self._last_tick_start = t_tick
                 self.step(now)
                 dt = time.perf_counter() - t_tick
+                if gap > 10 * period:  # a stall: name what took the time
+                    ph = ", ".join(f"{k} {v[-1] * 1e3:.1f} ms" for k, v in self.stats.phase_s.items() if v)
+                    self.event("WARNING", f"control loop stalled: {gap * 1e3:.0f} ms between ticks "
+                                          f"(this tick {dt * 1e3:.1f} ms: {ph}; gc collections {gc.get_count()})")
                 self.stats.ticks += 1
                 self.stats.max_tick_s = max(self.stats.max_tick_s, dt)
                 if len(self.stats.tick_s) < 200_000:
@@ -430,7 +444,8 @@ class OnboardService:
         self.link.statustext(SEV_WARNING, why[:50])
 
     # ------------------------------------------------------------------ configuration switches
-    def _start_preset(self, cmd: Command | None, arms: tuple[str, ...], name: str) -> None:
+    def _start_preset(self, cmd: Command | None, arms: tuple[str, ...], name: str,
+                      req: SwitchRequest | None = None) -> None:
         """Plan (OMPL RRT-Connect, both arms' joint space) and then execute a switch of ``arms`` to preset
         ``name``; ``cmd`` is the MAVLink command to answer, None for a gamepad button."""
         st = self.switch.status()
@@ -438,7 +453,7 @@ class OnboardService:
             if cmd is not None:
                 self.link.ack(cmd, MAV_RESULT_DENIED, text="a configuration switch is already running")
             return
-        req = SwitchRequest(**{a: name for a in arms})
+        req = req or SwitchRequest(**{a: name for a in arms})
         rid = self.switch.request(self.q_setpoint, req)
         self._switch_cmd, self._switch_rid, self._switch_state = cmd, rid, PLANNING
         self._switch_t0 = time.monotonic()
@@ -450,6 +465,10 @@ class OnboardService:
 
     def _preset_from_command(self, cmd: Command) -> None:
         arms = {0: ("long_arm",), 1: ("short_arm",), 2: ARMS}.get(cmd.arm if cmd.arm is not None else -1)
+        if cmd.preset == PRESET_RANDOM:
+            seed = int(cmd.params[2]) if len(cmd.params) > 2 and math.isfinite(cmd.params[2]) else self.tick
+            self._start_preset(cmd, ARMS, "random", SwitchRequest(random_seed=seed))
+            return
         name = PRESET_NAMES[cmd.preset] if cmd.preset is not None and 0 <= cmd.preset < len(PRESET_NAMES) else None
         if arms is None or name is None:
             self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown arm {cmd.arm} or preset {cmd.preset}")

@@ -33,6 +33,7 @@
     <enum name="DUALARM_PRESET">
       <entry value="0" name="DUALARM_PRESET_FOLDED"><description>Folded for driving.</description></entry>
       <entry value="1" name="DUALARM_PRESET_EXTENDED"><description>Extended for ground work.</description></entry>
+      <entry value="255" name="DUALARM_PRESET_RANDOM"><description>A seeded random safe configuration of both arms (paper 5.3); param3 = seed.</description></entry>
     </enum>
     <enum name="DUALARM_SAFETY_CODE" bitmask="true">
       <description>Every reason motion is slowed or halted (bits of DUALARM_SAFETY_STATUS.active_codes).</description>
