@@ -51,10 +51,16 @@ def main(n: int = 3000) -> dict:
     res = {}
     res["baseline_fk"] = summary_us(time_calls(lambda: model.forward(q), n))
 
+    # two configurations 1 mrad apart, alternated: each call sees a new q, as the supervisor does (the model
+    # caches its sphere bounds per q, so repeating one q would hide their cost)
+    qs = [q, q + 1e-3]
+    it = iter(range(10**9))
+
     def distances() -> None:
+        qq = qs[next(it) % 2]
         for arm in ("long_arm", "short_arm"):
-            model.min_distance(q, arm)
-            model.min_distance(q, arm, ground=True)
+            model.min_distance(qq, arm)
+            model.min_distance(qq, arm, ground=True)
 
     res["baseline_all_pair_distances_both_arms"] = summary_us(time_calls(distances, n))
     res["tick_free_motion"] = summary_us(_scene(model, presets, 50, 0.6, n))
