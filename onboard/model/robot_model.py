@@ -328,14 +328,14 @@ class RobotModel:
         # upper bound: the exact distance of the pair with the lowest bound; then only pairs whose bound is
         # below it can be closer; they are evaluated in increasing order of bound until the bound passes the
         # best distance found
-        i0 = int(np.argmin(lb))
+        i0 = int(lb.argmin())
         best_k = int(pairs[i0])
         best_d = pin.computeDistance(self.geom, gd, best_k).min_distance
         done = {best_k}
-        cand = np.flatnonzero(lb <= best_d + BOUND_SLACK_M)
+        cand = (lb <= best_d + BOUND_SLACK_M).nonzero()[0]
         if len(cand) > 1:
             lb_c = lb.take(cand)
-            order = np.argsort(lb_c)
+            order = lb_c.argsort()
             for bound, k in zip(lb_c.take(order).tolist(), pairs.take(cand.take(order)).tolist(), strict=True):
                 if bound > best_d + BOUND_SLACK_M:
                     break

@@ -62,7 +62,10 @@ class SelfCollision:
                 if r.distance_m < w:
                     self.watch[key].add(r.pair_index)
                 if self.watch[key]:
-                    others = m.last_pair_results(arm, sorted(self.watch[key]), ground=ground)
+                    # the closest pair's result is r itself: read only the other watched pairs
+                    ks = sorted(self.watch[key])
+                    rest = iter(m.last_pair_results(arm, [k for k in ks if k != r.pair_index], ground=ground))
+                    others = [r if k == r.pair_index else next(rest) for k in ks]
                     self.watch[key] = {o.pair_index for o in others if o.distance_m < w}
                     watched += [o for o in others if o.distance_m < w]
             out[arm] = ArmMeasure(res[False], res[True], watched)
