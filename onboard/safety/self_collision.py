@@ -47,6 +47,7 @@ class SelfCollision:
     def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float) -> None:
         self.model, self.cfg, self.dt_s = model, cfg, dt_s
         self.watch: dict[tuple[str, bool], set[int]] = {(a, g): set() for a in ARMS for g in (False, True)}
+        self._parent_joint = [g.parentJoint for g in model.geom.geometryObjects]   # read once, not per tick
 
     def measure(self, q: np.ndarray) -> dict[str, ArmMeasure]:
         """Exact closest pairs of both arms at ``q`` (robot and ground) plus the watched pairs."""
@@ -90,7 +91,7 @@ class SelfCollision:
         J_p = J_v + [w x r] columns, so n^T J_p = n^T J_v + (r x n)^T J_w. None for a static body.
         ``cache`` holds (Jacobian, origin) per joint for this tick."""
         m = self.model
-        joint = m.geom.geometryObjects[geom_id].parentJoint
+        joint = self._parent_joint[geom_id]
         if joint == 0:
             return None
         hit = cache.get(joint)
@@ -137,7 +138,7 @@ class SelfCollision:
                 approach = float(-(g @ dq_req))
                 gap = max(r.distance_m - d0, 0.0)
                 s = min(max((r.distance_m - d0) / (thr - d0), 0.0), 1.0)
-                brake = float(np.sqrt(2.0 * c.collision_brake_accel_m_s2 * gap)) * dt
+                brake = math.sqrt(2.0 * c.collision_brake_accel_m_s2 * gap) * dt
                 allowed = min(s * max(approach, 0.0), brake, gap)
                 rows.append(-g)
                 bounds.append(allowed)

@@ -47,6 +47,8 @@ class TeleopController:
         self._last_seq: int | None = None
         self._flipper_idx = np.array([model.q_index(j) for j in FLIPPER_JOINTS])
         self._arm_idx = np.concatenate([model.arm_q_indices[a] for a in ("long_arm", "short_arm")])
+        # per-tick twist slew step: linear tool_accel, angular 4 x tool_accel (times dt)
+        self._twist_step = np.array([cfg.tool_accel_m_s2] * 3 + [4.0 * cfg.tool_accel_m_s2] * 3) * dt_s
 
     @property
     def mode(self) -> str:
@@ -140,8 +142,7 @@ class TeleopController:
             # a reversed or released stick stops that component at once (stopping is never unsafe; the
             # supervisor's gate keeps the joint accelerations), then the new direction ramps up
             self.twist = np.where(self.twist * target <= 0.0, 0.0, self.twist)
-            a = np.array([c.tool_accel_m_s2] * 3 + [4.0 * c.tool_accel_m_s2] * 3)
-            self.twist = slew(self.twist, target, a * self.dt_s)
+            self.twist = slew(self.twist, target, self._twist_step)
         q_des = q.copy()
         if not np.any(self.twist):
             self._R_ref = None
