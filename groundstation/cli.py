@@ -6,7 +6,7 @@
     groundstation keygen FILE [--force]
     groundstation joysticks                    # list pads with their SDL GUID (for mapping files)
     groundstation gamepad-figure OUT.png       # the button layout picture (docs/gamepad.png)
-    groundstation hud-png RECORD.json OUT.png  # render the HUD from a recorded telemetry stream
+    groundstation hud-png RECORD.json OUT.png [--at S]  # render the HUD from a recorded telemetry stream
 """
 
 from __future__ import annotations
@@ -76,13 +76,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {out}")
         return 0
     if argv[:1] == ["hud-png"]:
-        if len(argv) != 3:
-            print("usage: groundstation hud-png RECORD.json OUT.png", file=sys.stderr)
-            return 2
+        p = argparse.ArgumentParser(prog="groundstation hud-png")
+        p.add_argument("record")
+        p.add_argument("out")
+        p.add_argument("--at", type=float, default=None, help="replay only up to this time (s into the record)")
+        a = p.parse_args(argv[1:])
         from groundstation.gcs_link import replay_record
         from groundstation.hud import render_png
 
-        state, last = replay_record(argv[1])
+        state, last = replay_record(a.record, a.at)
+        argv = ["hud-png", a.record, a.out]
         render_png(state, argv[2], now_s=last)
         print(f"wrote {argv[2]}")
         return 0

@@ -166,19 +166,21 @@ def _from_json(value: object) -> object:
     return value
 
 
-def replay_record(path: str | Path) -> tuple[HudState, float]:
-    """HUD state after replaying a ``--record`` file (telemetry and the inputs that were sent), and the
-    time of the last entry."""
+def replay_record(path: str | Path, until_s: float | None = None) -> tuple[HudState, float]:
+    """HUD state after replaying a ``--record`` file (telemetry and the inputs that were sent) up to
+    ``until_s`` (default: all of it), and the time of the last entry replayed."""
     data = json.loads(Path(path).read_text())
     state = HudState()
     state.input_source = f"recording {Path(path).name}"
-    sent = [e for e in data["messages"] if e["type"] == SENT_INPUT]
+    sent = [e for e in data["messages"] if e["type"] == SENT_INPUT and (until_s is None or e["t_s"] <= until_s)]
     if sent:
         f = sent[-1]["fields"]
         state.sticks = (f["x"], f["y"], f["z"], f["r"])
         state.buttons = f["buttons"]
     last = 0.0
     for t, msg in load_recorded_messages(path):
+        if until_s is not None and t > until_s:
+            break
         state.update(msg, t)
         last = t
     return state, last

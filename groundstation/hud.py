@@ -104,12 +104,14 @@ class Hud:
     def _safety(self, s: HudState, x0: int, y0: int) -> None:
         self.text("safety codes", (x0, y0), DIM)
         active = s.codes()
-        y = y0 + 24
-        for _, name in SAFETY_CODE_BITS:
+        # two columns, so every code of the dialect fits above the messages panel
+        half = (len(SAFETY_CODE_BITS) + 1) // 2
+        for k, (_, name) in enumerate(SAFETY_CODE_BITS):
+            x, y = x0 + (k // half) * 168, y0 + 24 + (k % half) * 21
             on = name in active
-            self.box((x0, y, 330, 19), (90, 30, 30) if on else (32, 35, 44))
-            self.text(name, (x0 + 6, y + 3), FG if on else DIM, self.small)
-            y += 21
+            self.box((x, y, 164, 19), (90, 30, 30) if on else (32, 35, 44))
+            self.text(name.replace("DECELERATE_FOR", "DECEL").replace("_", " ").lower(), (x + 4, y + 3),
+                      FG if on else DIM, self.small)
 
     def _walls_and_distance(self, s: HudState, x0: int, y0: int) -> None:
         self.text("virtual walls (lit = touching)", (x0, y0), DIM)

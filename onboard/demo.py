@@ -8,8 +8,9 @@ ground station in headless ``--script`` mode (MAVLink over UDP loopback), with a
 3. the long arm is folded again by a planned switch (button X), then pushed forward toward the short arm: it
    stops at the self-collision threshold, then backs away (paper 5.2);
 4. the short arm (button RB) pushed down toward the front flipper: it stops at the threshold, then backs away;
-5. configuration switches through the planner: folded -> random safe configuration -> extended -> folded
-   (paper 5.3), with the deadman released for a moment during the last one (the switch pauses, then resumes);
+5. configuration switches through the planner: both arms to folded, then folded -> random safe configuration
+   -> extended -> folded (paper 5.3), with the deadman released for a moment during the last one (the switch
+   pauses, then resumes);
 6. an e-stop (GUIDE) latches; a reset (BACK) with the sticks neutral clears it; disarm.
 
 Then it prints a table (each step: expected and observed statuses, minimum distance reached, wall error,
@@ -34,7 +35,7 @@ from pathlib import Path
 
 from onboard.config import REPO_ROOT
 
-RANDOM_SEED = 6  # seed of the random safe configuration (any seed works if the planner finds a path in 2 s)
+RANDOM_SEED = 0  # seed of the random safe configuration (any seed works if the planner finds a path in 2 s)
 
 
 @dataclass
@@ -75,21 +76,23 @@ def scenario() -> list[Step]:
     s.append(Step("back away from the flipper", 29.5, 30.5, (), [
         {"at_s": 29.5, "sticks": {"z": 1.0}},
         {"at_s": 30.3, "sticks": {"z": 0.0}}], check="away"))
-    s.append(Step("switch to a random safe configuration (5.3)", 30.5, 40.5, ("PLANNED_MOTION",), [
-        {"at_s": 30.6, "command": {"name": "preset", "arm": "both", "preset": "random",
-                                "seed": RANDOM_SEED}}], check="switch"))
-    s.append(Step("switch to extended (5.3)", 40.5, 50.5, ("PLANNED_MOTION",), [
-        {"at_s": 40.6, "command": {"name": "preset", "arm": "both", "preset": "extended"}}], check="switch"))
-    s.append(Step("switch to folded, deadman released mid-way", 50.5, 62.0,
+    s.append(Step("switch both arms to folded (5.3)", 30.5, 44.0, ("PLANNED_MOTION",), [
+        {"at_s": 30.6, "command": {"name": "preset", "arm": "both", "preset": "folded"}}], check="switch"))
+    s.append(Step("folded -> random safe configuration (5.3)", 44.0, 60.0, ("PLANNED_MOTION",), [
+        {"at_s": 44.1, "command": {"name": "preset", "arm": "both", "preset": "random",
+                                   "seed": RANDOM_SEED}}], check="switch"))
+    s.append(Step("random -> extended (5.3)", 60.0, 76.0, ("PLANNED_MOTION",), [
+        {"at_s": 60.1, "command": {"name": "preset", "arm": "both", "preset": "extended"}}], check="switch"))
+    s.append(Step("extended -> folded, deadman released mid-way", 76.0, 92.0,
                   ("PLANNED_MOTION", "DEADMAN_RELEASED"), [
-                      {"at_s": 50.6, "command": {"name": "preset", "arm": "both", "preset": "folded"}},
-                      {"at_s": 53.5, "hold": []},
-                      {"at_s": 55.0, "hold": lb}], check="switch_pause"))
-    s.append(Step("e-stop latches", 62.0, 64.0, ("ESTOP_LATCHED",), [
-        {"at_s": 62.2, "press": ["GUIDE"]}], check="estop"))
-    s.append(Step("e-stop reset with sticks neutral", 64.0, 66.0, (), [
-        {"at_s": 64.2, "press": ["BACK"]}], check="estop_reset"))
-    s.append(Step("disarm", 66.0, 67.5, ("DISARMED",), [{"at_s": 66.2, "command": "disarm"}]))
+                      {"at_s": 76.1, "command": {"name": "preset", "arm": "both", "preset": "folded"}},
+                      {"at_s": 79.5, "hold": []},
+                      {"at_s": 81.0, "hold": lb}], check="switch_pause"))
+    s.append(Step("e-stop latches", 92.0, 94.0, ("ESTOP_LATCHED",), [
+        {"at_s": 92.2, "press": ["GUIDE"]}], check="estop"))
+    s.append(Step("e-stop reset with sticks neutral", 94.0, 96.0, (), [
+        {"at_s": 94.2, "press": ["BACK"]}], check="estop_reset"))
+    s.append(Step("disarm", 96.0, 97.5, ("DISARMED",), [{"at_s": 96.2, "command": "disarm"}]))
     return s
 
 
@@ -136,8 +139,9 @@ class StepResult:
 
 
 def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResult]:
-    from onboard.model import ARMS, RobotModel
+    from onboard.model import RobotModel
     from onboard.record.reader import read_log
+    from onboard.safety.walls import Walls
     from onboard.service.config import load_config
 
     log = read_log(log_path)
@@ -151,8 +155,7 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResu
     t0_ns = (inputs[0][0] if inputs else status[0][0]) - int(t_first_sent * 1e9)
     cfg = load_config()
     model = RobotModel()
-    lower = {a: cfg.safety.wall_box(a)[0] for a in ARMS}
-    upper = {a: cfg.safety.wall_box(a)[1] for a in ARMS}
+    walls = Walls(model, cfg.safety, 1.0 / cfg.loop.rate_hz)  # the supervisor's own wall geometry
 
     def window(rows, st):
         a, b = t0_ns + int(st.at_s * 1e9), t0_ns + int(st.until_s * 1e9)
@@ -169,11 +172,10 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResu
         for m in sps[:: max(1, len(sps) // 200)]:
             q = model.q_from_dict(dict(zip(m["joint_names"], m["positions"], strict=True)))
             model.forward(q)
-            for a in ARMS:
-                p = model.tool_position_in_arm_base(a)
-                wall_err = max(wall_err, max(max(p[i] - upper[a][i], lower[a][i] - p[i]) for i in range(3)))
+            wall_err = max(wall_err, float(walls.excess(walls.positions()).max()))
             track_max = max(track_max, max((abs(v) for v in m.get("track_velocities", [])), default=0.0))
-        plans = [m for m in window(planner, st) if m.get("kind") == "result" and m.get("state") == "executing"]
+        plans = [m for m in window(planner, st) if m.get("kind") == "result" and m.get("state") == "executing"
+                 and m.get("elapsed_s") is not None]
         planning_s = min((p.get("elapsed_s", math.nan) for p in plans), default=math.nan)
         ok = all(any(alt in codes for alt in group.split("|")) for group in st.expect)
         notes = ""
@@ -181,11 +183,14 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResu
             ok = ok and track_max > 0.5
             notes = f"track speed up to {track_max:.1f} rad/s"
         elif st.check in ("switch", "switch_pause"):
-            done = [m for m in window(planner, st) if m.get("kind") == "result" and m.get("state") == "done"]
+            # the switch this step asked for (its request id) must have finished inside the step
+            reqs = [m["request_id"] for m in window(planner, st) if m.get("kind") == "request"]
+            mine = [m for m in window(planner, st) if reqs and m.get("request_id") == reqs[0]]
+            done = [m for m in mine if m.get("kind") == "result" and m.get("state") == "done"]
             ok = ok and bool(done)
-            notes = "switch done" if done else "switch did not finish"
+            notes = ("switch done" if done else "switch did not finish" if reqs else "no switch was started")
             if st.check == "switch_pause":
-                paused = [m for m in window(planner, st) if m.get("state") == "paused"]
+                paused = [m for m in mine if m.get("state") == "paused"]
                 ok = ok and bool(paused)
                 notes += ", paused on deadman release" if paused else ", never paused"
         elif st.check == "wall":
@@ -213,7 +218,8 @@ def format_table(results: list[StepResult]) -> str:
         lines.append(f"{r.step.name:<46s} {'PASS' if r.ok else 'FAIL':<6s} {d:>8s} {w:>9s} {p:>7s}  "
                      f"expected {exp}; observed {r.observed}" + (f" ({r.notes})" if r.notes else ""))
     lines.append("min dist: smallest self-collision distance of either arm in the step (threshold 50 mm, d0 40 mm); "
-                 "wall err: largest tool position beyond a wall (negative: inside); plan: planning time")
+                 "wall err: largest distance of a walled frame (tools, wrists) beyond its wall (negative: inside); "
+                 "plan: planning time")
     return "\n".join(lines)
 
 
@@ -285,6 +291,10 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
     from onboard.record.tools import main as log_main
 
     log_main(["plot", str(log_path), "-o", str(plot_png)])
+    from groundstation.cli import main as gs_main
+
+    wall = next(st for st in steps if st.check == "wall")  # the HUD as the operator saw the wall contact
+    gs_main(["hud-png", str(gs_json), str(out_dir / "demo_hud_wall.png"), "--at", str(wall.until_s - 0.5)])
     say(f"[demo] wrote {log_path}, {plot_png}, {hud_png}, {gs_json}")
     say("[demo] onboard log check:")
     check = log_main(["check", str(log_path)])

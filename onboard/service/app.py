@@ -200,6 +200,7 @@ class OnboardService:
                                             initial_positions=initial,
                                             physics_hz=self.cfg.loop.sim_physics_hz).start()
             self._sim_buses = sim_buses
+            self.sim_channels = chans  # bus name -> virtual channel (tests and benchmarks listen there)
             self._owned_buses = list(master_buses.values())
             return master_buses
         if self.can_spec:
@@ -585,9 +586,7 @@ class OnboardService:
         if codes != self._last_codes:
             added, removed = sorted(codes - self._last_codes), sorted(self._last_codes - codes)
             msg = "safety: " + " ".join([f"+{c}" for c in added] + [f"-{c}" for c in removed])
-            self.event("INFO", msg)
-            if added:
-                self.link.statustext(SEV_NOTICE, msg[:50])
+            self.event("INFO", msg)  # the link sends the operator its own rate-limited STATUSTEXT of the change
             self._last_codes = codes
         if len(fb.faults) > self._fault_reported:
             for f in fb.faults[self._fault_reported:]:
