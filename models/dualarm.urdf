@@ -196,9 +196,9 @@
       <inertia ixx="0.000309487" ixy="0" ixz="0" iyy="0.000309487" iyz="0" izz="0.000309487"/>
     </inertial>
     <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.03591"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 0 0.04749" rpy="0 0 0"/><geometry><cylinder radius="0.01539" length="0.03342"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.05749" rpy="0 0 0"/><geometry><cylinder radius="0.01539" length="0.05342"/></geometry><material name="joint"/></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.03591"/></geometry></collision>
-    <collision><origin xyz="0 0 0.04749" rpy="0 0 0"/><geometry><cylinder radius="0.01539" length="0.03342"/></geometry></collision>
+    <collision><origin xyz="0 0 0.05749" rpy="0 0 0"/><geometry><cylinder radius="0.01539" length="0.05342"/></geometry></collision>
   </link>
   <joint name="long_arm_wrist2" type="revolute">
     <parent link="long_arm_wrist1_link"/><child link="long_arm_wrist2_link"/>
@@ -209,14 +209,14 @@
   </joint>
   <link name="long_arm_hand_link">
     <inertial>
-      <origin xyz="0 0 0.0892" rpy="0 0 0"/>
+      <origin xyz="0 0 0.1092" rpy="0 0 0"/>
       <mass value="0.8"/>
       <inertia ixx="0.00112667" ixy="0" ixz="0" iyy="0.000593333" iyz="0" izz="0.00138667"/>
     </inertial>
-    <visual><origin xyz="0 0 0.0892" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 -0.054 0.1642" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.0892" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry></collision>
-    <collision><origin xyz="0 -0.054 0.1642" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry></collision>
+    <visual><origin xyz="0 0 0.1092" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 -0.054 0.1842" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.1092" rpy="0 0 0"/><geometry><box size="0.08 0.12 0.05"/></geometry></collision>
+    <collision><origin xyz="0 -0.054 0.1842" rpy="0 0 0"/><geometry><box size="0.064 0.012 0.1"/></geometry></collision>
   </link>
   <joint name="long_arm_wrist3" type="revolute">
     <parent link="long_arm_wrist2_link"/><child link="long_arm_hand_link"/>
@@ -236,7 +236,7 @@
   </link>
   <joint name="long_arm_gripper" type="prismatic">
     <parent link="long_arm_hand_link"/><child link="long_arm_finger_link"/>
-    <origin xyz="0 0.054 0.1142" rpy="0 0 0"/>
+    <origin xyz="0 0.054 0.1342" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="0.08" effort="60" velocity="0.1"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -246,7 +246,7 @@
   </link>
   <joint name="long_arm_tool_joint" type="fixed">
     <parent link="long_arm_hand_link"/><child link="long_arm_tool"/>
-    <origin xyz="0 0 0.1892" rpy="0 0 0"/>
+    <origin xyz="0 0 0.2092" rpy="0 0 0"/>
   </joint>
   <link name="short_arm_base">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-07" ixy="0" ixz="0" iyy="1e-07" iyz="0" izz="1e-07"/></inertial>
@@ -330,9 +330,9 @@
       <inertia ixx="6.72126e-05" ixy="0" ixz="0" iyy="6.72126e-05" iyz="0" izz="6.72126e-05"/>
     </inertial>
     <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02646"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 0 0.03894" rpy="0 0 0"/><geometry><cylinder radius="0.01134" length="0.03252"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 0 0.04894" rpy="0 0 0"/><geometry><cylinder radius="0.01134" length="0.05252"/></geometry><material name="joint"/></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02646"/></geometry></collision>
-    <collision><origin xyz="0 0 0.03894" rpy="0 0 0"/><geometry><cylinder radius="0.01134" length="0.03252"/></geometry></collision>
+    <collision><origin xyz="0 0 0.04894" rpy="0 0 0"/><geometry><cylinder radius="0.01134" length="0.05252"/></geometry></collision>
   </link>
   <joint name="short_arm_wrist2" type="revolute">
     <parent link="short_arm_wrist1_link"/><child link="short_arm_wrist2_link"/>
@@ -343,14 +343,14 @@
   </joint>
   <link name="short_arm_hand_link">
     <inertial>
-      <origin xyz="0 0 0.0852" rpy="0 0 0"/>
+      <origin xyz="0 0 0.1052" rpy="0 0 0"/>
       <mass value="0.32"/>
       <inertia ixx="0.000312" ixy="0" ixz="0" iyy="0.000192" iyz="0" izz="0.000312"/>
     </inertial>
-    <visual><origin xyz="0 0 0.0852" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.06"/></geometry><material name="joint"/></visual>
-    <visual><origin xyz="0 -0.039 0.1552" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 0.0852" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.06"/></geometry></collision>
-    <collision><origin xyz="0 -0.039 0.1552" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry></collision>
+    <visual><origin xyz="0 0 0.1052" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.06"/></geometry><material name="joint"/></visual>
+    <visual><origin xyz="0 -0.039 0.1752" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.1052" rpy="0 0 0"/><geometry><box size="0.06 0.09 0.06"/></geometry></collision>
+    <collision><origin xyz="0 -0.039 0.1752" rpy="0 0 0"/><geometry><box size="0.048 0.012 0.08"/></geometry></collision>
   </link>
   <joint name="short_arm_wrist3" type="revolute">
     <parent link="short_arm_wrist2_link"/><child link="short_arm_hand_link"/>
@@ -370,7 +370,7 @@
   </link>
   <joint name="short_arm_gripper" type="prismatic">
     <parent link="short_arm_hand_link"/><child link="short_arm_finger_link"/>
-    <origin xyz="0 0.039 0.1152" rpy="0 0 0"/>
+    <origin xyz="0 0.039 0.1352" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="0.06" effort="30" velocity="0.1"/>
     <dynamics damping="0.5" friction="0.0"/>
@@ -380,6 +380,6 @@
   </link>
   <joint name="short_arm_tool_joint" type="fixed">
     <parent link="short_arm_hand_link"/><child link="short_arm_tool"/>
-    <origin xyz="0 0 0.1752" rpy="0 0 0"/>
+    <origin xyz="0 0 0.1952" rpy="0 0 0"/>
   </joint>
 </robot>

@@ -54,17 +54,32 @@ def test_5_2_long_arm_toward_the_short_arm_stops_near_threshold_then_moves_away(
     cfg = SafetyConfig()
     loop = Loop(p.configuration("folded", "folded"), safety=cfg)
     loop.run(3)
-    d = []
-    for _ in range(600):                 # forward: the upper arm sweeps toward the short arm
+
+    def closest():
+        return m.min_distance(loop.sup.q_setpoint, "long_arm")
+
+    d, states = [], set()
+    for _ in range(600):                 # forward: the upper arm sweeps toward the short arm's forearm
         out = loop.step(loop.inp(x=1.0))
-        d.append(m.min_distance(loop.sup.q_setpoint, "long_arm").distance_m)
+        r = closest()
+        d.append(r.distance_m)
+        if r.distance_m <= cfg.threshold_m and r.body_other.startswith("short_arm"):
+            break
+    else:
+        raise AssertionError("the long arm never came within the threshold of the short arm")
+    limited = []
+    for _ in range(20):                  # the stick stays pushed: approach scaled down, never below d0
+        out = loop.step(loop.inp(x=1.0))
+        d.append(closest().distance_m)
+        states.add(out.status.arms["long_arm"].collision_state)
+        limited.append({"DECELERATE_FOR_COLLISION", "HALT_FOR_COLLISION"} & set(out.status.codes))
     assert min(d) >= cfg.d0_m - 1e-9
-    assert d[-1] <= cfg.threshold_m, "it was stopped inside the limited zone, near the threshold"
-    assert out.status.arms["long_arm"].collision_state == 2
+    assert all(limited), "approaching motion was scaled down while inside the threshold"
+    assert 2 in states, "paper state 2 (operator input while limited) was reported while pushing"
     loop.run(3)
-    d_stop = m.min_distance(loop.sup.q_setpoint, "long_arm").distance_m
-    loop.run(60, x=-1.0)
-    assert m.min_distance(loop.sup.q_setpoint, "long_arm").distance_m > d_stop + 0.005
+    d_stop = closest().distance_m
+    loop.run(60, x=-1.0)                 # pulled back: it moves away from the short arm
+    assert closest().distance_m > d_stop + 0.005
 
 
 def test_5_2_long_arm_toward_the_ground_and_flipper_stops_at_d0():

@@ -122,6 +122,9 @@ class Urdf:
 
 
 ORIGIN = (0, 0, 0)
+# the palm starts this far beyond the wrist-pitch sphere: with the self-collision threshold kept to the wrist
+# roll link, the wrist pitch can then bend about 90 degrees (3 cm allowed only about 65 degrees)
+PALM_GAP_M = 0.05
 Y_AXIS = (0, 1, 0)
 Z_AXIS = (0, 0, 1)
 CYL_ALONG_X = (0, math.pi / 2, 0)
@@ -175,14 +178,14 @@ def arm(
     u.joint(f"{prefix}_wrist1", "revolute", f"{prefix}_forearm_link", f"{prefix}_wrist1_link",
             (0, 0, fore_l), axis=Z_AXIS, limits=limits["wrist1"])
     # wrist pitch: a sphere, and the roll flange (a neck along the roll axis, symmetric under wrist3) that
-    # carries the palm 3 cm beyond the sphere: room for the self-collision margin against the wrist roll link
-    neck = ("cylinder", (0, 0, (0.9 * wr + wr + 0.03) / 2), ORIGIN, (0.45 * wr, wr + 0.03 - 0.9 * wr))
+    # carries the palm PALM_GAP_M beyond the sphere: room for the self-collision margin against the wrist roll
+    neck = ("cylinder", (0, 0, (0.9 * wr + wr + PALM_GAP_M) / 2), ORIGIN, (0.45 * wr, wr + PALM_GAP_M - 0.9 * wr))
     u.link(f"{prefix}_wrist2_link", [("sphere", (0, 0, 0), ORIGIN, (wr * 1.05,)), neck], 0.6 * mass_scale, "joint")
     u.joint(f"{prefix}_wrist2", "revolute", f"{prefix}_wrist1_link", f"{prefix}_wrist2_link",
             (0, 0, wrist_l + wr * 1.2), axis=Y_AXIS, limits=limits["wrist2"])
     hx, hy, hz = hand
     # hand: a palm box and the fixed jaw; the moving jaw is the gripper link
-    wr = wr + 0.03
+    wr = wr + PALM_GAP_M
     u.link(f"{prefix}_hand_link", [
         ("box", (0, 0, wr + hz / 2), ORIGIN, hand),
         ("box", (0, -hy / 2 + 0.006, wr + hz + tool_l / 2), ORIGIN, (hx * 0.8, 0.012, tool_l)),

@@ -32,6 +32,8 @@ from onboard.model.robot_model import ARMS, DistanceResult, RobotModel
 from onboard.safety.config import SafetyConfig
 from onboard.safety.status import DECELERATE_FOR_COLLISION, HALT_FOR_COLLISION, ArmDistance, SupervisorStatus
 
+BUFFER_M = 1e-3  # first-order limits aim this far above d0 (see SelfCollision.constraints)
+
 
 @dataclass
 class ArmMeasure:
@@ -105,7 +107,7 @@ class SelfCollision:
         return n @ J[:3] + rn @ J[3:]
 
     def constraints(self, meas: dict[str, ArmMeasure], dq_req: np.ndarray, status: SupervisorStatus,
-                    report: bool = True) -> tuple[list[np.ndarray], list[float], dict[str, int]]:
+                    report: bool = True, restore: bool = False) -> tuple[list[np.ndarray], list[float], dict[str, int]]:
         """Rows ``a`` and bounds ``b`` of ``a . dq <= b`` and the paper's state per arm (needs
         ``model.forward`` and ``pin.computeJointJacobians`` at the configuration ``meas`` was taken at)."""
         c, dt = self.cfg, self.dt_s
@@ -136,10 +138,17 @@ class SelfCollision:
                     if g_o is not None:
                         g = g - g_o
                 approach = float(-(g @ dq_req))
-                gap = max(r.distance_m - d0, 0.0)
+                # The first-order limit aims BUFFER_M above d0, so that the second-order part of a step (the
+                # witness points move on curves) does not carry the candidate below d0, where the exact final
+                # check would have to brake or hold. Inside the buffer, a requested motion (``restore``) may
+                # not approach and gives back the lost margin; without a request nothing moves.
+                gap_signed = r.distance_m - d0 - BUFFER_M
+                gap = max(gap_signed, 0.0)
                 s = min(max((r.distance_m - d0) / (thr - d0), 0.0), 1.0)
                 brake = math.sqrt(2.0 * c.collision_brake_accel_m_s2 * gap) * dt
                 allowed = min(s * max(approach, 0.0), brake, gap)
+                if gap_signed < 0.0 and restore:
+                    allowed = max(gap_signed, -BUFFER_M)
                 rows.append(-g)
                 bounds.append(allowed)
                 if approach > 0.0 and r.distance_m <= thr:

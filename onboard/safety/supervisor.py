@@ -164,8 +164,9 @@ class Supervisor:
             tw2 = self.walls.clip_twist(arm, positions[i], tw, st)
             if np.any(tw2 != tw):
                 dq_req = dq_req + np.asarray(request.dq_per_twist, dtype=float) @ (tw2 - tw)
-        rows_w, b_w = self.walls.constraints(positions, dq_req, st)
-        rows_c, b_c, states = self.collision.constraints(self._meas, dq_req, st)
+        restore = bool(np.any(dq_req))  # only a requested motion may give back margin lost to curvature
+        rows_w, b_w = self.walls.constraints(positions, dq_req, st, restore=restore)
+        rows_c, b_c, states = self.collision.constraints(self._meas, dq_req, st, restore=restore)
         rows = rows_w + rows_c
         dq = dq_req
         if rows:

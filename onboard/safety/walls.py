@@ -29,6 +29,7 @@ from onboard.safety.status import DECELERATE_FOR_WALL, WALL_CONTACT, SupervisorS
 
 _FACE_NAMES = ("x-", "y-", "z-", "x+", "y+", "z+")
 CONTACT_M = 1e-3  # closer than this to a wall counts as in contact
+WALL_BUFFER_M = 2e-4  # first-order limits stop this far inside a wall (the final check allows wall_tolerance_m)
 
 
 class Walls:
@@ -89,9 +90,16 @@ class Walls:
         dist[6] = self.radius[arm] - r
         return n, dist
 
-    def _allowed_step(self, dist: np.ndarray) -> np.ndarray:
-        d = np.maximum(dist, 0.0)
-        return np.minimum(d, np.sqrt(2.0 * self.cfg.wall_brake_accel_m_s2 * d) * self.dt_s)
+    def _allowed_step(self, dist: np.ndarray, restore: bool = False) -> np.ndarray:
+        """How far (m) a frame may move toward each face this tick: braking to stop WALL_BUFFER_M inside the
+        wall, so a step's second-order part stays within the final check's tolerance; inside that buffer a
+        requested motion (``restore``) gives the margin back instead of creeping outward."""
+        signed = dist - WALL_BUFFER_M
+        d = np.maximum(signed, 0.0)
+        out = np.minimum(d, np.sqrt(2.0 * self.cfg.wall_brake_accel_m_s2 * d) * self.dt_s)
+        if restore:
+            out = np.where(signed < 0.0, np.maximum(signed, -WALL_BUFFER_M), out)
+        return out
 
     def _report(self, frame: str, faces: np.ndarray, dist: np.ndarray, status: SupervisorStatus) -> None:
         for k in faces:
@@ -120,7 +128,7 @@ class Walls:
         return np.concatenate([v, twist[3:]])
 
     def constraints(self, positions: list[np.ndarray], dq_req: np.ndarray, status: SupervisorStatus,
-                    report: bool = True) -> tuple[list[np.ndarray], list[float]]:
+                    report: bool = True, restore: bool = False) -> tuple[list[np.ndarray], list[float]]:
         """Rows ``a`` and bounds ``b`` of ``a . dq <= b`` for every face near or pushed by the request
         (needs ``model.forward`` and ``pin.computeJointJacobians`` at the current setpoint)."""
         m = self.model
@@ -133,7 +141,7 @@ class Walls:
         for i in np.flatnonzero(margin < 0.05).tolist():
             (arm, frame), fid, p = self.frames[i], self._fid[i], p_all[i]
             n, dist = self._faces(arm, p)
-            allowed = self._allowed_step(dist)
+            allowed = self._allowed_step(dist, restore)
             near = dist < 0.05
             Rb = m.data.oMf[self._bid[arm]].rotation
             Jp = Rb.T @ pin.getFrameJacobian(m.model, m.data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]

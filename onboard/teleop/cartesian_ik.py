@@ -86,4 +86,18 @@ class CartesianIk:
             if kappa_next > kappa:
                 scale = 1.0 - ramp
                 codes = ("HALT_FOR_SINGULARITY",) if scale <= 0.0 else ("DECELERATE_FOR_SINGULARITY",)
+                # Liveness: holding the orientation can be what drives toward the singularity whatever the
+                # stick says. Then the translation alone, with the orientation free, is tried; it is taken
+                # when it leads away from the singularity, so the operator can always back out.
+                if np.any(twist[:3]):
+                    W_free = self.w2.copy()
+                    W_free[3:] = 0.0
+                    JtWf = J.T * W_free
+                    Mf = np.linalg.solve(JtWf @ J + lam * lam * _EYE6, JtWf) * dt_s
+                    tw_f = np.concatenate([twist[:3], np.zeros(3)])
+                    dq_f = Mf @ tw_f
+                    q_f = np.array(q, dtype=float)
+                    q_f[self.model.arm_q_indices[arm]] += dq_f
+                    if self.condition(self.arm_jacobian(arm, q_f)[0]) <= kappa:
+                        return IkStep(dq_f, Mf, tw_f, kappa, 1.0, ("DECELERATE_FOR_SINGULARITY",))
         return IkStep(dq * scale, M, twist * scale, kappa, scale, codes)
