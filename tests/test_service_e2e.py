@@ -48,7 +48,19 @@ def test_start_up_reports_ready_under_two_seconds_and_holds_disarmed(run):
     assert not hb[-1].base_mode & 128  # not armed
 
 
-def test_armed_cartesian_push_up_stops_at_the_wall_and_backs_off(run):
+def test_armed_cartesian_push_up_stops_at_the_wall_and_backs_off(tmp_path):
+    # paper 5.1: the tool frame against its wall (the wrist's own wall frame off, so the tool is what stops)
+    run = ServiceRun(tmp_path, overrides={"safety": {"wall_extra_frames": []}})
+    run.op = Operator(run.port).connect()
+    try:
+        _push_up_into_the_wall(run)
+    finally:
+        run.op.close()
+        assert run.stop() == 0
+    assert log_main(["check", str(run.log_path)]) == 0
+
+
+def _push_up_into_the_wall(run: ServiceRun) -> None:
     op = run.op
     assert op.arm() == 0
     run.wait_for(lambda: run.svc.armed, 2.0, "armed")

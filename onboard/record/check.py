@@ -253,9 +253,13 @@ def _check_derivatives(
     prev_v: dict[str, float] = {}
     nv = na = nt = 0
     reseeds: list[float] = []
+    quick_stops = 0
     t0 = rows[0][0] if rows else 0
     for t_log, msg in rows:
         t = _msg_time(t_log, msg)
+        quick = bool(msg.get("quick_stop"))
+        if quick:
+            quick_stops += 1
         if msg.get("reseeded"):
             # the service restarted its setpoints from the measured positions (after a drive fault reset the
             # drives hold where they stopped): a new segment, no finite difference across it
@@ -304,6 +308,8 @@ def _check_derivatives(
                         lambda a, b: abs(a) > abs(b),
                     )
                 amax = lim.max_accel.get(name)
+                if amax is not None and quick:
+                    amax *= lim.quick_stop_accel_scale
                 if amax is not None and name in prev_v:
                     na += 1
                     a = (v - prev_v[name]) / dt
@@ -319,6 +325,9 @@ def _check_derivatives(
                     )
         prev_t, prev_tick, prev_q, prev_v = t, tick, q, v_now
     rep.checked["velocity"], rep.checked["acceleration"], rep.checked["track_velocity"] = nv, na, nt
+    if quick_stops:
+        rep.notes.append(f"{quick_stops} tick(s) braked at the quick-stop deceleration "
+                         f"(x{lim.quick_stop_accel_scale:g} the acceleration limits): checked against that limit")
     if reseeds:
         rep.notes.append(f"{len(reseeds)} setpoint re-seed(s) from measured positions (drive fault reset) at "
                          + ", ".join(f"t={x:.3f} s" for x in reseeds) + ": derivatives restart there")

@@ -40,6 +40,7 @@ class SafetyLimits:
     d0_m: float | None = None
     joint_limits: dict[str, JointLimit] = field(default_factory=dict)
     max_accel: dict[str, float] = field(default_factory=dict)
+    quick_stop_accel_scale: float = 1.0  # ticks logged with quick_stop: the emergency brake's limit
     notes: list[str] = field(default_factory=list)
 
 
@@ -123,6 +124,9 @@ def safety_limits(config: dict[str, Any] | None, urdf_text: str | None) -> Safet
             setattr(lim, key, float(v))
     if lim.d0_m is None:
         lim.notes.append("no safety.d0_m in the logged /config: minimum distance not checked")
+    qs = safety.get("quick_stop_accel_scale")
+    if isinstance(qs, (int, float)) and not isinstance(qs, bool) and qs >= 1.0:
+        lim.quick_stop_accel_scale = float(qs)
     joints = list(lim.joint_limits)
     try:
         if "max_joint_vel_rad_s" in safety:

@@ -236,6 +236,8 @@ SETPOINTS = _obj(
         "track_names": _STR_LIST,
         "track_velocities": _NUM_LIST,
         "source": _STR,
+        "quick_stop": {"type": "boolean",
+                       "description": "the supervisor braked at the quick-stop deceleration this tick"},
         "reseeded": {"type": "boolean",
                      "description": "setpoints restarted from the measured positions (after a drive fault reset)"},
     },

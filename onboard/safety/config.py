@@ -42,6 +42,8 @@ class SafetyConfig:
     joint_margin_rad: float = field(default=0.02, metadata=rng(0.0, 0.5))
     velocity_scale: float = field(default=1.0, metadata=rng(0.01, 1.0))
     arm_accel_limit_rad_s2: float = field(default=8.0, metadata=rng(0.01, 1000.0))
+    # emergency brake of the final check, as a multiple of the acceleration limits (quick-stop deceleration)
+    quick_stop_accel_scale: float = field(default=6.0, metadata=rng(1.0, 50.0))
     flipper_accel_limit_rad_s2: float = field(default=4.0, metadata=rng(0.01, 1000.0))
     gripper_accel_limit_m_s2: float = field(default=1.0, metadata=rng(0.001, 100.0))
     track_velocity_limit_rad_s: float = field(default=12.0, metadata=rng(0.0, 200.0))

@@ -37,7 +37,9 @@ class JointGate:
         self.a_step = a * dt_s * dt_s
 
     def limit(self, q: np.ndarray, dq_last: np.ndarray, dq: np.ndarray,
-              status: SupervisorStatus | None) -> np.ndarray:
+              status: SupervisorStatus | None, accel_scale: float = 1.0) -> np.ndarray:
+        """``accel_scale`` > 1 only for the emergency brake of the final check (the quick-stop deceleration,
+        CiA 402 0x6085, is steeper than the profile's)."""
         dt = self.dt_s
         d_up = np.maximum(self.hi - q, 0.0)
         d_dn = np.maximum(q - self.lo, 0.0)
@@ -46,7 +48,8 @@ class JointGate:
         pos_lo, pos_hi = dn, up
         lo = np.maximum(pos_lo, -self.v_step)
         hi = np.minimum(pos_hi, self.v_step)
-        a_lo, a_hi = dq_last - self.a_step, dq_last + self.a_step
+        a_step = self.a_step * accel_scale if accel_scale != 1.0 else self.a_step
+        a_lo, a_hi = dq_last - a_step, dq_last + a_step
         lo2, hi2 = np.maximum(lo, a_lo), np.minimum(hi, a_hi)
         infeasible = lo2 > hi2
         out = np.minimum(np.maximum(dq, lo2), hi2)          # = np.clip, without its overhead

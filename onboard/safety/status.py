@@ -58,6 +58,7 @@ class SupervisorStatus:
     deadman_held: bool = False
     estop_latched: bool = False
     request_disarm: bool = False    # link lost and everything at rest: the service should disarm now
+    quick_stop: bool = False        # the final check braked at the quick-stop deceleration this tick
     rejected_inputs: int = 0        # running count of malformed requests / inputs
     detail: str = ""
 
@@ -72,5 +73,6 @@ class SupervisorStatus:
                 "condition_number": self.condition_number, "watchdog_stale": self.watchdog_stale,
                 "link_lost": self.link_lost, "deadman_held": self.deadman_held,
                 "estop_latched": self.estop_latched,
-                "request_disarm": self.request_disarm, "rejected_inputs": self.rejected_inputs,
+                "request_disarm": self.request_disarm, "quick_stop": self.quick_stop,
+                "rejected_inputs": self.rejected_inputs,
                 "detail": self.detail}

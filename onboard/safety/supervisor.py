@@ -178,13 +178,18 @@ class Supervisor:
             dq = self.gate.limit(q, self.dq_last, np.zeros(m.nq), None)
         # final exact check, with braking and hold as fall-backs
         ok_c, meas, excess = self._check(q + dq)
+        st.quick_stop = False
         if not ok_c:
             st.add(FINAL_CHECK_HOLD)
             dq = self.gate.limit(q, self.dq_last, np.zeros(m.nq), None)
             ok_c, meas, excess = self._check(q + dq)
-            if not ok_c:
-                dq = np.zeros(m.nq)
-                meas, excess = self._check(q)[1:]
+            if not ok_c:  # the profile brake is not enough: brake at the quick-stop deceleration
+                st.quick_stop = True
+                dq = self.gate.limit(q, self.dq_last, np.zeros(m.nq), None, self.cfg.quick_stop_accel_scale)
+                ok_c, meas, excess = self._check(q + dq)
+                if not ok_c:  # nothing short of stopping now keeps the invariant: stop (reported, logged)
+                    dq = np.zeros(m.nq)
+                    meas, excess = self._check(q)[1:]
         # tracks: velocity and acceleration limits (quick stop for e-stop / lost link)
         quick = st.estop_latched or st.link_lost
         a = self.cfg.track_quick_stop_rad_s2 if quick else self.cfg.track_accel_limit_rad_s2

@@ -578,6 +578,8 @@ class OnboardService:
         if self._reseeded:
             sp["reseeded"] = True
             self._reseeded = False
+        if st.quick_stop:
+            sp["quick_stop"] = True  # an emergency brake of the final check: the log check applies that limit
         self.record("/setpoints", sp)
         self.record("/joint_states", T.joint_states(stamp_ns, fb.joint_names, fb.positions, fb.velocities))
         if now - self._last_tf_s >= 0.05:
