@@ -31,6 +31,9 @@ HALF_DEGREE_RAD = math.radians(0.5)
 @dataclass(frozen=True)
 class PlannerConfig:
     budget_s: float = field(default=2.0, metadata=rng(0.05, 30.0))  # wall time for the whole plan request
+    # a request that found no path within its budget is tried again this many times (RRT-Connect is
+    # randomised: a second run often succeeds where the first ran out of time), each with a full budget
+    retries: int = field(default=1, metadata=rng(0, 5))
     motion_check_step_rad: float = field(default=0.02, metadata=rng(0.001, 0.2))
     clearance_pad_m: float = field(default=0.005, metadata=rng(0.0, 0.05))
     rrt_range_rad: float = field(default=1.0, metadata=rng(0.0, 10.0))  # RRT-Connect step; 0: OMPL's default

@@ -28,7 +28,7 @@ import numpy as np
 from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
 from onboard.planning.config import PlannerConfig
-from onboard.planning.errors import ExecutionAbortedError, PlanningCancelledError, PlanningError
+from onboard.planning.errors import ExecutionAbortedError, NoPathFoundError, PlanningCancelledError, PlanningError
 from onboard.planning.executor import ExecutorState, TrajectoryExecutor
 from onboard.planning.planner import PlannedPath, SwitchPlanner
 from onboard.planning.request import SwitchRequest
@@ -116,13 +116,26 @@ class ConfigurationSwitch:
         t.start()
 
     def _plan_worker(self, q_start: np.ndarray, request: SwitchRequest, rid: int, cancel: threading.Event) -> None:
-        try:
-            path = self.planner.plan(q_start, request, should_stop=cancel.is_set)
-            error = None
-        except PlanningError as e:
-            path, error = None, e
-        except Exception as e:  # a bug must not kill the loop's view of the switch: report it as a failure
-            path, error = None, PlanningError(f"planner crashed: {type(e).__name__}: {e}")
+        path, error = None, None
+        for attempt in range(1 + self.config.retries):
+            try:
+                path = self.planner.plan(q_start, request, should_stop=cancel.is_set)
+                error = None
+                break
+            except NoPathFoundError as e:  # out of time: RRT-Connect is randomised, try again
+                error = e
+                with self._lock:
+                    if rid == self._request_id and attempt < self.config.retries:
+                        self._reason = f"no path within the budget; retry {attempt + 1} of {self.config.retries}"
+                        self._plan_started = time.monotonic()
+            except PlanningError as e:
+                path, error = None, e
+                break
+            except Exception as e:  # a bug must not kill the loop's view of the switch: report it as a failure
+                path, error = None, PlanningError(f"planner crashed: {type(e).__name__}: {e}")
+                break
+            if cancel.is_set():
+                break
         with self._lock:
             if rid != self._request_id or cancel.is_set() and error is None:
                 return

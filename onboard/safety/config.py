@@ -28,7 +28,7 @@ class SafetyConfig:
     long_arm_wall_upper_m: Vec3 = field(default=(1.5, 0.65, 0.65), metadata=rng(-10.0, 10.0))
     short_arm_wall_lower_m: Vec3 = field(default=(-0.2, -0.5, -0.35), metadata=rng(-10.0, 10.0))
     short_arm_wall_upper_m: Vec3 = field(default=(0.9, 0.5, 0.6), metadata=rng(-10.0, 10.0))
-    wall_extra_frames: tuple[str, ...] = ("long_arm_wrist1", "short_arm_wrist1")
+    wall_extra_frames: tuple[str, ...] = ()  # e.g. ("long_arm_wrist1",): frames walled besides the tools
     wall_brake_accel_m_s2: float = field(default=1.5, metadata=rng(0.01, 100.0))
     wall_tolerance_m: float = field(default=0.0005, metadata=rng(0.0, 0.01))
     # 5. self-collision (paper 4.3) and ground
