@@ -49,6 +49,8 @@ SEV_WARNING, SEV_NOTICE, SEV_INFO, SEV_CRITICAL = 4, 5, 6, 2
 PRESET_NAMES = ("folded", "extended")
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
 MODE_NUMBER = {v: k for k, v in MODE_BY_NUMBER.items()}
+TRAJECTORY_LAG_RAD = 2e-3   # the supervisor's output within this of the trajectory sample: the trajectory runs on
+TRAJECTORY_BLOCKED_S = 3.0  # held back this long: the switch is aborted with the supervisor's reason
 # statuses under which a planned trajectory pauses (it resumes when they clear)
 BLOCKING_CODES = {"DEADMAN_RELEASED", "ESTOP_LATCHED", "STALE_INPUT", "LINK_LOST", "DISARMED", "WAIT_FOR_NEUTRAL",
                   "FAULT"}
@@ -113,6 +115,9 @@ class OnboardService:
         self._last_telemetry_s = 0.0
         self._fault_reported = 0
         self._last_status = None
+        self._traj_time = 0.0
+        self._traj_blocked_s = 0.0
+        self._traj_request: np.ndarray | None = None
         self._last_tick_start = 0.0
         self._reseeded = False
         self.sim_robot = None
@@ -488,12 +493,30 @@ class OnboardService:
             last = self._last_status.codes if self._last_status is not None else ()
             allowed = (inp is not None and "deadman" in inp.held and self.armed
                        and not set(last) & BLOCKING_CODES)
-            # trajectory time is loop time (ticks x period): a late tick slows the motion instead of letting the
-            # trajectory run ahead of what the supervisor may pass in one tick
-            q_des = self.switch.step(self.tick * self.dt_s, self.q_setpoint, allowed)
+            # Trajectory time is loop time (ticks x period), and it only runs while the supervisor passes the
+            # trajectory: a late tick or a supervisor that slows the motion (e.g. scaling an approach inside the
+            # threshold) slows the trajectory instead of letting it run ahead of the arms.
+            if self._traj_request is not None:
+                lag = float(np.max(np.abs(self.q_setpoint - self._traj_request)))
+                if lag <= TRAJECTORY_LAG_RAD:
+                    self._traj_time += self.dt_s
+                    self._traj_blocked_s = 0.0
+                else:
+                    self._traj_blocked_s += self.dt_s
+                    if self._traj_blocked_s > TRAJECTORY_BLOCKED_S:
+                        self.switch.abort(f"the supervisor held the planned path for {TRAJECTORY_BLOCKED_S:.0f} s "
+                                          f"({', '.join(last) or 'no code'}); switch aborted")
+                        self._traj_request = None
+                        return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
+            else:
+                self._traj_time += self.dt_s
+            q_des = self.switch.step(self._traj_time, self.q_setpoint, allowed)
             if q_des is None:
+                self._traj_request = None
                 return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
+            self._traj_request = np.asarray(q_des, dtype=float)
             return MotionRequest(source="trajectory", q_desired=q_des)
+        self._traj_request = None
         return None
 
     def _report_switch(self, st, now: float) -> None:
