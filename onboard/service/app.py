@@ -174,6 +174,11 @@ class OnboardService:
             raise StartupError(f"MAVLink {self.mavlink_url}: {e}") from e
         self.link.start()
         self._record_params()
+        # Everything allocated so far (model, URDF, dialect, numpy, pybullet bindings) moves to the permanent
+        # generation: a full collection then scans only what the run itself allocates (measured: a 49 ms gen-2
+        # pause without this). Done before bring-up: the collection itself takes long enough to miss heartbeats.
+        gc.collect()
+        gc.freeze()
         # bring-up last: from here on the drives watch the master's heartbeat, which the loop produces
         try:
             fb = self.master.bring_up()
@@ -238,11 +243,6 @@ class OnboardService:
         """The fixed-rate loop until stopped (signal, ``--duration``); then shut down. Returns the exit code."""
         period = self.dt_s
         sys.setswitchinterval(self.cfg.loop.gil_switch_interval_s)
-        # Everything allocated at start-up (model, URDF, dialect, numpy, pybullet bindings) moves to the
-        # permanent generation: a full collection then scans only what the run itself allocates (measured:
-        # a 49 ms gen-2 pause without this, a real-time stall of ten ticks).
-        gc.collect()
-        gc.freeze()
         self.started_s = time.monotonic()
         next_t = self.started_s
         last_report = self.started_s
