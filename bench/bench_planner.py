@@ -42,11 +42,26 @@ def queries(model: RobotModel, presets: Presets, planner: SwitchPlanner, n: int)
     return out
 
 
-def main(n_queries: int = 500, config: PlannerConfig | None = None) -> dict:
+def main(n_queries: int = 500, config: PlannerConfig | None = None, n_walls: int = 100) -> dict:
+    """The issue's figures (500 queries, thresholds only), then ``n_walls`` queries with the supervisor's
+    workspace walls in the validity as well (how the service plans), as a second block."""
+    res = run(n_queries, config)
+    if n_walls:
+        from onboard.safety.config import SafetyConfig
+
+        print()
+        res["with_walls"] = run(n_walls, config, SafetyConfig())
+    return res
+
+
+def run(n_queries: int, config: PlannerConfig | None = None, safety=None) -> dict:
     model = RobotModel()
     presets = Presets(model)
     config = config or PlannerConfig()
-    planner = SwitchPlanner(model, presets, config)
+    if safety is None:
+        planner = SwitchPlanner(model, presets, config)
+    else:
+        planner = SwitchPlanner(model, presets, config, safety.threshold_m, safety.ground_threshold_m, safety)
     qs = queries(model, presets, planner, n_queries)
     search_ms, total_ms, lengths, attempts, durations = [], [], [], [], []
     failures: list[str] = []
@@ -80,8 +95,9 @@ def main(n_queries: int = 500, config: PlannerConfig | None = None) -> dict:
         "dense_recheck_failures": recheck_failures,
         "failures": failures[:5],
     }
+    walls = "with the supervisor's walls" if safety is not None else "thresholds only"
     print(
-        f"planner: {n_queries} queries (preset<->random and random<->random, seed {SEED}), budget "
+        f"planner ({walls}): {n_queries} queries (preset<->random and random<->random, seed {SEED}), budget "
         f"{config.budget_s} s, motion check {config.motion_check_step_rad} rad, "
         f"pad {config.clearance_pad_m} m"
     )
