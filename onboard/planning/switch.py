@@ -151,23 +151,20 @@ class ConfigurationSwitch:
                 self._state, self._reason = EXECUTING, f"executing {request.describe()}"
 
     def cancel(self, reason: str = "cancelled by the operator") -> None:
-        with self._lock:
-            self._cancel.set()
-            if self._state in (PLANNING, EXECUTING, PAUSED):
-                if self._executor is not None:
-                    self._executor.abort(reason)
-                self._state, self._reason = FAILED, reason
-                self._error = PlanningCancelledError(reason)
+        self._end(reason, PlanningCancelledError)
 
     def abort(self, reason: str) -> None:
         """E-stop or stale input: stop planning and execution for good (reason recorded)."""
+        self._end(reason, ExecutionAbortedError)
+
+    def _end(self, reason: str, error: type[PlanningError]) -> None:
         with self._lock:
             self._cancel.set()
             if self._state in (PLANNING, EXECUTING, PAUSED):
                 if self._executor is not None:
                     self._executor.abort(reason)
                 self._state, self._reason = FAILED, reason
-                self._error = ExecutionAbortedError(reason)
+                self._error = error(reason)
 
     # ------------------------------------------------------------------ per tick
     def step(self, now_s: float, q_measured: np.ndarray, motion_allowed: bool) -> np.ndarray | None:

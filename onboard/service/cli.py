@@ -13,7 +13,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="onboard run", description="safety-supervised teleoperation service")
     ap.add_argument("--config", help="TOML file whose keys override models/default.toml")
     ap.add_argument("--sim", action="store_true", help="emulated drives + pybullet physics on a virtual CAN bus")
-    ap.add_argument("--gui", action="store_true", help="with --sim: open the pybullet view (needs a display)")
+    ap.add_argument("--gui", action="store_true", help="with --sim: a pybullet view (not available yet: says so)")
     ap.add_argument("--mavlink", default=None, help="MAVLink URL (default udpin:0.0.0.0:14550)")
     ap.add_argument("--can", default=None, help="real buses, e.g. socketcan:can0,can1 (one per configured bus)")
     ap.add_argument("--log", default=None, help="MCAP file (default logs/<UTC>.mcap)")
@@ -38,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration is not None and not args.duration > 0:
         print("onboard: --duration must be > 0", file=sys.stderr)
         return 2
+    if args.gui:
+        print("onboard: --gui: a pybullet window of the twin is not available in this build; the operator's view "
+              "is the ground station's HUD (groundstation without --no-hud)", file=sys.stderr)
     svc = OnboardService(cfg, sim=args.sim, mavlink_url=args.mavlink, can_spec=args.can, log_path=args.log,
                          signing_key=key, duration_s=args.duration, param_file=args.params)
     for sig in (signal.SIGINT, signal.SIGTERM):
