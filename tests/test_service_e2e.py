@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from onboard.record.reader import read_log
 from onboard.record.tools import main as log_main
 from tests.service_harness import Operator, ServiceRun
 
@@ -26,6 +27,15 @@ def run(tmp_path):
     code = r.stop()
     assert code == 0
     assert log_main(["check", str(r.log_path)]) == 0, "onboard log check found violations"
+    log = read_log(r.log_path)
+    for topic in ("/mavlink/in", "/mavlink/out", "/operator/input", "/supervisor/status", "/setpoints",
+                  "/joint_states", "/tf", "/robot_description", "/can/arm_long/rx", "/can/arm_long/tx",
+                  "/events", "/params", "/config"):
+        assert log.topic(topic), f"{topic} missing from the run's log"
+    names = {m["msg_name"] for _, m in log.topic("/mavlink/in")}
+    assert {"HEARTBEAT", "MANUAL_CONTROL"} <= names
+    assert r.svc.link.counters_dict().get("hook_errors", 0) == 0, "the MAVLink recorder hook failed"
+    assert r.svc.master.hook_errors == 0, "the CAN recorder hook failed"
 
 
 def _tool_in_base(r: ServiceRun, arm: str = "long_arm") -> np.ndarray:

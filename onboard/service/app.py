@@ -587,8 +587,18 @@ class OnboardService:
             self.recorder.write(T.can_topic(bus, direction), T.can_frame_from_message(time.time_ns(), bus, msg))
 
     def _mavlink_hook(self, direction: str, msg, raw: bytes, signing: str) -> None:
-        if self.recorder is not None:
-            self.recorder.write(f"/mavlink/{direction}", T.mavlink_packet_from_message(time.time_ns(), msg, signing))
+        """Every packet in and out, raw bytes and decoded fields, with the signing result in the recorder's
+        vocabulary (the link says ok/signed, off/unsigned, or why a signature failed)."""
+        if self.recorder is None:
+            return
+        result = _SIGNING_RESULT.get(signing, "invalid")
+        try:
+            msg_id, fields = msg.get_msgId(), msg.to_dict()
+        except Exception:  # BAD_DATA and other undecodable input: raw bytes only
+            msg_id, fields = -1, {}
+        self.recorder.write(f"/mavlink/{direction}", T.mavlink_packet(
+            time.time_ns(), raw, msg_id, msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(),
+            msg.get_seq(), fields, result))
 
     def _report(self, stamp_ns: int, now: float, out, fb, request: MotionRequest, inp, hb_age: float) -> None:
         st = out.status
@@ -694,6 +704,8 @@ class OnboardService:
                 self.recorder = None
 
 
+_SIGNING_RESULT = {"ok": "valid", "signed": "valid", "valid": "valid", "unsigned": "unsigned", "off": "unsigned",
+                   "not_checked": "not_checked"}
 _PLANNER_STATE = {PLANNING: "planning", EXECUTING: "moving", PAUSED: "moving", DONE: "succeeded",
                   FAILED: "failed"}
 _PRESET_EDGES = frozenset(f"preset_{n}" for n in PRESET_NAMES)
