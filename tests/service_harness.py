@@ -103,7 +103,11 @@ class Operator:
         raise TimeoutError(f"no final COMMAND_ACK for command {command} within {timeout_s} s: {got}")
 
     def arm(self) -> int:
-        return self.command(400, 1.0)[-1].result
+        result = self.command(400, 1.0)[-1].result
+        if result != 0:  # say why (shown by pytest when the test fails)
+            time.sleep(0.3)
+            print(f"arm refused ({result}); robot said: {self.statustexts()[-5:]}")
+        return result
 
     def disarm(self) -> int:
         return self.command(400, 0.0)[-1].result
