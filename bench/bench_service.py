@@ -104,6 +104,7 @@ def main(trials: int = 40, run_s: float = 6.0) -> dict:
     spy.shutdown()
     conn.close()
     ticks = np.array(svc.stats.tick_s) * 1e3
+    jitter = np.abs(np.array(svc.stats.period_s) * 1e3 - 1e3 / cfg.loop.rate_hz)
     lat = np.array(latencies) * 1e3
     period_ms = 1e3 / cfg.loop.rate_hz
     res = {
@@ -111,6 +112,7 @@ def main(trials: int = 40, run_s: float = 6.0) -> dict:
         "startup_wall_s": wall_startup_s,
         "tick_ms": {"median": float(np.median(ticks)), "p99": float(np.percentile(ticks, 99))},
         "overruns": svc.stats.overruns,
+        "period_jitter_ms": {"median": float(np.median(jitter)), "p99": float(np.percentile(jitter, 99))},
         "ticks": svc.stats.ticks,
         "phases_ms": {k: {"median": float(np.median(v) * 1e3), "p99": float(np.percentile(v, 99) * 1e3)}
                       for k, v in svc.stats.phase_s.items() if v},
@@ -123,6 +125,9 @@ def main(trials: int = 40, run_s: float = 6.0) -> dict:
     print(f"  start-up (model, drives, link) {startup_s:.2f} s")
     print(f"  tick time median {res['tick_ms']['median']:.2f} ms, p99 {res['tick_ms']['p99']:.2f} ms; "
           f"overruns {svc.stats.overruns} of {svc.stats.ticks} ticks")
+    jit = res["period_jitter_ms"]
+    print(f"  loop period |period - {1e3 / cfg.loop.rate_hz:.0f} ms|: median {jit['median']:.3f} ms, "
+          f"p99 {jit['p99']:.3f} ms")
     for k, v in res["phases_ms"].items():
         print(f"    {k:<16s} median {v['median']:.3f} ms  p99 {v['p99']:.3f} ms")
     m = res["manual_control_to_rpdo_ms"]

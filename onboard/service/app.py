@@ -67,6 +67,7 @@ class LoopStats:
     max_tick_s: float = 0.0
     tick_s: list[float] = field(default_factory=list)  # ticks' compute time (s), for the bench
     phase_s: dict[str, list[float]] = field(default_factory=dict)  # per phase of the tick (s)
+    period_s: list[float] = field(default_factory=list)  # time between the starts of consecutive ticks (s)
 
     def add_phase(self, name: str, dt_s: float) -> None:
         lst = self.phase_s.setdefault(name, [])
@@ -254,6 +255,8 @@ class OnboardService:
                 t_tick = time.perf_counter()
                 gap = t_tick - self._last_tick_start if self._last_tick_start else 0.0
                 self._last_tick_start = t_tick
+                if gap and len(self.stats.period_s) < 200_000:
+                    self.stats.period_s.append(gap)
                 self.step(now)
                 dt = time.perf_counter() - t_tick
                 if gap > 10 * period:  # a stall: name what took the time
