@@ -76,23 +76,25 @@ def scenario() -> list[Step]:
     s.append(Step("back away from the flipper", 29.5, 30.5, (), [
         {"at_s": 29.5, "sticks": {"z": 1.0}},
         {"at_s": 30.3, "sticks": {"z": 0.0}}], check="away"))
-    s.append(Step("switch both arms to folded (5.3)", 30.5, 44.0, ("PLANNED_MOTION",), [
+    # switches get generous windows: planning may take a retry (2 x 2 s) and the trajectory slows down whenever
+    # the supervisor or a late tick holds it back
+    s.append(Step("switch both arms to folded (5.3)", 30.5, 46.0, ("PLANNED_MOTION",), [
         {"at_s": 30.6, "command": {"name": "preset", "arm": "both", "preset": "folded"}}], check="switch"))
-    s.append(Step("folded -> random safe configuration (5.3)", 44.0, 60.0, ("PLANNED_MOTION",), [
-        {"at_s": 44.1, "command": {"name": "preset", "arm": "both", "preset": "random",
+    s.append(Step("folded -> random safe configuration (5.3)", 46.0, 68.0, ("PLANNED_MOTION",), [
+        {"at_s": 46.1, "command": {"name": "preset", "arm": "both", "preset": "random",
                                    "seed": RANDOM_SEED}}], check="switch"))
-    s.append(Step("random -> extended (5.3)", 60.0, 76.0, ("PLANNED_MOTION",), [
-        {"at_s": 60.1, "command": {"name": "preset", "arm": "both", "preset": "extended"}}], check="switch"))
-    s.append(Step("extended -> folded, deadman released mid-way", 76.0, 92.0,
+    s.append(Step("random -> extended (5.3)", 68.0, 90.0, ("PLANNED_MOTION",), [
+        {"at_s": 68.1, "command": {"name": "preset", "arm": "both", "preset": "extended"}}], check="switch"))
+    s.append(Step("extended -> folded, deadman released mid-way", 90.0, 114.0,
                   ("PLANNED_MOTION", "DEADMAN_RELEASED"), [
-                      {"at_s": 76.1, "command": {"name": "preset", "arm": "both", "preset": "folded"}},
-                      {"at_s": 79.5, "hold": []},
-                      {"at_s": 81.0, "hold": lb}], check="switch_pause"))
-    s.append(Step("e-stop latches", 92.0, 94.0, ("ESTOP_LATCHED",), [
-        {"at_s": 92.2, "press": ["GUIDE"]}], check="estop"))
-    s.append(Step("e-stop reset with sticks neutral", 94.0, 96.0, (), [
-        {"at_s": 94.2, "press": ["BACK"]}], check="estop_reset"))
-    s.append(Step("disarm", 96.0, 97.5, ("DISARMED",), [{"at_s": 96.2, "command": "disarm"}]))
+                      {"at_s": 90.1, "command": {"name": "preset", "arm": "both", "preset": "folded"}},
+                      {"at_s": 97.0, "hold": []},
+                      {"at_s": 98.5, "hold": lb}], check="switch_pause"))
+    s.append(Step("e-stop latches", 114.0, 116.0, ("ESTOP_LATCHED",), [
+        {"at_s": 114.2, "press": ["GUIDE"]}], check="estop"))
+    s.append(Step("e-stop reset with sticks neutral", 116.0, 118.0, (), [
+        {"at_s": 116.2, "press": ["BACK"]}], check="estop_reset"))
+    s.append(Step("disarm", 118.0, 119.5, ("DISARMED",), [{"at_s": 118.2, "command": "disarm"}]))
     return s
 
 
