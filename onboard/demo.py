@@ -88,8 +88,9 @@ def scenario() -> list[Step]:
     s.append(Step("extended -> folded, deadman released mid-way", 90.0, 114.0,
                   ("PLANNED_MOTION", "DEADMAN_RELEASED"), [
                       {"at_s": 90.1, "command": {"name": "preset", "arm": "both", "preset": "folded"}},
-                      {"at_s": 97.0, "hold": []},
-                      {"at_s": 98.5, "hold": lb}], check="switch_pause"))
+                      # released while the arms move: planning took 0.2-4.3 s here, the motion ~6.5 s
+                      {"at_s": 94.7, "hold": []},
+                      {"at_s": 96.2, "hold": lb}], check="switch_pause"))
     s.append(Step("e-stop latches", 114.0, 116.0, ("ESTOP_LATCHED",), [
         {"at_s": 114.2, "press": ["GUIDE"]}], check="estop"))
     s.append(Step("e-stop reset with sticks neutral", 116.0, 118.0, (), [
