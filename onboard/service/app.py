@@ -45,7 +45,7 @@ from onboard.teleop.controller import TeleopController
 from onboard.teleop.operator_input import OperatorInput
 
 MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_IN_PROGRESS = 0, 2, 4, 5
-SEV_WARNING, SEV_NOTICE, SEV_INFO, SEV_CRITICAL = 4, 5, 6, 2
+SEV_WARNING, SEV_CRITICAL = 4, 2
 PRESET_NAMES = ("folded", "extended")
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
 MODE_NUMBER = {v: k for k, v in MODE_BY_NUMBER.items()}
@@ -132,7 +132,6 @@ class OnboardService:
         self._switch_t0 = 0.0
         self._switch_status = None
         self._switch_failed_s = -math.inf
-        self.last_planning_s = math.nan
         self.exit_code = 0
 
     # ------------------------------------------------------------------ start-up
@@ -419,7 +418,11 @@ class OnboardService:
     def _fault_reset(self, why: str) -> None:
         """Explicit drive fault reset (CiA 402 fault-reset edge; never automatic). The drives stopped where
         they were, so the supervisor restarts from the measured positions: no jump back to the old setpoint."""
+        had_faults = bool(self.master.faults)
         self.master.fault_reset()
+        if not had_faults:  # nothing was latched: the drives kept following, the setpoints stay
+            self.event("INFO", f"drive fault reset ({why}): no fault was latched")
+            return
         self.supervisor.seed(self.q_measured)
         self.q_setpoint = self.supervisor.q_setpoint
         self._reseeded = True
@@ -534,7 +537,6 @@ class OnboardService:
             if st.path is not None and prev == PLANNING:
                 fields.update(path_length_rad=float(st.path.length_rad), waypoints=st.path.waypoints,
                               **{k: v for k, v in getattr(st.path, "timings", {}).items()})
-                self.last_planning_s = getattr(st.path, "planning_time_s", elapsed)
             self.record("/planner", T.planner_event(time.time_ns(), st.request_id, "result", **fields))
             if st.state == FAILED:
                 self._switch_failed_s = now
