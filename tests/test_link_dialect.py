@@ -15,7 +15,7 @@ def own_messages():
 
 def test_project_message_ids_collide_with_nothing_in_pymavlink_all_dialect():
     xml = own_messages()
-    ids = [m.id for m in xml.message if m.name != "PROTOCOL_VERSION"]
+    ids = [m.id for m in xml.message if m.name not in ("PROTOCOL_VERSION", "COMMAND_CANCEL")]
     assert ids and all(53200 <= i < 53300 for i in ids)
     assert not set(ids) & set(all_dialect.mavlink_map)
     names = {m.name for m in xml.message}
@@ -36,6 +36,7 @@ def test_generated_module_matches_the_xml():
                 assert getattr(d, entry.name) == entry.value
     assert d.MAVLINK_MSG_ID_MANUAL_CONTROL == 69          # common.xml is included
     assert d.MAVLink_protocol_version_message.crc_extra == 217   # standard PROTOCOL_VERSION, redeclared
+    assert (d.MAVLINK_MSG_ID_COMMAND_CANCEL, d.MAVLink_command_cancel_message.crc_extra) == (80, 14)   # standard
 
 
 def test_regenerating_from_the_xml_gives_the_cached_module_byte_for_byte(tmp_path):

@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!-- Project dialect of the dual-arm tracked robot. The single source of the generated Python code
      (onboard/link/dialect_loader.py runs pymavlink's mavgen on this file at first use).
-     Message ids 53200..53299 are reserved for this project (plus the standard PROTOCOL_VERSION, see below); tests/test_link_dialect.py proves none of them
+     Message ids 53200..53299 are reserved for this project (plus the standard PROTOCOL_VERSION and COMMAND_CANCEL, see below); tests/test_link_dialect.py proves none of them
      collides with pymavlink's `all` dialect. Commands use the MAV_CMD_USER_* range (31010..31014). -->
 <mavlink>
   <include>common.xml</include>
@@ -100,6 +100,14 @@
       <field type="uint16_t" name="max_version">Maximum MAVLink version supported (set to the same value as version by default)</field>
       <field type="uint8_t[8]" name="spec_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
       <field type="uint8_t[8]" name="library_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
+    </message>
+    <!-- COMMAND_CANCEL (#80): the standard definition verbatim (CRC extra 14); pymavlink 2.4.50's common.xml does
+         not have it yet, stock clients (MAVSDK) send it to stop a long-running command (the preset switch). -->
+    <message id="80" name="COMMAND_CANCEL">
+      <description>Cancel a long running command. The target system should respond with a COMMAND_ACK to the original command with result=MAV_RESULT_CANCELLED if the long running process was cancelled. If it has already completed, the cancel action can be ignored. The cancel action can be retried until some sort of acknowledgement to the original command has been received. The command microservice is documented at https://mavlink.io/en/services/command.html</description>
+      <field type="uint8_t" name="target_system">System executing long running command. Should not be broadcast (0).</field>
+      <field type="uint8_t" name="target_component">Component executing long running command.</field>
+      <field type="uint16_t" name="command" enum="MAV_CMD">Command ID (of command to cancel).</field>
     </message>
     <message id="53200" name="DUALARM_JOINT_STATE">
       <description>All 18 joints in the fixed order of onboard/link/telemetry.py JOINT_NAMES (long arm 7, short arm 7, base 4).</description>
