@@ -2,6 +2,7 @@
 presets), base mode limits, mode switching only at rest."""
 
 import numpy as np
+import pytest
 
 from onboard.teleop.base_drive import BaseDrive
 from onboard.teleop.cartesian_ik import CartesianIk
@@ -45,32 +46,61 @@ def test_speed_is_capped_at_the_configured_tool_speed():
     assert speed <= np.sqrt(2) * 0.25 * 1.02
 
 
+def _near_singular(p, m, elbow_rad: float) -> np.ndarray:
+    """Long arm almost straight (elbow ``elbow_rad`` from the stretched singularity), wrist pitched."""
+    q = p.configuration("folded", "folded")
+    q[m.arm_q_indices["long_arm"]] = [0.0, 0.3, elbow_rad, 0.0, 0.3, 0.0]
+    return q
+
+
 def test_near_a_singularity_the_step_slows_and_says_so_without_a_jump():
+    """Pushing up stretches the arm toward the elbow singularity: the step is scaled down (0 < scale < 1),
+    named DECELERATE_FOR_SINGULARITY, and smaller than the same twist's step from farther away; pushing down
+    (away from it) is neither scaled nor flagged, and its step stays small (no jump from the damping)."""
     m, p = model_and_presets()
     cfg = TeleopConfig()
     ik = CartesianIk(m, cfg)
-    q = p.configuration("folded", "folded")
-    idx = m.arm_q_indices["long_arm"]
-    q[idx] = [0.0, 0.0, 0.02, 0.0, 0.0, 0.0]        # arm straight up: elbow and wrist singular
-    step = ik.step("long_arm", q, np.array([0.0, 0.0, 0.25, 0, 0, 0]), 0.01)
-    assert step.condition_number > cfg.singularity_decelerate_condition
-    assert np.max(np.abs(step.dq_arm)) < 0.05
-    q2 = q.copy()
-    q2[idx[2]] = 0.6
-    step2 = ik.step("long_arm", q2, np.array([0.0, 0.0, -0.25, 0, 0, 0]), 0.01)
-    assert step2.codes == () or step2.speed_scale > 0
+    up, down = np.array([0.0, 0.0, 0.25, 0, 0, 0]), np.array([0.0, 0.0, -0.25, 0, 0, 0])
+    q = _near_singular(p, m, 0.05)
+    toward = ik.step("long_arm", q, up, 0.01)
+    assert cfg.singularity_decelerate_condition < toward.condition_number < cfg.singularity_halt_condition
+    assert toward.codes == ("DECELERATE_FOR_SINGULARITY",)
+    assert 0.0 < toward.speed_scale < 1.0
+    assert np.allclose(toward.twist, up * toward.speed_scale)
+    away = ik.step("long_arm", q, down, 0.01)
+    assert away.codes == () and away.speed_scale == 1.0
+    q_next = q.copy()
+    q_next[m.arm_q_indices["long_arm"]] += away.dq_arm
+    assert ik.condition(ik.arm_jacobian("long_arm", q_next)[0]) < away.condition_number
+    for st in (toward, away):
+        assert np.max(np.abs(st.dq_arm)) < 0.05
 
 
 def test_singularity_status_is_raised_when_the_step_approaches_it():
+    """Closer still (condition number above the halt threshold) the step toward the singularity is halted
+    and named HALT_FOR_SINGULARITY; the step away is still allowed (backing out is always possible)."""
+    m, p = model_and_presets()
+    cfg = TeleopConfig()
+    ik = CartesianIk(m, cfg)
+    q = _near_singular(p, m, 0.02)
+    st = ik.step("long_arm", q, np.array([0.0, 0.0, 0.25, 0, 0, 0]), 0.01)
+    assert st.condition_number > cfg.singularity_halt_condition
+    assert st.codes == ("HALT_FOR_SINGULARITY",)
+    assert st.speed_scale == 0.0 and not np.any(st.dq_arm)
+    back = ik.step("long_arm", q, np.array([0.0, 0.0, -0.25, 0, 0, 0]), 0.01)
+    assert back.codes == () and back.speed_scale == 1.0 and np.any(back.dq_arm)
+
+
+@pytest.mark.xfail(strict=True, reason="cartesian_ik.py: with kappa = inf the 'kappa_next > kappa' test is never "
+                   "true, so the damped step at an exact singularity carries no status (found by issue 16)")
+def test_at_an_exact_singularity_the_damped_step_is_named():
     m, p = model_and_presets()
     ik = CartesianIk(m, TeleopConfig())
     q = p.configuration("folded", "folded")
-    idx = m.arm_q_indices["long_arm"]
-    q[idx] = [0.0, 0.3, 0.05, 0.0, 0.3, 0.0]
+    q[m.arm_q_indices["long_arm"]] = [0.0, 0.0, 0.02, 0.0, 0.0, 0.0]    # straight up, wrist axes aligned
     st = ik.step("long_arm", q, np.array([0.0, 0.0, 0.25, 0, 0, 0]), 0.01)
-    codes = set(st.codes)
-    assert st.condition_number < TeleopConfig().singularity_decelerate_condition or codes & {
-        "DECELERATE_FOR_SINGULARITY", "HALT_FOR_SINGULARITY"} or st.speed_scale == 1.0
+    assert not np.isfinite(st.condition_number)
+    assert set(st.codes) & {"DECELERATE_FOR_SINGULARITY", "HALT_FOR_SINGULARITY"}
 
 
 def test_joint_mode_matches_eq1_at_the_papers_period_and_in_time_at_other_rates():
