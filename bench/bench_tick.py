@@ -29,14 +29,16 @@ def _scene(model: RobotModel, presets: Presets, warm_ticks: int, x: float, n: in
     sup = Supervisor(model, SafetyConfig(), dt)
     tel = TeleopController(model, presets, TeleopConfig(), dt)
     sup.seed(presets.configuration("folded", "folded"))
+    sup.operator.arm(255, OperatorInput(stamp_s=0.0))
     state = {"t": 0.0, "seq": 0}
 
     def tick() -> None:
         state["t"] += dt
         state["seq"] += 1
-        inp = OperatorInput(stamp_s=state["t"], x=x if state["seq"] > 3 else 0.0, held=frozenset({"deadman"}),
+        inp = OperatorInput(stamp_s=state["t"], x=x if state["seq"] > 3 else 0.0,
+                            held=frozenset({"deadman"}) if state["seq"] > 1 else frozenset(),
                             seq=state["seq"])
-        sup.tick(tel.step(inp, sup.q_setpoint), inp, state["t"], 0.1, True)
+        sup.tick(tel.step(inp, sup.q_setpoint), inp, state["t"], 0.1)
 
     for _ in range(warm_ticks):
         tick()

@@ -33,6 +33,10 @@ class Loop:
         self.sup.seed(q0)
         self.t = 0.0
         self.seq = 0
+        # armed by a station with neutral sticks, then one tick with the deadman up: the next tick that holds
+        # the deadman is the fresh press that motion needs (operator_state.py)
+        assert self.sup.operator.arm(255, self.inp(deadman=False)).ok
+        self.step(self.inp(deadman=False))
 
     def inp(self, deadman: bool = True, held: frozenset[str] = frozenset(),
             pressed: frozenset[str] = frozenset(), **axes: float) -> OperatorInput:
@@ -41,10 +45,11 @@ class Loop:
         return OperatorInput(stamp_s=self.t, held=frozenset(h), pressed=frozenset(pressed), seq=self.seq,
                              **axes)
 
-    def step(self, inp: OperatorInput | None, heartbeat_age_s: float = 0.1, armed: bool = True) -> TickOutput:
+    def step(self, inp: OperatorInput | None, heartbeat_age_s: float = 0.1,
+             q_measured: np.ndarray | None = None) -> TickOutput:
         self.t += self.dt
         req = self.tel.step(inp, self.sup.q_setpoint)
-        return self.sup.tick(req, inp, self.t, heartbeat_age_s, armed)
+        return self.sup.tick(req, inp, self.t, heartbeat_age_s, q_measured)
 
     def run(self, n: int, **kw: float) -> TickOutput:
         out = None

@@ -65,16 +65,17 @@ def test_cancel_while_planning_fails_with_cancelled(switch, presets):
 def run_through_supervisor(model, switch, start, release_ticks=range(0), max_ticks=3000):
     sup = Supervisor(model, SafetyConfig(), DT_S)
     sup.seed(start)
+    assert sup.operator.arm(255, OperatorInput(stamp_s=0.0)).ok
     q = start.copy()
     log = []
     for k in range(max_ticks):
         now = k * DT_S
-        held = frozenset() if k in release_ticks else frozenset({"deadman"})
+        held = frozenset() if k in release_ticks or k == 0 else frozenset({"deadman"})   # k = 0: fresh press
         inp = OperatorInput(stamp_s=now, held=held)
         req = switch.motion_request(now, q, "deadman" in held)
         if req is None:
             req = MotionRequest(source="hold", q_desired=sup.q_setpoint)
-        out = sup.tick(req, inp, now, 0.0, True)
+        out = sup.tick(req, inp, now, 0.0)
         q = out.q_setpoint
         log.append((switch.status().state, q.copy(), out.status))
         if switch.status().state in ("done", "failed"):

@@ -51,7 +51,10 @@ def test_stale_input_holds_and_needs_neutral_sticks_to_resume():
     assert np.array_equal(out.q_setpoint, q_held) and not np.array_equal(q_held, q_moving)
     out = loop.run(5, x=1.0)                 # fresh but pushed: still held
     assert "WAIT_FOR_NEUTRAL" in out.status.codes and np.allclose(out.q_setpoint, q_held)
-    loop.run(2)                              # neutral re-enables
+    loop.run(2)                              # neutral, deadman still held: not a fresh press
+    out = loop.run(20, x=1.0)
+    assert "WAIT_FOR_DEADMAN" in out.status.codes and np.array_equal(out.q_setpoint, q_held)
+    loop.run(1, deadman=False)               # released, then pressed again: moves
     out = loop.run(20, x=1.0)
     assert not np.allclose(out.q_setpoint, q_held)
 
@@ -87,8 +90,12 @@ def test_estop_latches_until_reset_with_neutral_sticks():
     out = loop.run(5, x=1.0)
     assert out.status.estop_latched and np.allclose(out.q_setpoint, q)
     loop.step(loop.inp(pressed=frozenset({"estop_reset"})))
+    out = loop.run(30, x=1.0)                # reset never restarts: the deadman was held through it
+    assert not out.status.estop_latched and np.array_equal(out.q_setpoint, q)
+    assert "WAIT_FOR_DEADMAN" in out.status.codes
+    loop.run(1, deadman=False)
     out = loop.run(30, x=1.0)
-    assert not out.status.estop_latched and not np.allclose(out.q_setpoint, q)
+    assert not np.allclose(out.q_setpoint, q)
 
 
 def test_non_finite_or_malformed_request_holds_with_fault_and_is_counted():
@@ -101,7 +108,7 @@ def test_non_finite_or_malformed_request_holds_with_fault_and_is_counted():
     for req in (MotionRequest("trajectory", bad), MotionRequest("trajectory", q[:5]),
                 MotionRequest("warp", q),
                 MotionRequest("trajectory", q, track_velocity_rad_s=np.array([np.inf, 0]))):
-        out = loop.sup.tick(req, loop.inp(), loop.t, 0.1, True)
+        out = loop.sup.tick(req, loop.inp(), loop.t, 0.1)
         assert "FAULT" in out.status.codes and np.all(np.isfinite(out.q_setpoint))
         assert np.allclose(out.q_setpoint, q)
     assert out.status.rejected_inputs == 4

@@ -146,26 +146,47 @@ def test_joint_mode_through_the_supervisor_reaches_each_preset_from_nearby_safe_
             if m.in_collision(q0, 0.06, 0.04):
                 continue
             loop = Loop(q0)
+            loop.step(loop.inp(pressed=frozenset({"mode_joint"})))
             loop.run(2)
-            loop.step(loop.inp(pressed=frozenset({f"preset_{name}"})))
             assert loop.tel.mode == "joint"
+            hold = frozenset({f"preset_{name}"})
             for _ in range(400):
-                if "JOINT_TARGET_REACHED" in loop.step(loop.inp()).status.codes:
+                if "JOINT_TARGET_REACHED" in loop.step(loop.inp(held=hold)).status.codes:
                     break
             assert np.allclose(loop.sup.q_setpoint[idx], p.get("long_arm", name), atol=0.01)
+
+
+def test_joint_mode_moves_only_while_the_preset_button_is_held():
+    m, p = model_and_presets()
+    idx = m.arm_q_indices["long_arm"]
+    loop = Loop(p.configuration("folded", "folded"))
+    loop.step(loop.inp(pressed=frozenset({"mode_joint"})))
+    loop.run(2)
+    q0 = loop.sup.q_setpoint
+    hold = frozenset({"preset_extended"})
+    out = loop.run(40, held=hold)
+    assert out.status.source == "joint" and not np.allclose(out.q_setpoint[idx], q0[idx])
+    others = np.setdiff1d(np.arange(m.nq), idx)
+    assert np.array_equal(out.q_setpoint[others], q0[others])       # nothing but the selected arm
+    outs = [loop.step(loop.inp()) for _ in range(200)]               # released: it stops (ramps down)
+    assert np.array_equal(outs[-1].q_setpoint, outs[-2].q_setpoint)
+    assert not np.allclose(outs[-1].q_setpoint[idx], p.get("long_arm", "extended"), atol=0.05)
 
 
 def test_a_blocked_joint_move_stops_with_a_named_collision_status():
     m, p = model_and_presets()
     # folded -> extended straight in joint space crosses the short arm
     loop = Loop(p.configuration("folded", "folded"))
+    loop.step(loop.inp(pressed=frozenset({"mode_joint"})))
     loop.run(2)
-    loop.step(loop.inp(pressed=frozenset({"preset_extended"})))
+    q0 = loop.sup.q_setpoint
     codes = set()
     for _ in range(400):
-        codes |= set(loop.step(loop.inp()).status.codes)
-    assert codes & {"HALT_FOR_COLLISION", "DECELERATE_FOR_COLLISION", "FINAL_CHECK_HOLD"}
+        codes |= set(loop.step(loop.inp(held=frozenset({"preset_extended"}))).status.codes)
+    assert codes & {"HALT_FOR_COLLISION", "DECELERATE_FOR_COLLISION"}
     assert m.min_distance(loop.sup.q_setpoint, "long_arm").distance_m >= 0.04 - 1e-9
+    others = np.setdiff1d(np.arange(m.nq), m.arm_q_indices["long_arm"])
+    assert np.array_equal(loop.sup.q_setpoint[others], q0[others])   # the short arm was not pushed away
 
 
 def test_base_mode_respects_speed_and_acceleration_limits():

@@ -200,7 +200,8 @@ class ConfigurationSwitch:
     def motion_request(self, now_s: float, q_measured: np.ndarray, motion_allowed: bool) -> MotionRequest | None:
         """:meth:`step` wrapped for the supervisor: ``MotionRequest(source="trajectory", q_desired=...)``."""
         q = self.step(now_s, q_measured, motion_allowed)
-        return None if q is None else MotionRequest(source="trajectory", q_desired=q)
+        group = tuple(int(i) for i in self.model.planning_q_indices)    # the arms the planner moves
+        return None if q is None else MotionRequest(source="trajectory", q_desired=q, group=group)
 
     # ------------------------------------------------------------------ observers
     def status(self) -> SwitchStatus:

@@ -38,6 +38,10 @@ class SafetyConfig:
     ground_d0_m: float = field(default=0.02, metadata=rng(0.0, 0.5))
     collision_watch_m: float = field(default=0.1, metadata=rng(0.001, 1.0))
     collision_brake_accel_m_s2: float = field(default=1.5, metadata=rng(0.01, 100.0))
+    # measured-state protection (onboard/safety/measured.py): how far the drives' measured configuration may
+    # be below d0 / outside a wall before a protective stop; the following-error bounds derive from the first
+    measured_distance_tolerance_m: float = field(default=0.005, metadata=rng(0.0005, 0.05))
+    measured_wall_tolerance_m: float = field(default=0.005, metadata=rng(0.0005, 0.05))
     # 6. joint gate
     joint_margin_rad: float = field(default=0.02, metadata=rng(0.0, 0.5))
     velocity_scale: float = field(default=1.0, metadata=rng(0.01, 1.0))

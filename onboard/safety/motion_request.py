@@ -31,3 +31,7 @@ class MotionRequest:
     # and re-maps: q_desired' = q_desired + dq_per_twist @ (twist' - twist). Without them: joint space only.
     tool_twist: np.ndarray | None = None
     dq_per_twist: np.ndarray | None = None
+    # The joints (q indices) this source commands this tick: the selected arm, its gripper, the flippers or the
+    # arms of a planned switch. The supervisor moves these only; every other joint keeps its setpoint bit for
+    # bit (obstacles are never moved to make room). Empty: nothing but the tracks may move.
+    group: tuple[int, ...] = ()

@@ -127,13 +127,17 @@ class Walls:
             self._report(f"{arm}_tool", np.array(hit), dist, status)
         return np.concatenate([v, twist[3:]])
 
-    def constraints(self, positions: list[np.ndarray], dq_req: np.ndarray, status: SupervisorStatus,
-                    report: bool = True, restore: bool = False) -> tuple[list[np.ndarray], list[float]]:
-        """Rows ``a`` and bounds ``b`` of ``a . dq <= b`` for every face near or pushed by the request
-        (needs ``model.forward`` and ``pin.computeJointJacobians`` at the current setpoint)."""
+    def constraints(self, positions: list[np.ndarray], dq_req: np.ndarray, group_mask: np.ndarray,
+                    status: SupervisorStatus, report: bool = True,
+                    restore: bool = False) -> tuple[list[np.ndarray], list[float]]:
+        """Rows ``a`` (zero outside ``group_mask``: a wall is kept by the joints the source commands only) and
+        bounds ``b`` of ``a . dq <= b`` for every face near or pushed by the request (needs ``model.forward``
+        and ``pin.computeJointJacobians`` at the current setpoint)."""
         m = self.model
         rows: list[np.ndarray] = []
         bounds: list[float] = []
+        if not np.any(group_mask):
+            return rows, bounds
         p_all = np.asarray(positions, dtype=float)
         # a frame farther than 0.05 m from all its faces adds no row: find them in one vectorised test
         margin = np.minimum(np.min(p_all - self._lo, axis=1), np.min(self._hi - p_all, axis=1))
@@ -145,10 +149,14 @@ class Walls:
             near = dist < 0.05
             Rb = m.data.oMf[self._bid[arm]].rotation
             Jp = Rb.T @ pin.getFrameJacobian(m.model, m.data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-            rows_f = n @ Jp
+            rows_f = np.where(group_mask, n @ Jp, 0.0)
+            if not np.any(rows_f):
+                continue  # the source does not move this frame
             out = rows_f @ dq_req
             hit = []
             for k in np.nonzero(near)[0]:
+                if not np.any(rows_f[k]):
+                    continue
                 rows.append(rows_f[k])
                 bounds.append(float(allowed[k]))
                 if out[k] > allowed[k] + 1e-12:

@@ -5,13 +5,18 @@ Per tick, in the selected mode (``mode_state.py``):
 - cartesian: sticks (x forward, y right, z up, r tool yaw clockwise) -> tool twist in the arm base frame,
   slewed with ``tool_accel_m_s2``, the tool orientation held by a proportional correction toward a reference
   rotation (which integrates the yaw command), solved by ``cartesian_ik.py``;
-- joint: the selected arm moves toward the last preset chosen (``preset_folded`` / ``preset_extended``)
-  with eq. 1 (``joint_mode.py``); selecting a preset also requests joint mode;
+- joint: while a preset button (``preset_folded`` / ``preset_extended``) is held with the deadman, the
+  selected arm moves toward that preset with eq. 1 (``joint_mode.py``); releasing it stops (in the other
+  modes a preset press starts the planned switch instead, which the service runs);
 - base: sticks x / r -> forward speed / turn rate (``base_drive.py``).
 In every mode the d-pad functions drive the tracks, the flipper buttons move the flippers and the gripper
 buttons the selected arm's gripper. Without the deadman held nothing is requested (the supervisor enforces it
 anyway; here it keeps the ramps at zero so motion restarts smoothly). Edge functions are taken once per new
 input (``OperatorInput.seq``), since the loop may see the same input on several ticks.
+
+Each request names its group (``MotionRequest.group``): the selected arm's joints in Cartesian and joint mode,
+plus the gripper or a flipper while its buttons are held; in base mode only the flippers' buttons add joints.
+The supervisor moves nothing else.
 """
 
 from __future__ import annotations
@@ -72,11 +77,6 @@ class TeleopController:
             self.state.request(mode="base")
         if "select_other_arm" in p:
             self.state.request(arm=self.state.other_arm())
-        for name in ("folded", "extended"):
-            if f"preset_{name}" in p:
-                arm = self.state.pending_arm or self.state.arm
-                self.joint_target[arm] = self.presets.get(arm, name)
-                self.state.request(mode="joint")
 
     def _at_rest(self, q: np.ndarray) -> bool:
         if self._q_prev is None:
@@ -107,12 +107,17 @@ class TeleopController:
         mode, arm = self.state.mode, self.state.arm
         if mode == "cartesian":
             req = self._cartesian(arm, q, ax, deadman and not self.state.pending)
-        elif mode == "joint" and arm in self.joint_target and not self.state.pending and deadman:
-            idx = self.model.arm_q_indices[arm]
-            q_des[idx] = joint_mode_step(q[idx], self.joint_target[arm], self.cfg, self.dt_s)
-            req = MotionRequest(source="joint", q_desired=q_des, arm=arm)
-            if at_target(q_des[idx], self.joint_target[arm], self.cfg):
-                codes.append("JOINT_TARGET_REACHED")
+        elif mode == "joint" and not self.state.pending and deadman:
+            # paper eq. 1 toward the preset whose button is held (both held: neither)
+            names = [n for n in ("folded", "extended") if f"preset_{n}" in held]
+            if len(names) == 1:
+                target = self.presets.get(arm, names[0])
+                self.joint_target[arm] = target
+                idx = self.model.arm_q_indices[arm]
+                q_des[idx] = joint_mode_step(q[idx], target, self.cfg, self.dt_s)
+                req = MotionRequest(source="joint", q_desired=q_des, arm=arm)
+                if at_target(q_des[idx], target, self.cfg):
+                    codes.append("JOINT_TARGET_REACHED")
         # base functions, every mode
         fwd = float("track_forward" in held) - float("track_backward" in held)
         turn = float("track_left" in held) - float("track_right" in held)
@@ -126,6 +131,14 @@ class TeleopController:
         g = self.model.q_index(GRIPPER_JOINTS[arm])
         grip = ("gripper_open" in held) - ("gripper_close" in held)
         q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * grip
+        group = list(self.model.arm_q_indices[arm]) if mode in ("cartesian", "joint") else []
+        if grip:
+            group.append(g)
+        for k, (up, down) in enumerate((("flipper_front_up", "flipper_front_down"),
+                                        ("flipper_rear_up", "flipper_rear_down"))):
+            if up in held or down in held:
+                group.append(int(self._flipper_idx[k]))
+        req.group = tuple(int(i) for i in group)
         if req.source == "hold" and (np.any(q_des != q) or np.any(req.track_velocity_rad_s)):
             req.source = "base"
         req.codes = tuple(codes) + req.codes

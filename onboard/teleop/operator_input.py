@@ -19,6 +19,10 @@ HELD_FUNCTIONS = ("deadman", "track_forward", "track_backward", "track_left", "t
 EDGE_FUNCTIONS = ("estop", "estop_reset", "arm_toggle", "mode_cartesian", "mode_joint", "mode_base",
                   "preset_folded", "preset_extended", "select_other_arm", "fault_reset")
 BUTTON_FUNCTIONS = ("none",) + HELD_FUNCTIONS + EDGE_FUNCTIONS
+# Functions that move something while held (joint mode: holding a preset button moves the selected arm toward
+# it, paper eq. 1). None of them may be held when motion is (re)enabled: arming, a reset, leaving
+# WAIT_FOR_NEUTRAL (onboard/safety/operator_state.py).
+MOTION_FUNCTIONS = frozenset(HELD_FUNCTIONS) - {"deadman"} | {"preset_folded", "preset_extended"}
 
 
 @dataclass(frozen=True)
