@@ -123,7 +123,7 @@ def test_second_ground_station_cannot_drive_or_command_while_the_first_owns(ep, 
         assert ep.take_input() is None
         other.command(400, 0)                                 # disarm attempt
         ack = other.wait("COMMAND_ACK")
-        assert ack.result == ep_mod.DENIED and ep.take_commands() == []
+        assert ack.result == ep_mod.TEMPORARILY_REJECTED and ep.take_commands() == []   # not now: owned
         other.send(other.d.MAVLink_param_set_message(1, 1, b"BTN0_FN", 0, 6))
         other.wait("PARAM_VALUE")
         assert ep.params.get("BTN0_FN") != 0 and ep.counters.param_denied_authority == 1

@@ -105,8 +105,10 @@ def test_key_file_is_written_mode_0600_and_read_back(tmp_path):
     with pytest.raises(SigningKeyError):
         write_key_file(path)                                   # never overwrite silently
     (tmp_path / "hex").write_text(KEY.hex() + "\n")
+    (tmp_path / "hex").chmod(0o600)
     assert read_key_file(tmp_path / "hex") == KEY
     (tmp_path / "short").write_bytes(b"abc")
+    (tmp_path / "short").chmod(0o600)
     with pytest.raises(SigningKeyError):
         read_key_file(tmp_path / "short")
     with pytest.raises(SigningKeyError):
