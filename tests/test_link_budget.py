@@ -1,0 +1,142 @@
+"""Receive budgets and peer admission: a stranger cannot drown the owner, earn telemetry with a spoofed byte,
+or evict the owner by rotating its source port."""
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from test_link_util import RawGcs, make_endpoint, wait_for  # noqa: E402
+
+KEY = bytes(range(32))
+OTHER_KEY = bytes(range(1, 33))
+
+# a stranger on another machine: full datagrams (~1470 bytes) of valid frames, as fast as it can send
+FLOOD = r"""
+import os, socket, sys, time
+os.environ["MAVLINK20"] = "1"
+from onboard.link.dialect_loader import load_dialect
+d = load_dialect()
+mav = d.MAVLink(None, 77, 190)
+frames = []
+for i in range(64):
+    m = (d.MAVLink_manual_control_message(1, 900, -900, 500, 0, 1 << 6, 0) if i % 2
+         else d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+    frames.append(bytes(m.pack(mav)))
+    mav.seq = (mav.seq + 1) % 256
+blob, i = b"", 0
+while len(blob) + len(frames[i % 64]) <= 1472:
+    blob += frames[i % 64]
+    i += 1
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+addr = ("127.0.0.1", int(sys.argv[1]))
+t_end = time.monotonic() + float(sys.argv[2])
+n = 0
+while time.monotonic() < t_end:
+    for _ in range(100):
+        try:
+            s.sendto(blob, addr)
+            n += 1
+        except OSError:
+            pass
+print(n, len(blob))
+"""
+
+
+@pytest.mark.serial
+def test_a_strangers_flood_of_full_datagrams_does_not_drop_the_owners_input(tmp_path):
+    e = make_endpoint(tmp_path)
+    e.start()
+    owner = RawGcs(e.local_address[1])
+    env = dict(os.environ, MAVLINK20="1")
+    try:
+        owner.heartbeat()
+        wait_for(lambda: e.heartbeat_age_s(255) < 1)
+        e.set_armed(True, 255)
+        flood = subprocess.Popen([sys.executable, "-c", FLOOD, str(e.local_address[1]), "4"],
+                                 stdout=subprocess.PIPE, text=True, env=env, cwd=os.getcwd())
+        time.sleep(1.0)                                   # the flood is running
+        before, sent = e.counters.valid_inputs, 0
+        t_end = time.monotonic() + 2.0
+        next_hb = 0.0
+        while time.monotonic() < t_end:
+            if time.monotonic() >= next_hb:
+                owner.heartbeat()
+                next_hb = time.monotonic() + 0.5
+            owner.manual(x=sent % 1000)
+            sent += 1
+            time.sleep(0.02)                              # 50 Hz, a gamepad
+        time.sleep(0.1)
+        got = e.counters.valid_inputs - before
+        out, _ = flood.communicate(timeout=20)
+        n_flood, size = (int(v) for v in out.split())
+    finally:
+        owner.close()
+        e.stop()
+    assert n_flood > 2000 and size > 1400, "the flood did not run"
+    assert got >= 0.9 * sent, f"owner: {got} of {sent} inputs arrived under a flood of {n_flood} datagrams"
+    assert e.counters.rx_over_budget + e.counters.rx_frames_over_budget > 0   # the stranger hit its budget
+    assert e.owner_sysid == 255 and e.counters.handler_errors == 0
+
+
+def test_a_spoofed_garbage_byte_earns_no_telemetry(tmp_path):
+    e = make_endpoint(tmp_path, heartbeat_rate_hz=10.0)
+    e.start()
+    g = RawGcs(e.local_address[1])
+    try:
+        g.send_raw(b"\xfd")
+        g.send_raw(b"\x00" * 1400)
+        assert not g.poll(0.5), "a peer was registered before any valid frame"
+        assert e.counters.peers_admitted == 0
+        g.heartbeat()
+        assert g.wait("HEARTBEAT")                        # a valid frame: now it is a peer
+        assert e.counters.peers_admitted == 1
+    finally:
+        g.close()
+        e.stop()
+
+
+def test_with_signing_only_a_valid_signature_admits_a_peer(tmp_path):
+    e = make_endpoint(tmp_path, key=KEY, heartbeat_rate_hz=10.0)
+    e.start()
+    forger, plain, real = (RawGcs(e.local_address[1], key=OTHER_KEY), RawGcs(e.local_address[1]),
+                           RawGcs(e.local_address[1], key=KEY))
+    try:
+        forger.heartbeat()
+        plain.heartbeat()
+        time.sleep(0.3)
+        assert not forger.poll(0.3) and not plain.poll(0.1)
+        real.heartbeat()
+        assert real.wait("HEARTBEAT")
+    finally:
+        for g in (forger, plain, real):
+            g.close()
+        e.stop()
+
+
+def test_rotating_source_ports_never_evict_the_owner(tmp_path):
+    e = make_endpoint(tmp_path, heartbeat_rate_hz=10.0, max_peers=4)
+    e.start()
+    owner = RawGcs(e.local_address[1])
+    strangers = [RawGcs(e.local_address[1], sysid=100 + i) for i in range(20)]
+    try:
+        owner.heartbeat()
+        owner.wait("HEARTBEAT")
+        e.set_armed(True, 255)
+        time.sleep(0.1)                                   # the I/O thread protects the owner's address
+        for _ in range(3):
+            for s in strangers:
+                s.heartbeat()
+        time.sleep(0.3)                                   # all of them heard
+        owner.backlog.clear()
+        got = [m for m in owner.poll(0.6) if m.get_type() == "HEARTBEAT"]
+        assert len(got) >= 3, "the owner stopped receiving the robot's heartbeats"
+        assert len(e.transport.peers()) <= 4
+    finally:
+        for g in [owner, *strangers]:
+            g.close()
+        e.stop()
