@@ -237,15 +237,30 @@ class ParamStore:
             return changes
 
     # --- persistence ---
-    @staticmethod
-    def _read_file(path: Path) -> dict[str, object]:
+    def _read_file(self, path: Path) -> dict[str, object]:
+        """The persisted values; a file that cannot be read as a JSON object is kept under a new name
+        (``<name>.corrupt-<n>``) and reported in ``last_load_error``, never silently overwritten."""
         try:
             data = json.loads(path.read_text())
         except FileNotFoundError:
             return {}
-        except (OSError, ValueError):
+        except (OSError, ValueError) as e:
+            data, why = None, f"{type(e).__name__}: {e}"
+        else:
+            why = "" if isinstance(data, dict) else f"not a JSON object but {type(data).__name__}"
+        if why:
+            n = 0
+            while path.with_name(f"{path.name}.corrupt-{n}").exists():
+                n += 1
+            keep = path.with_name(f"{path.name}.corrupt-{n}")
+            try:
+                os.replace(path, keep)
+                self.last_load_error = f"parameter file {path} unreadable ({why}); kept as {keep}, defaults used"
+            except OSError as e:
+                self.last_load_error = f"parameter file {path} unreadable ({why}) and not renamed ({e})"
+            self.counters.persisted_ignored += 1
             return {}
-        return data if isinstance(data, dict) else {}
+        return data
 
     def _persist(self) -> None:
         if self.path is None:

@@ -7,19 +7,21 @@ status and a protective stop (latched until an explicit fault reset; the service
   (ground: ``ground_d0 - tol``);
 - ``MEASURED_OUTSIDE_WALL``: a walled point's measured position outside its wall by more than
   ``measured_wall_tolerance_m``;
-- ``FOLLOWING_ERROR``: a joint's measured position farther than its bound ``e_j`` from the setpoints it was
-  given over the last ``LAG_TICKS`` ticks (the drive interpolates one period behind the setpoint and the
-  feedback is one CAN cycle old, so a measurement anywhere between those setpoints is "following").
+- ``FOLLOWING_ERROR``: the measured joints farther from the setpoints they were given over the last
+  ``LAG_TICKS`` ticks than the tolerance allows. A joint counts only its error *beyond* the range of those
+  setpoints (the drive interpolates one period behind, the feedback is one CAN cycle old and a loaded loop runs
+  late, so a measurement anywhere between recent setpoints is "following": a lag along the path is not a
+  divergence from it).
 
 The bound is derived from the distance tolerance, so that following within it keeps the measured state within
-the tolerance of a setpoint that the supervisor proved >= d0: a joint error ``e_j`` moves a point of the arm
-by at most ``e_j * L_j``, ``L_j`` the joint's lever arm (the chain length from its axis to the farthest
-collision geometry beyond it, an upper bound over all configurations), so with one ``e`` per arm
+the tolerance of a setpoint the supervisor proved >= d0: a joint error ``e_j`` moves a point of its arm by at
+most ``e_j * L_j``, ``L_j`` the joint's lever arm (the chain length from its axis to the farthest collision
+geometry beyond it, an upper bound over all configurations), so per arm
 
-    sum_j e * L_j <= tol   =>   e = tol / sum_j L_j.
+    sum_j e_j * L_j <= tol      (checked every tick on the measured errors)
 
-Flippers: ``e = tol / L``; prismatic grippers: ``e = tol / 2`` (two fingers). The same bounds are the drives'
-following-error windows (CiA 402 0x6065), so the drive backs the supervisor up.
+and the drives' own following-error window (CiA 402 0x6065), the backup, is the error that would use the whole
+tolerance by one joint alone: ``e_j = tol / L_j`` (flippers alike; prismatic grippers ``tol``).
 
 After a protective stop the setpoints are re-seeded from the measurement; from a state already beyond a limit
 only getting worse trips the guard again (the floors follow the measurement back up to the limits), so the
@@ -36,7 +38,8 @@ from onboard.model.robot_model import ARMS, FLIPPER_JOINTS, GRIPPER_JOINTS, Robo
 from onboard.safety.config import SafetyConfig
 from onboard.safety.status import FOLLOWING_ERROR, MEASURED_OUTSIDE_WALL, MEASURED_TOO_CLOSE, SupervisorStatus
 
-LAG_TICKS = 3       # setpoints a measurement may lag behind (drive interpolation + feedback transport)
+LAG_TICKS = 20      # setpoints a measurement may lag behind: drive interpolation, feedback transport and late
+                    # ticks of a loaded loop (0.1 s at 5 ms); a lag along the path is not a divergence from it
 SLACK_M = 1e-3      # a protective stop from a state already beyond a limit needs it to get this much worse
 
 
@@ -61,20 +64,18 @@ def lever_arms(model: RobotModel) -> np.ndarray:
     return lever
 
 
-def following_error_bounds(model: RobotModel, cfg: SafetyConfig) -> np.ndarray:
-    """``e_j`` (rad, m for grippers) per joint, q order (module docstring)."""
-    tol = cfg.measured_distance_tolerance_m
-    L = lever_arms(model)
-    e = np.full(model.nq, tol)
-    for arm in ARMS:
-        idx = model.arm_q_indices[arm]
-        e[idx] = tol / float(np.sum(L[idx]))
-    for name in FLIPPER_JOINTS:
-        i = model.q_index(name)
-        e[i] = tol / max(L[i], 1e-3)
+def displacement_weights(model: RobotModel) -> np.ndarray:
+    """Per joint: metres of point displacement per unit of joint error (the lever arm; 1 for the prismatic
+    grippers)."""
+    w = lever_arms(model)
     for name in GRIPPER_JOINTS.values():
-        e[model.q_index(name)] = tol / 2.0
-    return e
+        w[model.q_index(name)] = 1.0
+    return np.maximum(w, 1e-3)
+
+
+def following_error_bounds(model: RobotModel, cfg: SafetyConfig) -> np.ndarray:
+    """The drives' following-error windows ``e_j = tol / L_j`` (rad, m for grippers), q order."""
+    return cfg.measured_distance_tolerance_m / displacement_weights(model)
 
 
 class MeasuredGuard:
@@ -83,6 +84,10 @@ class MeasuredGuard:
     def __init__(self, model: RobotModel, cfg: SafetyConfig) -> None:
         self.model, self.cfg = model, cfg
         self.bounds = following_error_bounds(model, cfg)
+        self.weights = displacement_weights(model)
+        # the joints whose errors add up on one body: each arm with its gripper; each flipper alone
+        self._chains = [np.concatenate([model.arm_q_indices[a], [model.q_index(GRIPPER_JOINTS[a])]]) for a in ARMS]
+        self._chains += [np.array([model.q_index(f)]) for f in FLIPPER_JOINTS]
         self._history: list[np.ndarray] = []
         self._robot_floor = cfg.d0_m - cfg.measured_distance_tolerance_m
         self._ground_floor = cfg.ground_d0_m - cfg.measured_distance_tolerance_m
@@ -129,11 +134,14 @@ class MeasuredGuard:
         if self._history:
             h = np.array(self._history)
             lo, hi = h.min(axis=0), h.max(axis=0)
-            err = np.maximum(lo - q_measured, q_measured - hi)
-            over = np.flatnonzero(err > self.bounds)
-            if over.size:
-                status.add(FOLLOWING_ERROR)
-                j = int(over[np.argmax(err[over] / self.bounds[over])])
-                why.append(f"{self.model.joint_names[j]} {err[j]:.4f} from its setpoints "
-                           f"(bound {self.bounds[j]:.4f})")
+            err = np.maximum(np.maximum(lo - q_measured, q_measured - hi), 0.0)
+            disp = err * self.weights
+            for idx in self._chains:
+                total = float(np.sum(disp[idx]))
+                if total > self.cfg.measured_distance_tolerance_m:
+                    status.add(FOLLOWING_ERROR)
+                    j = int(idx[np.argmax(disp[idx])])
+                    why.append(f"following error moves {self.model.joint_names[j].rsplit('_', 1)[0]} by up to "
+                               f"{total * 1e3:.1f} mm (most: {self.model.joint_names[j]} {err[j]:.4f})")
+                    break
         return "; ".join(why)

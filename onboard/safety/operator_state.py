@@ -107,7 +107,9 @@ class OperatorState:
             return Verdict(False, f"cannot arm: {self.fault or DRIVE_FAULT} latched ({self.fault_detail})")
         if not heartbeat_ok:
             return Verdict(False, f"cannot arm: no HEARTBEAT from sysid {sysid}")
-        why = quiet(inp, self.neutral_tolerance)
+        # a station that has sent no input yet may arm (e.g. MAVSDK arms before its first MANUAL_CONTROL):
+        # motion still needs a quiet input and a fresh deadman press afterwards
+        why = quiet(inp, self.neutral_tolerance) if inp is not None else ""
         if why:
             return Verdict(False, f"cannot arm: {why}")
         self.armed, self.owner = True, sysid

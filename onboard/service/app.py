@@ -25,7 +25,18 @@ from pathlib import Path
 import can
 import numpy as np
 
+from onboard.config import ConfigError
 from onboard.link.commands import Command
+from onboard.link.constants import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_CANCELLED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_WARNING,
+)
 from onboard.link.endpoint import MavlinkEndpoint
 from onboard.link.modes import PRESET_RANDOM
 from onboard.link.params import ParamStore
@@ -37,6 +48,7 @@ from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING, C
 from onboard.record import topics as T
 from onboard.record.recorder import Recorder
 from onboard.safety.motion_request import MotionRequest
+from onboard.safety.status import INTERNAL_ERROR, PROTECTIVE_STOP
 from onboard.safety.supervisor import Supervisor
 from onboard.service import status_report as SR
 from onboard.service.config import ServiceConfig
@@ -44,8 +56,7 @@ from onboard.service.service_params import register_service_params
 from onboard.teleop.controller import TeleopController
 from onboard.teleop.operator_input import OperatorInput
 
-MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_IN_PROGRESS = 0, 2, 4, 5
-SEV_WARNING, SEV_CRITICAL = 4, 2
+SEV_WARNING, SEV_CRITICAL = MAV_SEVERITY_WARNING, MAV_SEVERITY_CRITICAL
 PRESET_NAMES = ("folded", "extended")
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
 MODE_NUMBER = {v: k for k, v in MODE_BY_NUMBER.items()}
@@ -103,8 +114,6 @@ class OnboardService:
         self.dt_s = 1.0 / cfg.loop.rate_hz
         self.stats = LoopStats()
         self._stop = threading.Event()
-        self.armed = False
-        self.owner_sysid: int | None = None
         self.tick = 0
         self.started_s = 0.0
         self.startup_s = math.nan
@@ -132,7 +141,20 @@ class OnboardService:
         self._switch_t0 = 0.0
         self._switch_status = None
         self._switch_failed_s = -math.inf
+        self._stopping = ""              # why the drives were quick-stopped (e-stop, protective stop, error)
+        self._reseed_when_enabled = False
+        self._errors = 0                 # exceptions caught inside ticks
+        self._last_error_report_s = -math.inf
         self.exit_code = 0
+
+    # the operator state lives in the supervisor (onboard/safety/operator_state.py); these read it
+    @property
+    def armed(self) -> bool:
+        return self.supervisor.operator.armed
+
+    @property
+    def owner_sysid(self) -> int | None:
+        return self.supervisor.operator.owner
 
     # ------------------------------------------------------------------ start-up
     def start(self) -> float:
@@ -167,6 +189,7 @@ class OnboardService:
             safety=cfg.safety)
         self.params = ParamStore(path=Path(self.param_file) if self.param_file else None)
         register_service_params(self.params, cfg)
+        self._apply_persisted_params()
         try:
             self.link = MavlinkEndpoint(_replace_url(cfg.link, self.mavlink_url), self.params,
                                         signing_key=self.signing_key, packet_hook=self._mavlink_hook)
@@ -186,6 +209,10 @@ class OnboardService:
             raise StartupError(f"drive bring-up: {e}") from e
         q_meas = self._measured_q(fb, q0)
         self.supervisor.seed(q_meas)
+        derived = {"following_error_window": dict(zip(self.model.joint_names,
+                                                      self.supervisor.following_error_bounds.tolist(), strict=True))}
+        self.record("/config", T.config_message(time.time_ns(), {**self.cfg.to_log_dict(), "derived": derived},
+                                                source="configuration + derived (onboard/safety/measured.py)"))
         self.q_setpoint = q_meas.copy()
         self.q_measured = q_meas.copy()
         self.track_setpoint = np.zeros(2)
@@ -256,7 +283,10 @@ class OnboardService:
                 self._last_tick_start = t_tick
                 if gap and len(self.stats.period_s) < 200_000:
                     self.stats.period_s.append(gap)
-                self.step(now)
+                try:
+                    self.step(now)
+                except Exception as e:   # an internal error: stop the robot (category 1), report, stay up
+                    self._internal_error(e, now)
                 dt = time.perf_counter() - t_tick
                 if gap > 10 * period:  # a stall: name what took the time
                     ph = ", ".join(f"{k} {v[-1] * 1e3:.1f} ms" for k, v in self.stats.phase_s.items() if v)
@@ -278,7 +308,7 @@ class OnboardService:
                     self.event("WARNING", f"control loop: {self.stats.overruns} overruns in {self.stats.ticks} "
                                           f"ticks, worst tick {self.stats.max_tick_s * 1e3:.2f} ms")
                     last_report = now
-        except Exception as e:  # an internal error: stop the robot, log it, exit non-zero
+        except Exception as e:  # outside a tick (the loop's own bookkeeping): stop, log it, exit non-zero
             self.exit_code = 3
             self.event("FATAL", f"control loop error: {type(e).__name__}: {e}")
             raise
@@ -296,6 +326,8 @@ class OnboardService:
         fb = self.master.feedback()
         self.q_measured = self._measured_q(fb, self.q_setpoint)
         inp = self.link.take_input()
+        if not self.link_ok(now):
+            inp = None
         if self.armed and inp is not None and inp.source_sysid != self.owner_sysid:
             inp = None  # control authority: only the ground station that armed drives (the link counts the rest)
         if inp is not None and inp.seq != self._last_input_seq:
@@ -309,20 +341,31 @@ class OnboardService:
         if inp is not None:
             self._handle_edges(inp, now)
         self._apply_param_changes()
+        op = self.supervisor.operator
+        if fb.faults and not op.fault:
+            op.report_drive_fault(str(fb.faults[0]))
+        self._after_stop(fb)
         t1 = clock()
         # motion source: the planned trajectory while a switch runs, otherwise teleop
         request = self._planner_request(now, inp)
         if request is None:
-            request = self.teleop.step(_without_presets(inp), self.q_setpoint)
-        if fb.faults:  # a latched drive fault: the drives quick-stopped; the setpoint follows the measurement
-            request = MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
+            request = self.teleop.step(self._teleop_input(inp), self.q_setpoint)
         t2 = clock()
-        out = self.supervisor.tick(request, inp, now, hb_age, self.armed)
+        # the measured configuration is guarded while the drives follow (not during a stop or a re-enable)
+        following = fb.enabled and not self._stopping and not self._reseed_when_enabled
+        out = self.supervisor.tick(request, inp, now, hb_age, self.q_measured if following else None)
         t3 = clock()
+        for ev in op.take_events():
+            self.event("WARNING" if ("E-STOP" in ev or "FAULT" in ev or "STOP" in ev) else "INFO", f"operator: {ev}")
+        if op.estop_latched and not self._stopping:
+            self._quick_stop("E-STOP (stop category 1)")
+        elif op.fault in (PROTECTIVE_STOP, INTERNAL_ERROR) and not self._stopping:
+            self._quick_stop(f"{op.fault}: {op.fault_detail}")
         self._add_service_codes(out.status, fb, now)
         self._last_status = out.status
         if out.status.request_disarm:
-            self._disarm(f"link lost: no operator heartbeat for {hb_age:.1f} s; stopped, disarmed")
+            self._disarm(f"link lost: no operator heartbeat for {hb_age:.1f} s; controlled stop (category 2), "
+                         "disarmed")
         self.q_setpoint = out.q_setpoint
         self.track_setpoint = out.track_velocity_rad_s
         pos_targets = np.where(self._csp, self.q_setpoint[np.maximum(self._master_idx, 0)], np.nan)
@@ -352,34 +395,102 @@ class OnboardService:
             elif sw.state == FAILED and now - self._switch_failed_s < 5.0:
                 st.add("PLANNER_FAILED")
 
+    # ------------------------------------------------------------------ stops
+    def _quick_stop(self, why: str) -> None:
+        """Stop category 1 (IEC 60204-1 9.2.2): quick stop at the drives (controlword quick stop, ramp 0x6085,
+        option 0x605A), after which they disable with the brakes applied; the planned switch is cancelled."""
+        self._stopping = why
+        self.master.quick_stop(why)
+        self.switch.cancel(why)
+        self.event("WARNING", f"quick stop at the drives: {why}")
+        self.link.statustext(SEV_CRITICAL, f"STOP: {why}"[:50])
+
+    def _after_stop(self, fb) -> None:
+        """While stopped, the setpoints follow the measurement (the drives stopped where their ramp ended);
+        once the operator has reset and the drives are enabled again, the supervisor restarts from there."""
+        op = self.supervisor.operator
+        if self._stopping:
+            self.q_setpoint = self.q_measured.copy()
+            if not (op.estop_latched or op.fault):   # reset by the operator: bring the drives back
+                self._stopping = ""
+                self._reenable()
+        if self._reseed_when_enabled and fb.enabled:
+            self._reseed_when_enabled = False
+            self.supervisor.seed(self.q_measured)
+            self.q_setpoint = self.supervisor.q_setpoint
+            self._reseeded = True
+            self.event("INFO", "drives enabled again; setpoints re-seeded from the measured positions "
+                               "(motion needs neutral sticks and a fresh deadman press)")
+
+    def _reenable(self) -> None:
+        if self.master.faults:
+            self.master.fault_reset()
+        else:
+            self.master.enable()
+        self._reseed_when_enabled = True
+
+    def _internal_error(self, e: Exception, now: float) -> None:
+        """An exception inside a tick: the robot stops (category 1), the error is reported and logged with its
+        traceback, and the service stays up so the operator can see why (a fault reset clears it)."""
+        import traceback
+
+        self._errors += 1
+        op = self.supervisor.operator
+        first = not op.fault
+        op.report_fault(INTERNAL_ERROR, f"{type(e).__name__}: {e}")
+        if now - self._last_error_report_s >= 1.0 or first:
+            self._last_error_report_s = now
+            self.event("ERROR", f"internal error in a control tick ({self._errors} so far): "
+                                f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}")
+            try:
+                self.link.statustext(SEV_CRITICAL, f"internal error: {type(e).__name__}"[:50])
+            except Exception:
+                pass
+        try:
+            if not self._stopping:
+                self._quick_stop(f"{INTERNAL_ERROR}: {type(e).__name__}: {e}")
+            hold = np.where(self._csp, self.q_measured[np.maximum(self._master_idx, 0)], np.nan)
+            self.master.cycle(hold, np.where(self._csp, np.nan, 0.0))   # keep SYNC and the heartbeat going
+        except Exception as e2:
+            self.event("ERROR", f"internal error while stopping: {type(e2).__name__}: {e2}")
+
+    def link_ok(self, now: float) -> bool:
+        """The link's I/O thread is alive; a dead one is restarted (its input is not trusted meanwhile: the
+        watchdog then stops the robot as for a lost link)."""
+        alive = getattr(self.link, "alive", None)
+        if alive is None or alive():
+            return True
+        self.event("ERROR", "MAVLink I/O thread is not running: restarting the link")
+        try:
+            self.link.restart()
+        except Exception as e:
+            self.event("ERROR", f"MAVLink restart failed: {type(e).__name__}: {e}")
+        return False
+
     # ------------------------------------------------------------------ commands and edges
     def _handle_command(self, cmd: Command, inp: OperatorInput | None, now: float) -> None:
         assert self.link is not None
+        op = self.supervisor.operator
         self.event("INFO", f"command {cmd.kind} from sysid {cmd.source_sysid}")
-        if cmd.kind in ("arm", "disarm"):
-            if self.armed and cmd.source_sysid != self.owner_sysid and not cmd.force:
-                self.link.ack(cmd, MAV_RESULT_DENIED, text=f"robot is owned by sysid {self.owner_sysid}")
-                return
-            if cmd.kind == "arm":
-                ok, why = self._arm(cmd.source_sysid, inp)
-                self.link.ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED, text=None if ok else why)
-            else:
-                self._disarm(f"disarmed by sysid {cmd.source_sysid}")
-                self.link.ack(cmd, MAV_RESULT_ACCEPTED)
-            return
-        if cmd.kind == "estop":
-            self.supervisor.estop.trigger()
-            self.event("WARNING", f"E-STOP commanded by sysid {cmd.source_sysid} (MAV_CMD_DO_FLIGHTTERMINATION)")
-            self.switch.cancel("e-stop")
+        if cmd.kind == "estop":   # anyone may stop the robot
+            op.trigger_estop(cmd.source_sysid)
+            self.event("WARNING", f"E-STOP commanded by sysid {cmd.source_sysid}"
+                                  + (f" ({cmd.detail})" if getattr(cmd, "detail", "") else ""))
             self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="E-STOP latched")
             return
-        if self.armed and cmd.source_sysid != self.owner_sysid:
-            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"robot is owned by sysid {self.owner_sysid}")
+        if not op.may_command(cmd.source_sysid):   # a forced arm/disarm from a stranger never takes over
+            self.link.ack(cmd, MAV_RESULT_TEMPORARILY_REJECTED, text=f"robot is owned by sysid {op.owner}")
             return
-        if cmd.kind == "estop_reset":
-            ok = self.supervisor.reset_estop(inp)
-            self.link.ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED,
-                          text="E-STOP reset" if ok else "E-STOP reset refused: sticks must be neutral")
+        if cmd.kind == "arm":
+            v = self._arm(cmd.source_sysid, inp if inp is not None and inp.source_sysid == cmd.source_sysid
+                          else None)
+            self.link.ack(cmd, MAV_RESULT_ACCEPTED if v.ok else MAV_RESULT_FAILED, text=None if v.ok else v.reason)
+        elif cmd.kind == "disarm":
+            self._disarm(f"disarmed by sysid {cmd.source_sysid}")
+            self.link.ack(cmd, MAV_RESULT_ACCEPTED)
+        elif cmd.kind == "estop_reset":
+            v = op.reset_estop(cmd.source_sysid, inp)
+            self.link.ack(cmd, MAV_RESULT_ACCEPTED if v.ok else MAV_RESULT_TEMPORARILY_REJECTED, text=v.reason)
         elif cmd.kind == "set_mode":
             name = MODE_BY_NUMBER.get(cmd.mode if cmd.mode is not None else -1)
             if name is None:
@@ -388,68 +499,93 @@ class OnboardService:
                 self.teleop.state.request(mode=name)
                 self.link.ack(cmd, MAV_RESULT_ACCEPTED)
         elif cmd.kind == "fault_reset":
-            self._fault_reset(f"commanded by sysid {cmd.source_sysid}")
-            self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="drive faults reset")
+            v = self._fault_reset(cmd.source_sysid, inp)
+            self.link.ack(cmd, MAV_RESULT_ACCEPTED if v.ok else MAV_RESULT_TEMPORARILY_REJECTED, text=v.reason)
         elif cmd.kind == "preset":
             self._preset_from_command(cmd)
+        elif cmd.kind == "cancel":
+            self._cancel_switch(cmd)
         else:
             self.link.ack(cmd, MAV_RESULT_DENIED, text=f"command {cmd.kind} not handled")
+
+    def _cancel_switch(self, cmd: Command) -> None:
+        st = self.switch.status()
+        if st.state not in (PLANNING, EXECUTING, PAUSED):
+            self.link.ack(cmd, MAV_RESULT_FAILED, text="no configuration switch is running")
+            return
+        self.switch.cancel(f"cancelled by sysid {cmd.source_sysid}")
+        if self._switch_cmd is not None:
+            self.link.ack(self._switch_cmd, MAV_RESULT_CANCELLED, text="switch cancelled")
+            self._switch_cmd = None
+        self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="switch cancelled")
 
     def _handle_edges(self, inp: OperatorInput, now: float) -> None:
         p = inp.pressed
         if not p:
             return
-        if self.armed and inp.source_sysid != self.owner_sysid:
-            return
-        if "estop" in p:  # the supervisor latches it from the same input; the service cancels any switch
-            self.switch.cancel("e-stop")
+        op = self.supervisor.operator
+        if "estop" in p:  # the operator state latches it from the same input; here: log and stop the drives
             self.event("WARNING", f"E-STOP pressed by sysid {inp.source_sysid}")
+        if not op.may_command(inp.source_sysid):
+            return
         if "arm_toggle" in p:
             if self.armed:
                 self._disarm(f"disarmed by operator (sysid {inp.source_sysid})")
             else:
-                self._arm(inp.source_sysid, inp)
+                v = self._arm(inp.source_sysid, inp)
+                if not v.ok:
+                    self.link.statustext(SEV_WARNING, v.reason[:50])
         if "fault_reset" in p:
-            self._fault_reset(f"button of sysid {inp.source_sysid}")
-        for name in PRESET_NAMES:
-            if f"preset_{name}" in p:
-                self._start_preset(None, (self.teleop.arm,), name)
+            v = self._fault_reset(inp.source_sysid, inp)
+            if not v.ok:
+                self.link.statustext(SEV_WARNING, v.reason[:50])
+        if self.teleop.mode != "joint":   # in joint mode the preset buttons are held for eq. 1 (teleop)
+            for name in PRESET_NAMES:
+                if f"preset_{name}" in p:
+                    self._start_preset(None, (self.teleop.arm,), name)
 
-    def _fault_reset(self, why: str) -> None:
-        """Explicit drive fault reset (CiA 402 fault-reset edge; never automatic). The drives stopped where
-        they were, so the supervisor restarts from the measured positions: no jump back to the old setpoint."""
-        had_faults = bool(self.master.faults)
-        self.master.fault_reset()
-        if not had_faults:  # nothing was latched: the drives kept following, the setpoints stay
-            self.event("INFO", f"drive fault reset ({why}): no fault was latched")
-            return
-        self.supervisor.seed(self.q_measured)
-        self.q_setpoint = self.supervisor.q_setpoint
-        self._reseeded = True
-        self.event("WARNING", f"drive fault reset ({why}); setpoints re-seeded from the measured positions")
+    def _teleop_input(self, inp: OperatorInput | None) -> OperatorInput | None:
+        """Outside joint mode a preset press starts a planned switch (paper 4.4): teleop does not see it."""
+        if self.teleop.mode == "joint":
+            return inp
+        return _without_presets(inp)
 
-    def _arm(self, sysid: int, inp: OperatorInput | None) -> tuple[bool, str]:
-        if self.supervisor.estop.latched:
-            why = "cannot arm: E-STOP latched (reset it first)"
-            self.event("WARNING", why)
-            return False, why
-        if not self.link.heartbeat_age_s(sysid) <= self.cfg.safety.link_lost_s:
-            why = f"cannot arm: no HEARTBEAT from sysid {sysid} (a ground station must send heartbeats)"
-            self.event("WARNING", why)
-            return False, why
-        if self.master.faults:
-            why = f"cannot arm: drive fault latched ({self.master.faults[0]})"
-            self.event("WARNING", why)
-            return False, why
-        self.armed, self.owner_sysid = True, sysid
+    def _fault_reset(self, sysid: int, inp: OperatorInput | None):
+        """Explicit fault reset (CiA 402 fault-reset edge; never automatic): drive faults, protective stops and
+        internal errors. The drives stopped where they were, so the supervisor restarts from the measured
+        positions (no jump back to the old setpoint) and motion needs neutral sticks and a fresh deadman."""
+        op = self.supervisor.operator
+        had = op.fault or (str(self.master.faults[0]) if self.master.faults else "")
+        v = op.reset_fault(sysid, inp)
+        if not v.ok:
+            self.event("WARNING", v.reason)
+            return v
+        if not had:
+            self.master.fault_reset()   # clears nothing latched here; the drives kept following
+            self.event("INFO", f"fault reset by sysid {sysid}: no fault was latched")
+            return v
+        if not op.estop_latched:
+            self._stopping = ""
+            self._reenable()
+        self.event("WARNING", f"fault reset by sysid {sysid} ({had}); the drives re-enable, then the setpoints "
+                              "are re-seeded from the measured positions")
+        return v
+
+    def _arm(self, sysid: int, inp: OperatorInput | None):
+        op = self.supervisor.operator
+        v = op.arm(sysid, inp, heartbeat_ok=self.link.heartbeat_age_s(sysid) <= self.cfg.safety.link_lost_s,
+                   drive_fault=bool(self.master.faults))
+        if not v.ok:
+            self.event("WARNING", v.reason)
+            return v
         self.link.set_armed(True, sysid)
         self.event("INFO", f"armed by sysid {sysid}")
-        return True, "armed"
+        return v
 
-    def _disarm(self, why: str, controlled: bool = False) -> None:
+    def _disarm(self, why: str) -> None:
         if not self.armed:
             return
-        self.armed, self.owner_sysid = False, None
+        self.supervisor.operator.disarm(why)
         self.link.set_armed(False)
         self.switch.cancel(why)
         self.event("WARNING", why)
@@ -463,7 +599,7 @@ class OnboardService:
         st = self.switch.status()
         if st.state in (PLANNING, EXECUTING, PAUSED):
             if cmd is not None:
-                self.link.ack(cmd, MAV_RESULT_DENIED, text="a configuration switch is already running")
+                self.link.ack(cmd, MAV_RESULT_TEMPORARILY_REJECTED, text="a configuration switch is already running")
             return
         req = req or SwitchRequest(**{a: name for a in arms})
         rid = self.switch.request(self.q_setpoint, req)
@@ -521,7 +657,8 @@ class OnboardService:
                 self._traj_request = None
                 return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
             self._traj_request = np.asarray(q_des, dtype=float)
-            return MotionRequest(source="trajectory", q_desired=q_des)
+            return MotionRequest(source="trajectory", q_desired=q_des,
+                                 group=tuple(int(i) for i in self.model.planning_q_indices))
         self._traj_request = None
         return None
 
@@ -556,17 +693,44 @@ class OnboardService:
             self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=float(st.progress))
 
     # ------------------------------------------------------------------ parameters
+    def _apply_persisted_params(self) -> None:
+        """Persisted parameter values (checked against the whole configuration when they were registered) are
+        part of the configuration from the start: applied before the supervisor enforces anything."""
+        from onboard.service.service_params import PARAMS, apply_changes
+
+        if self.params.last_load_error:
+            self.event("WARNING", f"parameters: {self.params.last_load_error}")
+        values = {k: v for k, v in self.params.values().items() if k in PARAMS}
+        new = apply_changes(self.cfg, values)
+        if new != self.cfg:
+            self.cfg = new
+            self.supervisor.reconfigure(new.safety)
+            self.teleop.reconfigure(new.teleop)
+            self.event("INFO", "persisted parameters applied at start-up")
+            self.record("/config", T.config_message(time.time_ns(), self.cfg.to_log_dict(),
+                                                    source=f"models/default.toml + {self.param_file}"))
+
     def _apply_param_changes(self) -> None:
+        """Accepted PARAM_SETs, applied between two ticks to every layer at once. The store accepted them
+        against the whole configuration (service_params.configuration_problem); should a layer still refuse,
+        the old configuration stays and the operator is told why."""
         changes = self.params.take_changes()
         if not changes:
             return
         from onboard.service.service_params import apply_changes
 
-        self.cfg = apply_changes(self.cfg, changes)
-        self.supervisor.configure(self.cfg.safety)
-        self.teleop.cfg = self.cfg.teleop
+        try:
+            new = apply_changes(self.cfg, changes)
+            self.supervisor.reconfigure(new.safety)
+        except ConfigError as e:
+            self.event("ERROR", f"parameters {', '.join(changes)} not applied: {e}")
+            self.link.statustext(SEV_WARNING, f"params not applied: {e}"[:50])
+            return
+        self.cfg = new
+        self.teleop.reconfigure(new.teleop)
         self.event("INFO", "parameters changed: " + ", ".join(f"{k}={v}" for k, v in changes.items()))
         self._record_params(changed=list(changes))
+        self.record("/config", T.config_message(time.time_ns(), self.cfg.to_log_dict(), source="PARAM_SET"))
 
     # ------------------------------------------------------------------ reporting
     def event(self, level: str, message: str) -> None:
@@ -665,7 +829,7 @@ class OnboardService:
             watchdog_ok=hb_age < self.cfg.safety.link_lost_s and inp is not None
             and (time.monotonic() - inp.stamp_s) < self.cfg.safety.stale_input_s,
             input_age_s=(time.monotonic() - inp.stamp_s) if inp is not None else math.inf,
-            estop=self.supervisor.estop.latched,
+            estop=self.supervisor.operator.estop_latched,
             deadman=inp is not None and "deadman" in inp.held,
             planner_state=_PLANNER_STATE.get(sw.state, "idle"),
             planner_progress=float(sw.progress),

@@ -61,6 +61,19 @@ def register_service_params(store: ParamStore, cfg: Any) -> None:
         for axis in "XYZ":
             lo, hi = f"WALL_{tag}_{axis}MIN", f"WALL_{tag}_{axis}MAX"
             store.add_check([lo, hi], pair(lo, hi, "wall min > max"))
+    # every rule of the whole configuration (e.g. the thresholds below collision_watch_m), on the proposed
+    # values: a PARAM_SET is accepted only if the configuration it makes loads like a file would
+    store.add_check(list(PARAMS), lambda values: configuration_problem(cfg, values))
+
+
+def configuration_problem(cfg: Any, values: dict[str, float]) -> str:
+    """"" if ``cfg`` with the parameter ``values`` applied is a valid configuration, else why not."""
+    try:
+        new = apply_changes(cfg, {k: v for k, v in values.items() if k in PARAMS})
+        new.safety.validate()
+    except ConfigError as e:
+        return str(e)
+    return ""
 
 
 def apply_changes(cfg: Any, changes: dict[str, float]) -> Any:
@@ -80,8 +93,5 @@ def apply_changes(cfg: Any, changes: dict[str, float]) -> Any:
     out = cfg
     for section, d in sections.items():
         cls = type(getattr(cfg, section))
-        try:
-            out = dataclasses.replace(out, **{section: load_section(cls, d, section)})
-        except ConfigError:
-            raise
+        out = dataclasses.replace(out, **{section: load_section(cls, d, section)})
     return out

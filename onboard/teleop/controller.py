@@ -55,6 +55,13 @@ class TeleopController:
         # per-tick twist slew step: linear tool_accel, angular 4 x tool_accel (times dt)
         self._twist_step = np.array([cfg.tool_accel_m_s2] * 3 + [4.0 * cfg.tool_accel_m_s2] * 3) * dt_s
 
+    def reconfigure(self, cfg: TeleopConfig) -> None:
+        """New settings between two ticks; the mode, the arm and the base's current speed are kept."""
+        self.cfg = cfg
+        self.ik = CartesianIk(self.model, cfg)
+        self.base.cfg = cfg
+        self._twist_step = np.array([cfg.tool_accel_m_s2] * 3 + [4.0 * cfg.tool_accel_m_s2] * 3) * self.dt_s
+
     @property
     def mode(self) -> str:
         return self.state.mode
