@@ -24,6 +24,7 @@ class AppOptions:
     sysid: int = 255
     rate_hz: float = 50.0
     signing_key: bytes | None = None
+    link_id: int | None = None              # signing link id; None: random per instance
     script: str | None = None
     record: str | None = None
     hud: bool = True
@@ -42,7 +43,8 @@ def run(opts: AppOptions) -> dict:
     """Run until the window closes, the script ends (then pending commands settle) or ``duration_s``."""
     if opts.script or not opts.hud:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    link = GcsLink(opts.url, sysid=opts.sysid, signing_key=opts.signing_key, record=bool(opts.record))
+    link = GcsLink(opts.url, sysid=opts.sysid, signing_key=opts.signing_key, record=bool(opts.record),
+                   link_id=opts.link_id)
     script = load_script(opts.script) if opts.script else None
     screen = hud = source = None
     pg = None

@@ -1,6 +1,7 @@
 """``groundstation`` command line.
 
-    groundstation [--url udpout:HOST:14550] [--signing-key FILE] [--rate-hz 50] [--mapping FILE]
+    groundstation [--url udpout:HOST:14550] [--signing-key FILE | --passphrase TEXT] [--link-id N]
+                  [--rate-hz 50] [--mapping FILE]
                   [--deadband 0.08] [--expo 0.3] [--script FILE --record OUT.json] [--hud-png OUT.png]
                   [--no-hud] [--duration S]
     groundstation keygen FILE [--force]
@@ -15,14 +16,16 @@ import argparse
 import json
 import sys
 
-from onboard.link.signing import SigningKeyError, read_key_file
+from onboard.link.signing import SigningKeyError, key_from_passphrase, read_key_file
 
 
 def _run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="groundstation", description="dual-arm robot ground station")
     p.add_argument("--url", default="udpout:127.0.0.1:14550", help="udpout:HOST:PORT or serial:DEV:BAUD")
     p.add_argument("--sysid", type=int, default=255, help="our MAVLink system id")
-    p.add_argument("--signing-key", help="32-byte key file (groundstation keygen FILE)")
+    p.add_argument("--signing-key", help="key file, mode 0600 (groundstation keygen FILE)")
+    p.add_argument("--passphrase", help="signing passphrase: key = SHA-256 of it, as QGroundControl and MAVProxy")
+    p.add_argument("--link-id", type=int, default=None, help="signing link id 1..255 (default: random)")
     p.add_argument("--rate-hz", type=float, default=50.0, help="MANUAL_CONTROL rate")
     p.add_argument("--mapping", help="SDL game-controller mapping file")
     p.add_argument("--deadband", type=float, default=0.08)
@@ -90,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {argv[2]}")
         return 0
     a = _run_parser().parse_args(argv)
-    key = None
+    key = key_from_passphrase(a.passphrase) if a.passphrase else None
     if a.signing_key:
         try:
             key = read_key_file(a.signing_key)
@@ -100,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     from groundstation.app import AppOptions, run
     from groundstation.gamepad import StickShaping
 
-    opts = AppOptions(url=a.url, sysid=a.sysid, rate_hz=a.rate_hz, signing_key=key, script=a.script,
+    opts = AppOptions(url=a.url, sysid=a.sysid, rate_hz=a.rate_hz, signing_key=key, link_id=a.link_id,
+                      script=a.script,
                       record=a.record, hud=not a.no_hud, hud_png=a.hud_png, mapping=a.mapping,
                       shaping=StickShaping(a.deadband, a.expo), duration_s=a.duration)
     result = run(opts)

@@ -3,6 +3,11 @@ record of everything the robot sent back (for scripted runs, demos and tests).
 
 Identity: MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, default sysid 255 / compid 190 (MAV_COMP_ID_MISSIONPLANNER).
 Non-blocking: :meth:`poll` drains the socket and returns at once; the app calls :meth:`tick` every frame.
+
+Signing (https://mavlink.io/en/guide/message_signing.html): each instance signs with its own link id
+(random 1..255 unless given), so two stations with the same sysid/compid never share a signing stream; and
+its transmit timestamp is kept ahead of every authenticated timestamp it has received, so a robot whose
+clock (or restored timestamp) runs ahead of this laptop's does not take our packets for replays.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from groundstation.command_sender import CommandSender, PendingCommand
 from groundstation.hud_state import HudState
 from onboard.link.dialect_loader import load_dialect
 from onboard.link.manual_control import encode_axis
-from onboard.link.signing import SignatureVerifier, attach, enable_outgoing
+from onboard.link.signing import SignatureVerifier, attach, enable_outgoing, random_link_id
 from onboard.link.transport import open_transport
 
 SENT_INPUT = "GCS_SENT_INPUT"      # record entries of what we sent (not a MAVLink message)
@@ -38,15 +43,19 @@ def _jsonable(value: object) -> object:
 
 class GcsLink:
     def __init__(self, url: str = "udpout:127.0.0.1:14550", sysid: int = 255, compid: int = 190,
-                 signing_key: bytes | None = None, target_sysid: int = 1, record: bool = False) -> None:
+                 signing_key: bytes | None = None, target_sysid: int = 1, record: bool = False,
+                 link_id: int | None = None) -> None:
         self.d = load_dialect()
         self.transport = open_transport(url)
         self.mav = self.d.MAVLink(None, sysid, compid)
         self.rx = self.d.MAVLink(None, 0, 0)
         self.rx.robust_parsing = True
+        self.link_id = random_link_id() if link_id is None else link_id
+        self.verifier: SignatureVerifier | None = None
         if signing_key is not None:
-            enable_outgoing(self.mav, signing_key, 0)
-            attach(self.rx, SignatureVerifier(signing_key))
+            enable_outgoing(self.mav, signing_key, self.link_id)
+            self.verifier = SignatureVerifier(signing_key, future_s=86400.0)   # a robot clock up to a day ahead
+            attach(self.rx, self.verifier)
         self.sysid, self.compid, self.target = sysid, compid, target_sysid
         self.state = HudState(robot_sysid=target_sysid)
         self.commands = CommandSender()
@@ -63,6 +72,8 @@ class GcsLink:
 
     # --- sending ---
     def _send(self, msg: object) -> None:
+        if self.verifier is not None:       # stay ahead of what we have seen (the robot's clock may run ahead)
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, self.verifier.local_timestamp + 1)
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.transport.send(bytes(buf))
