@@ -16,6 +16,11 @@ Why these defaults (measured in ``bench/bench_planner.py``, see docs/notes/issue
 - velocity and acceleration scaling: fractions of the URDF velocity limits and of
   ``acceleration_limit_rad_s2`` (the URDF has no acceleration limits); a configuration switch is not a race
   and the supervisor's gate must never have to clip it.
+- ``algorithm``: the OMPL planner after the roadmap; RRT-Connect (the paper's) measured best of the ones
+  compared in ``bench/bench_planner.py`` (docs/notes/issue-14.md).
+- ``roadmap_nodes``: size of the roadmap of the walled free space built at start-up (``roadmap.py``; 0: none);
+  ``disconnected_search_s``: how long RRT-Connect still searches when the roadmap says start and goal are in
+  different components, before the switch is refused with the reason (a roadmap can miss a passage).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from onboard.config import ConfigError, rng
+from onboard.config import ConfigError, choice, rng
 
 HALF_DEGREE_RAD = math.radians(0.5)
 
@@ -48,6 +53,11 @@ class PlannerConfig:
     resume_tolerance_rad: float = field(default=0.02, metadata=rng(0.0, 0.5))  # beyond: re-plan on resume
     goal_tolerance_rad: float = field(default=0.001, metadata=rng(1e-6, 0.1))  # arrived: done
     tracking_tolerance_rad: float = field(default=0.2, metadata=rng(0.001, 2.0))  # measured vs desired: abort
+    algorithm: str = field(default="RRTConnect",
+                           metadata=choice("RRTConnect", "RRT", "BKPIECE1", "LBKPIECE1", "KPIECE1", "AORRTC"))
+    roadmap_nodes: int = field(default=1200, metadata=rng(0, 20_000))
+    roadmap_cache: bool = True  # keep the roadmap on disk (keyed by a hash of model, walls and settings)
+    disconnected_search_s: float = field(default=0.3, metadata=rng(0.0, 30.0))
 
     def validate(self) -> None:
         if self.simplify_time_s >= self.budget_s:

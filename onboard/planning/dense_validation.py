@@ -6,6 +6,13 @@ segment q_a -> q_b is split into n = ceil(max_i |q_b,i - q_a,i| / step) equal pa
 states differ by at most ``step`` in every joint, and every state q_a + (j/n)(q_b - q_a), j = 0..n, is
 checked with the exact minimum distance (:meth:`StateValidity.violation`). A path with any state nearer than
 a threshold is rejected.
+
+``fast=True`` (what the planner uses) checks the same states with the yes/no clearance check at the
+thresholds themselves (``StateValidity.is_clear`` with no pad: conservative by ``SLACK_M``, cross-checked
+against the exact distances in ``tests/test_planning_collision_check.py``) and computes the exact distance
+only at a state it rejects, to name the pair. Its reported minimum distances are then the thresholds the
+path was proven to keep (lower bounds), not measured minima (``DenseCheck.exact`` False). The exact form
+stays the tests' and the benchmark's independent oracle.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ class DenseCheck:
     bad_distance_m: float | None = None
     bad_segment: int | None = None  # index of the segment (waypoint i -> i+1) holding it
     outside_limits: bool = False  # the bad state is outside the joint limits
+    exact: bool = True  # False: minimum distances are the thresholds proven (fast=True), not measured
 
     def describe(self) -> str:
         if self.ok:
@@ -67,10 +75,12 @@ class DenseCheck:
         )
 
 
-def validate_dense(validity: StateValidity, waypoints: np.ndarray, step_rad: float) -> DenseCheck:
+def validate_dense(validity: StateValidity, waypoints: np.ndarray, step_rad: float, fast: bool = False) -> DenseCheck:
     """Check every state of the polyline at ``step_rad`` (see module docstring); stops at the first bad
     one."""
     waypoints = np.asarray(waypoints, dtype=float)
+    if fast:
+        return _validate_dense_fast(validity, waypoints, step_rad)
     min_robot = math.inf
     min_ground = math.inf
     n_states = 0
@@ -97,3 +107,30 @@ def validate_dense(validity: StateValidity, waypoints: np.ndarray, step_rad: flo
             if ground.distance_m < validity.ground_threshold_m:
                 return DenseCheck(False, n_states, min_robot, min_ground, q, ground.pair, ground.distance_m, seg)
     return DenseCheck(True, n_states, min_robot, min_ground)
+
+
+def _validate_dense_fast(validity: StateValidity, waypoints: np.ndarray, step_rad: float) -> DenseCheck:
+    states = densify(waypoints, step_rad)
+    seg_of = np.zeros(len(states), dtype=int)
+    if len(waypoints) > 1:
+        counts = [segment_steps(a, b, step_rad) for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)]
+        seg_of[1:] = np.repeat(np.arange(len(counts)), counts)
+    lo, hi = validity.model.lower, validity.model.upper
+    inside = np.all((states >= lo) & (states <= hi), axis=1)
+    check = validity.clear_check(0.0, -WALL_TOLERANCE_M)
+    for n, q in enumerate(states):
+        if not inside[n]:
+            return DenseCheck(False, n + 1, math.nan, math.nan, q, None, None, int(seg_of[n]), outside_limits=True,
+                              exact=False)
+        if check.check(q) is None:
+            continue
+        excess, frame = validity.wall_excess(q)
+        if excess > WALL_TOLERANCE_M:
+            return DenseCheck(False, n + 1, math.nan, math.nan, q, (frame, "wall"), -excess, int(seg_of[n]),
+                              exact=False)
+        robot, ground = validity.clearance(q)
+        bad = robot if robot.distance_m - validity.threshold_m <= ground.distance_m - validity.ground_threshold_m \
+            else ground
+        return DenseCheck(False, n + 1, robot.distance_m, ground.distance_m, q, bad.pair, bad.distance_m,
+                          int(seg_of[n]), exact=False)
+    return DenseCheck(True, len(states), validity.threshold_m, validity.ground_threshold_m, exact=False)

@@ -50,6 +50,16 @@ class NoPathFoundError(PlanningError):
     """RRT-Connect found no path (or none that passed dense re-validation) within the time budget."""
 
 
+class GoalNotConnectedError(NoPathFoundError):
+    """The goal lies in another part of the walled free space than the start (roadmap components, and a short
+    search found no passage either): ``reason`` (:class:`onboard.planning.reasons.DisconnectionReason`) says
+    which arm, what blocks the way and how the operator can resolve it. Definite: a retry does not help."""
+
+    def __init__(self, message: str, reason) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
 class PlanningCancelledError(PlanningError):
     """The request was cancelled before a path was found."""
 
@@ -62,6 +72,7 @@ __all__ = [
     "BadSwitchRequestError",
     "ExecutionAbortedError",
     "GoalInCollisionError",
+    "GoalNotConnectedError",
     "GoalOutsideLimitsError",
     "NoPathFoundError",
     "PlanningCancelledError",

@@ -5,14 +5,20 @@ thread (``switch.py``) runs it off the control loop. Steps:
 
 1. Check the request: vector shapes, preset names, joint limits of start and goal, clearance of start (the
    error names the closest pair) and goal. Any failure raises a named :class:`PlanningError`: no motion.
-2. RRT-Connect over the free joints (both arms: 12; one arm locked: 6) with validity "within limits and
-   d >= threshold + pad" (``validity.py``), where pad = min(clearance_pad_m, the start's and goal's own
-   margins) so that a start or goal that is valid but nearer than threshold + clearance_pad_m is still
-   reachable.
-3. Shortcut the path (``rrt_connect.py``), then re-validate every state at ``dense_step_rad`` with the exact
-   minimum distance (``dense_validation.py``). A path that fails is discarded and the search repeated while
-   the budget lasts; none that passes within the budget is :class:`NoPathFoundError`.
-4. Time-parameterise (``time_parameterization.py``) within ``velocity_scaling`` x URDF velocity limits and
+   A random safe goal (paper 5.3) is drawn from the part of the free space the start can reach: a seeded
+   valid sample inside the walls that joins the start's roadmap component (``random_configuration.py``).
+2. The roadmap of the walled free space (``roadmap.py``; both arms, when the request's other joints match
+   its template): start and goal joined to the same component give a path at once (graph path, then
+   straight shortcuts). Joined to different components: RRT-Connect still gets ``disconnected_search_s``,
+   then :class:`GoalNotConnectedError` says which arm and what blocks it (``reasons.py``).
+3. Otherwise ``algorithm`` (RRT-Connect) over the free joints (both arms: 12; one arm locked: 6) with
+   validity "within limits and d >= threshold + pad" (``validity.py``), where pad = min(clearance_pad_m,
+   the start's and goal's own margins) so that a start or goal that is valid but nearer than threshold +
+   clearance_pad_m is still reachable; then shortcutting (``rrt_connect.py``).
+4. Re-validate every state of the path at ``dense_step_rad`` (``dense_validation.py``, the clearance check
+   at the thresholds themselves). A path that fails is discarded and the search repeated while the budget
+   lasts; none that passes within the budget is :class:`NoPathFoundError`.
+5. Time-parameterise (``time_parameterization.py``) within ``velocity_scaling`` x URDF velocity limits and
    ``acceleration_scaling`` x ``acceleration_limit_rad_s2``, from rest to rest.
 
 Thread safety: a RobotModel holds its own Pinocchio data, so give the planner a model instance of its own (the
@@ -27,12 +33,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from onboard.model.collision_check import CompiledClearanceCheck
 from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
 from onboard.planning.config import PlannerConfig
 from onboard.planning.dense_validation import WALL_TOLERANCE_M, DenseCheck, validate_dense
 from onboard.planning.errors import (
     GoalInCollisionError,
+    GoalNotConnectedError,
     GoalOutsideLimitsError,
     GoalOutsideWallsError,
     NoPathFoundError,
@@ -40,8 +48,10 @@ from onboard.planning.errors import (
     StartInCollisionError,
     StartOutsideLimitsError,
 )
-from onboard.planning.random_configuration import random_safe_configuration
+from onboard.planning.random_configuration import random_reachable_configuration
+from onboard.planning.reasons import disconnection_reason
 from onboard.planning.request import SwitchRequest, check_configuration, resolve_goal
+from onboard.planning.roadmap import Roadmap, RoadmapSettings, cache_path, roadmap_key, settings_dict
 from onboard.planning.rrt_connect import JointBox, plan_rrt_connect
 from onboard.planning.time_parameterization import JointTrajectory, parameterize
 from onboard.planning.validity import StateValidity
@@ -64,6 +74,7 @@ class PlannedPath:
     total_time_s: float  # the whole request, checks included
     threshold_m: float = 0.05  # clearance this path keeps (below the nominal one only if the start was nearer)
     ground_threshold_m: float = 0.02
+    method: str = "search"  # "roadmap", or the OMPL planner that found it ("RRTConnect", ...)
 
     @property
     def length_rad(self) -> float:
@@ -101,8 +112,77 @@ class SwitchPlanner:
         self.presets = presets
         self.config = config or PlannerConfig()
         # with the safety config, planned paths also stay inside the supervisor's workspace walls
+        self.safety = safety
         walls = Walls(model, safety, 0.005) if safety is not None else None
         self.validity = StateValidity(model, threshold_m, ground_threshold_m, walls)
+        self.roadmap: Roadmap | None = None  # set by build_roadmap (possibly from another thread)
+        self.roadmap_settings = RoadmapSettings(nodes=self.config.roadmap_nodes)
+        self.max_states: int | None = None  # tests: a search budget in validity checks (machine-independent)
+
+    # ------------------------------------------------------------------ roadmap
+    def template(self) -> np.ndarray:
+        """The non-planning joints the roadmap is built for: the first presets' (grippers, flippers)."""
+        if self.presets is None:
+            return self.model.neutral()
+        return self.presets.configuration(self.presets.names("long_arm")[0], self.presets.names("short_arm")[0])
+
+    def roadmap_key(self) -> str:
+        m, v, cfg = self.model, self.validity, self.config
+        walls = None
+        if v.walls is not None:
+            walls = {"frames": v.walls.frames, "lower": {a: list(x) for a, x in v.walls.lower.items()},
+                     "upper": {a: list(x) for a, x in v.walls.upper.items()}}
+        return roadmap_key({
+            "urdf": m.urdf_text, "disabled": sorted(sorted(p) for p in m.disabled_pairs), "walls": walls,
+            "thresholds": (v.threshold_m, v.ground_threshold_m), "pad": cfg.clearance_pad_m,
+            "step": cfg.motion_check_step_rad, "joint_margin": cfg.joint_margin_rad,
+            "template": self.template().tolist(), "settings": settings_dict(self.roadmap_settings),
+        })
+
+    def build_roadmap(self, separate: bool = False, should_stop: Callable[[], bool] = lambda: False,
+                      use_cache: bool | None = None) -> Roadmap | None:
+        """Load the roadmap from the cache or build it (module ``roadmap.py``), then use it. ``separate``: the
+        build runs beside planning in another thread, so it uses a clearance check of its own (the compiled
+        one reads no Pinocchio data; the pure-Python one gets a RobotModel of its own, from the same URDF and
+        the default SRDF). Returns None when ``roadmap_nodes`` is 0 or the build was stopped."""
+        cfg = self.config
+        if self.roadmap_settings.nodes <= 0:
+            return None
+        use_cache = cfg.roadmap_cache if use_cache is None else use_cache
+        key = self.roadmap_key()
+        path = cache_path(key)
+        rm = Roadmap.load(path, key) if use_cache and path.exists() else None
+        if rm is None:
+            m, validity = self.model, self.validity
+            if separate:
+                if not isinstance(self.validity.check, CompiledClearanceCheck):
+                    m = RobotModel(self.model.urdf_path)
+                walls = Walls(m, self.safety, 0.005) if self.safety is not None else None
+                validity = StateValidity(m, self.validity.threshold_m, self.validity.ground_threshold_m, walls)
+            free = m.planning_q_indices
+            check = validity.clear_check(cfg.clearance_pad_m, cfg.clearance_pad_m).for_free_joints(
+                self.template(), free)
+            seeds = []
+            if self.presets is not None:
+                seeds = [self.presets.configuration(a, b)[free] for a in self.presets.names("long_arm")
+                         for b in self.presets.names("short_arm")]
+            rm = Roadmap.build(check, m.lower[free] + cfg.joint_margin_rad, m.upper[free] - cfg.joint_margin_rad,
+                               seeds, self.roadmap_settings, cfg.motion_check_step_rad, should_stop, key)
+            if should_stop():
+                return None
+            if use_cache:
+                try:
+                    rm.save(path)
+                except OSError:
+                    pass  # a read-only home: the roadmap still works, it is only rebuilt next start
+        self.roadmap = rm
+        return rm
+
+    def _usable_roadmap(self, q_start: np.ndarray, request: SwitchRequest) -> Roadmap | None:
+        rm = self.roadmap
+        if rm is None or request.lock is not None or not rm.matches(q_start):
+            return None
+        return rm
 
     # ------------------------------------------------------------------ checks
     def check_request(self, q_start: np.ndarray, request: SwitchRequest) -> np.ndarray:
@@ -110,11 +190,14 @@ class SwitchPlanner:
         m = self.model
         q_start = check_configuration(m, q_start, "start configuration")
         if request.random_seed is not None:
-            # paper 5.3: a random configuration that is safe (thresholds + pad) and inside the walls
+            # paper 5.3: a random configuration that is safe (thresholds + pad), inside the walls and, with a
+            # roadmap, in the part of the free space the start can reach
             rng = np.random.default_rng(request.random_seed)
-            request = replace(request, goal_q=random_safe_configuration(m, self.validity, rng, q_start,
-                                                                        margin_rad=self.config.joint_margin_rad),
-                              random_seed=None)
+            goal_q = random_reachable_configuration(
+                m, self.validity, rng, q_start, self._usable_roadmap(q_start, request),
+                self.config.motion_check_step_rad, self.roadmap_settings.connect_tries,
+                pad_m=self.config.clearance_pad_m, margin_rad=self.config.joint_margin_rad)
+            request = replace(request, goal_q=goal_q, random_seed=None)
         goal = resolve_goal(m, self.presets, q_start, request)
         err = joint_limit_error(m, q_start, "start configuration", StartOutsideLimitsError)
         if err:
@@ -188,17 +271,56 @@ class SwitchPlanner:
         wall_pad = max(-WALL_TOLERANCE_M - 1e-4, min(cfg.clearance_pad_m, wall_room(validity.wall_excess(q_start)[0]),
                                                      wall_room(validity.wall_excess(goal)[0])))
         template = q_start.copy()
+        check = validity.clear_check(pad, wall_pad).for_free_joints(template, free)
+        dense_validity = validity
 
-        def is_valid(x: np.ndarray) -> bool:
-            q = template.copy()
-            q[free] = x
-            return validity.is_clear(q, pad, wall_pad)
+        def finish(waypoints: np.ndarray, dense: DenseCheck, method: str) -> PlannedPath:
+            trajectory = parameterize(
+                waypoints,
+                cfg.velocity_scaling * m.velocity_limit,
+                cfg.acceleration_scaling * cfg.acceleration_limit_rad_s2,
+                cfg.jerk_limit_rad_s3,
+            )
+            return PlannedPath(waypoints, trajectory, dense, goal, attempts, dense_failures, search_s, validate_s,
+                               time.perf_counter() - t0, thr, gthr, method)
+
+        def full(xs: np.ndarray) -> np.ndarray:
+            w = np.repeat(template[None, :], len(xs), axis=0)
+            w[:, free] = xs
+            w[-1] = np.where(np.isin(np.arange(m.nq), free), goal, template)
+            return w
 
         attempts = 0
         dense_failures = 0
         search_s = 0.0
         validate_s = 0.0
         last = "no attempt"
+        disconnected = None
+        if np.max(np.abs(goal - q_start)) < 1e-12:
+            dense = validate_dense(dense_validity, q_start[None, :], cfg.dense_step_rad, fast=True)
+            return finish(q_start[None, :].copy(), dense, "none")
+        # 2. the roadmap first
+        rm = self._usable_roadmap(q_start, request)
+        if rm is not None:
+            ts = time.perf_counter()
+            answer = roadmap_path(rm, q_start[free], goal[free], check, cfg.motion_check_step_rad,
+                                  self.roadmap_settings.connect_tries)
+            search_s += time.perf_counter() - ts
+            if answer.path is not None:
+                attempts += 1
+                waypoints = full(answer.path)
+                tv = time.perf_counter()
+                dense = validate_dense(dense_validity, waypoints, cfg.dense_step_rad, fast=True)
+                validate_s += time.perf_counter() - tv
+                if dense.ok:
+                    return finish(waypoints, dense, "roadmap")
+                dense_failures += 1
+                last = f"roadmap path, dense re-validation: {dense.describe()}"
+            elif answer.disconnected:
+                disconnected = answer
+        # 3. sampling-based search; a roadmap that says "not connected" leaves it a short search only
+        if disconnected is not None:
+            deadline = min(deadline, time.perf_counter() + cfg.disconnected_search_s)
         while True:
             if should_stop():
                 raise PlanningCancelledError(f"switch ({request.describe()}) cancelled before a path was found")
@@ -206,56 +328,115 @@ class SwitchPlanner:
             if remaining <= 0.0:
                 break
             attempts += 1
-            if np.max(np.abs(goal - q_start)) < 1e-12:
-                waypoints = q_start[None, :].copy()
-            else:
-                out = plan_rrt_connect(
-                    box,
-                    q_start[free],
-                    goal[free],
-                    is_valid,
-                    cfg.motion_check_step_rad,
-                    cfg.rrt_range_rad,
-                    cfg.simplify_time_s,
-                    remaining,
-                    should_stop,
-                )
-                search_s += out.solve_time_s + out.simplify_time_s
-                if not out.solved:
-                    last = f"RRT-Connect: {out.status}"
-                    if should_stop():
-                        raise PlanningCancelledError(f"switch ({request.describe()}) cancelled before a path was found")
-                    break
-                waypoints = np.repeat(template[None, :], len(out.waypoints), axis=0)
-                waypoints[:, free] = out.waypoints
-                waypoints[-1] = np.where(np.isin(np.arange(m.nq), free), goal, template)
+            out = plan_rrt_connect(
+                box,
+                q_start[free],
+                goal[free],
+                check,
+                cfg.motion_check_step_rad,
+                cfg.rrt_range_rad,
+                cfg.simplify_time_s,
+                remaining,
+                should_stop,
+                cfg.algorithm,
+                self.max_states,
+            )
+            search_s += out.solve_time_s + out.simplify_time_s
+            if not out.solved:
+                last = f"{cfg.algorithm}: {out.status}"
+                if should_stop():
+                    raise PlanningCancelledError(f"switch ({request.describe()}) cancelled before a path was found")
+                break
+            waypoints = full(out.waypoints)
             tv = time.perf_counter()
-            dense = validate_dense(validity, waypoints, cfg.dense_step_rad)
+            dense = validate_dense(dense_validity, waypoints, cfg.dense_step_rad, fast=True)
             validate_s += time.perf_counter() - tv
             if not dense.ok:
                 dense_failures += 1
                 last = f"dense re-validation: {dense.describe()}"
+                if self.max_states is not None:
+                    break  # a fixed budget in states is spent by one search
                 continue
-            trajectory = parameterize(
-                waypoints,
-                cfg.velocity_scaling * m.velocity_limit,
-                cfg.acceleration_scaling * cfg.acceleration_limit_rad_s2,
-                cfg.jerk_limit_rad_s3,
-            )
-            return PlannedPath(
-                waypoints,
-                trajectory,
-                dense,
-                goal,
-                attempts,
-                dense_failures,
-                search_s,
-                validate_s,
-                time.perf_counter() - t0,
-                thr,
-                gthr,
-            )
+            return finish(waypoints, dense, cfg.algorithm)
+        if disconnected is not None:
+            reason = disconnection_reason(self.model, validity, q_start, goal, rm, disconnected, check,
+                                          cfg.motion_check_step_rad, self.roadmap_settings.connect_tries)
+            raise GoalNotConnectedError(
+                f"({request.describe()}) cannot be reached inside the walls: {reason.text} "
+                f"(answered in {time.perf_counter() - t0:.2f} s)", reason)
         raise NoPathFoundError(
             f"no collision-free path for ({request.describe()}) within {deadline - t0:.2f} s "
             f"({attempts} attempt(s), last: {last}); try another goal or move the arms apart first"
         )
+
+
+@dataclass(frozen=True)
+class RoadmapAnswer:
+    path: np.ndarray | None  # free-joint waypoints, start and goal included
+    start_nodes: list[int]
+    goal_nodes: list[int]
+    disconnected: bool  # both joined to major components, and to none in common
+
+
+def shortcut(waypoints: list[np.ndarray], motion_ok: Callable[[np.ndarray, np.ndarray], bool],
+             rng: np.random.Generator | None = None, tries: int = 0) -> list:
+    """Connect each kept vertex to the farthest later vertex it reaches in a straight line (greedy); then
+    ``tries`` random shortcuts between two points on different segments (as OMPL's
+    ``PathSimplifier.shortcutPath``), each kept if its straight motion is valid."""
+    out = _greedy(waypoints, motion_ok)
+    for _ in range(tries if len(out) > 2 else 0):
+        pts = np.array(out)
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        a, b = np.sort(rng.uniform(0.0, cum[-1], size=2))
+        i, j = (int(np.searchsorted(cum, v, side="right")) - 1 for v in (a, b))
+        i, j = min(i, len(seg) - 1), min(j, len(seg) - 1)
+        if j <= i:
+            continue
+        pa = pts[i] + (a - cum[i]) / max(seg[i], 1e-12) * (pts[i + 1] - pts[i])
+        pb = pts[j] + (b - cum[j]) / max(seg[j], 1e-12) * (pts[j + 1] - pts[j])
+        if np.linalg.norm(pb - pa) < 0.999 * (b - a) and motion_ok(pa, pb):
+            out = [*out[: i + 1], pa, pb, *out[j + 1:]]
+            out = [p for k, p in enumerate(out) if k == 0 or np.linalg.norm(p - out[k - 1]) > 1e-9]
+    return _greedy(out, motion_ok) if tries else out
+
+
+def _greedy(waypoints: list[np.ndarray], motion_ok: Callable[[np.ndarray, np.ndarray], bool]) -> list:
+    out = [waypoints[0]]
+    i = 0
+    while i < len(waypoints) - 1:
+        j = len(waypoints) - 1
+        while j > i + 1 and not motion_ok(waypoints[i], waypoints[j]):
+            j -= 1
+        out.append(waypoints[j])
+        i = j
+    return out
+
+
+SHORTCUT_TRIES = 40  # random shortcuts of a roadmap path (its graph path zigzags between sparse nodes)
+MAJOR_COMPONENT = 0.05  # a component with at least this fraction of the nodes counts when saying "not connected"
+
+
+def roadmap_path(rm: Roadmap, x_start: np.ndarray, x_goal: np.ndarray, check, step_rad: float,
+                 tries: int) -> RoadmapAnswer:
+    """Step 2 of the module docstring, in the free joints."""
+    if check.motion_ok(x_start, x_goal, step_rad):
+        return RoadmapAnswer(np.array([x_start, x_goal]), [], [], False)
+    s_nodes = rm.connect(x_start, check, step_rad, tries)
+    g_nodes = rm.connect(x_goal, check, step_rad, tries)
+    common = rm.components(s_nodes) & rm.components(g_nodes)
+    if s_nodes and g_nodes and common:
+        nodes = rm.shortest_path([j for j in s_nodes if rm.component[j] in common],
+                                 [j for j in g_nodes if rm.component[j] in common])
+        if nodes is not None:
+            pts = [x_start, *rm.nodes[nodes], x_goal]
+            pts = shortcut(pts, lambda a, b: check.motion_ok(a, b, step_rad), np.random.default_rng(len(pts)),
+                           SHORTCUT_TRIES)
+            return RoadmapAnswer(np.array(pts), s_nodes, g_nodes, False)
+    n = max(1, len(rm.nodes))
+
+    def major(nodes: list[int]) -> bool:
+        return any(rm.component_sizes[int(rm.component[j])] >= MAJOR_COMPONENT * n for j in nodes)
+
+    return RoadmapAnswer(None, s_nodes, g_nodes, bool(s_nodes and g_nodes and not common and major(s_nodes)
+                                                      and major(g_nodes)))

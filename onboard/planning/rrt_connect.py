@@ -14,6 +14,11 @@ vertex it can reach in a straight line.
 
 The state space is only the free joints (12 for both arms, 6 with one arm locked); :class:`JointBox` maps them
 into the full configuration, where the locked and non-arm joints keep their start values.
+
+``algorithm`` picks another OMPL planner for the same query (``PLANNERS``; ``bench/bench_planner.py``
+compares them); RRT-Connect is the paper's and the default. Every OMPL object is local to one call and
+released before it returns (``_release``), so none is alive at interpreter exit (nanobind's "leaked
+instances" report) and a cancelled search ends inside the call.
 """
 
 from __future__ import annotations
@@ -28,6 +33,21 @@ from ompl import geometric as og
 from ompl import util as ou
 
 ou.setLogLevel(ou.LogLevel.LOG_NONE)  # OMPL's console chatter; outcomes are returned, not logged
+
+# name -> (constructor, has setRange): the single-query planners of the OMPL 2 bindings worth comparing here
+PLANNERS = {
+    "RRTConnect": (og.RRTConnect, True),
+    "RRT": (og.RRT, True),
+    "BKPIECE1": (og.BKPIECE1, True),
+    "LBKPIECE1": (og.LBKPIECE1, True),
+    "KPIECE1": (og.KPIECE1, True),
+    "AORRTC": (og.AORRTC, True),
+}
+
+
+def seed_ompl(seed: int) -> None:
+    """Seed OMPL's random number generators (tests: a search that runs the same way every time)."""
+    ou.RNG.setSeed(int(seed))
 
 
 @dataclass(frozen=True)
@@ -51,6 +71,7 @@ class RrtOutcome:
     raw_vertex_count: int
     solve_time_s: float
     simplify_time_s: float
+    states_checked: int = 0  # validity checks during the search and the shortcutting
 
 
 def _to_array(state: ob.State, dim: int) -> np.ndarray:
@@ -79,24 +100,61 @@ def plan_rrt_connect(
     simplify_time_s: float,
     time_limit_s: float,
     should_stop: Callable[[], bool] = lambda: False,
+    algorithm: str = "RRTConnect",
+    max_states: int | None = None,
 ) -> RrtOutcome:
     """Plan from ``start`` to ``goal`` (both in the free joints, both assumed valid) within ``time_limit_s``.
 
-    ``is_valid(x)`` gets the free joints as an array; ``should_stop()`` is polled by OMPL and ends the
-    search early (cancellation)."""
+    ``is_valid(x)`` gets the free joints as an array (or, if it has ``buffer`` and ``raw`` attributes, OMPL
+    fills ``is_valid.buffer`` and calls ``is_valid.raw()``: no array per state); ``should_stop()`` is polled
+    by OMPL and ends the search early (cancellation). ``max_states``: also stop after this many validity
+    checks (a budget that does not depend on the machine's speed, for tests)."""
+    objs: dict = {}
+    try:
+        return _plan(objs, box, start, goal, is_valid, motion_check_step_rad, range_rad, simplify_time_s,
+                     time_limit_s, should_stop, algorithm, max_states)
+    finally:
+        _release(objs)
+
+
+def _release(objs: dict) -> None:
+    """Free the OMPL objects of one call, planner first (it refers to the space information)."""
+    for name in ("simplifier", "path", "planner", "ss", "si", "space"):
+        objs.pop(name, None)
+    objs.clear()
+
+
+def _plan(objs, box, start, goal, is_valid, motion_check_step_rad, range_rad, simplify_time_s, time_limit_s,
+          should_stop, algorithm, max_states) -> RrtOutcome:
     dim = box.dim
-    space = ob.RealVectorStateSpace(dim)
+    if algorithm not in PLANNERS:
+        raise ValueError(f"planning.algorithm = {algorithm!r}: use one of {', '.join(PLANNERS)}")
+    space = objs["space"] = ob.RealVectorStateSpace(dim)
     bounds = ob.RealVectorBounds(dim)
     for i in range(dim):
         bounds.setLow(i, float(box.lower[i]))
         bounds.setHigh(i, float(box.upper[i]))
     space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    ss.setStateValidityChecker(lambda s: bool(is_valid(_to_array(s, dim))))
-    si = ss.getSpaceInformation()
+    ss = objs["ss"] = og.SimpleSetup(space)
+    count = [0]
+    buf, raw = getattr(is_valid, "buffer", None), getattr(is_valid, "raw", None)
+    rng_dim = range(dim)
+    if buf is not None and raw is not None:
+        def checker(s) -> bool:
+            count[0] += 1
+            for i in rng_dim:
+                buf[i] = s[i]
+            return raw()
+    else:
+        def checker(s) -> bool:
+            count[0] += 1
+            return bool(is_valid(_to_array(s, dim)))
+    ss.setStateValidityChecker(checker)
+    si = objs["si"] = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(min(1.0, motion_check_step_rad / space.getMaximumExtent()))
-    planner = og.RRTConnect(si)
-    if range_rad > 0.0:
+    make, has_range = PLANNERS[algorithm]
+    planner = objs["planner"] = make(si)
+    if range_rad > 0.0 and has_range:
         planner.setRange(range_rad)
     ss.setPlanner(planner)
     s0, s1 = space.allocState(), space.allocState()
@@ -104,8 +162,9 @@ def plan_rrt_connect(
         s0[i] = float(start[i])
         s1[i] = float(goal[i])
     ss.setStartAndGoalStates(s0, s1)
-    ptc = ob.plannerOrTerminationCondition(
-        ob.PlannerTerminationCondition(lambda: bool(should_stop())),
+    cap = max_states if max_states is not None else -1
+    ptc = objs["ptc"] = ob.plannerOrTerminationCondition(
+        ob.PlannerTerminationCondition(lambda: bool(should_stop()) or 0 <= cap <= count[0]),
         ob.timedPlannerTerminationCondition(max(time_limit_s, 1e-3)),
     )
     t0 = time.perf_counter()
@@ -113,12 +172,12 @@ def plan_rrt_connect(
     solve_s = time.perf_counter() - t0
     text = status.asString()
     if not ss.haveExactSolutionPath():
-        return RrtOutcome(False, text, None, 0, solve_s, 0.0)
-    path = ss.getSolutionPath()
-    raw = path.getStateCount()
+        return RrtOutcome(False, text, None, 0, solve_s, 0.0, count[0])
+    path = objs["path"] = ss.getSolutionPath()
+    n_raw = path.getStateCount()
     t1 = time.perf_counter()
-    if simplify_time_s > 0.0 and raw > 2:
-        simplifier = og.PathSimplifier(si)
+    if simplify_time_s > 0.0 and n_raw > 2:
+        simplifier = objs["simplifier"] = og.PathSimplifier(si)
         simplifier.reduceVertices(path)
         simplifier.collapseCloseVertices(path)
     waypoints = [_to_array(s, dim) for s in path.getStates()]
@@ -133,4 +192,4 @@ def plan_rrt_connect(
 
         waypoints = _greedy_shortcut(waypoints, motion_ok)
     simplify_s = time.perf_counter() - t1
-    return RrtOutcome(True, text, np.array(waypoints), raw, solve_s, simplify_s)
+    return RrtOutcome(True, text, np.array(waypoints), n_raw, solve_s, simplify_s, count[0])

@@ -15,12 +15,20 @@ path is ready ``step`` follows it through :class:`TrajectoryExecutor`; when the 
 
 States (later reported over MAVLink as COMMAND_ACK in progress / accepted / failed): idle, planning,
 executing, paused, done, failed.
+
+At construction a second daemon thread loads or builds the planner's roadmap of the walled free space
+(``roadmap.py``); requests before it is ready plan with RRT-Connect alone. At interpreter exit every live
+switch cancels its planning and roadmap threads and waits for them (``_shutdown``), so no thread is inside
+OMPL or the kernel while Python finalises (that ended in a fatal error), and no OMPL object outlives it.
 """
 
 from __future__ import annotations
 
+import atexit
+import os
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +36,13 @@ import numpy as np
 from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
 from onboard.planning.config import PlannerConfig
-from onboard.planning.errors import ExecutionAbortedError, NoPathFoundError, PlanningCancelledError, PlanningError
+from onboard.planning.errors import (
+    ExecutionAbortedError,
+    GoalNotConnectedError,
+    NoPathFoundError,
+    PlanningCancelledError,
+    PlanningError,
+)
 from onboard.planning.executor import ExecutorState, TrajectoryExecutor
 from onboard.planning.planner import PlannedPath, SwitchPlanner
 from onboard.planning.request import SwitchRequest
@@ -47,6 +61,7 @@ class SwitchStatus:
     error: PlanningError | None = None
     path: PlannedPath | None = None
     request_id: int = 0
+    roadmap_ready: bool = False  # the roadmap of the walled free space is built (preset switches: near-instant)
 
 
 class ConfigurationSwitch:
@@ -59,9 +74,11 @@ class ConfigurationSwitch:
         ground_threshold_m: float = 0.02,
         planner_model: RobotModel | None = None,
         safety: SafetyConfig | None = None,
+        build_roadmap: bool = True,
     ) -> None:
         """``model``: the control loop's model (used in ``step`` for the resume check). ``planner_model``: a
-        separate instance for the worker thread (built from the same URDF when not given)."""
+        separate instance for the worker thread (built from the same URDF when not given).
+        ``build_roadmap``: start the roadmap thread now (``config.roadmap_nodes`` > 0)."""
         self.config = config or PlannerConfig()
         self.model = model
         worker_model = planner_model or RobotModel(model.urdf_path)
@@ -76,6 +93,8 @@ class ConfigurationSwitch:
                                      safety)
         self.validity = StateValidity(model, threshold_m, ground_threshold_m)
         self._lock = threading.Lock()
+        self._stop = threading.Event()   # ends the roadmap thread (exit)
+        self._roadmap_thread: threading.Thread | None = None
         self._state = IDLE
         self._reason = ""
         self._error: PlanningError | None = None
@@ -87,6 +106,35 @@ class ConfigurationSwitch:
         self._thread: threading.Thread | None = None
         self._plan_started = 0.0
         self._plan_budget = self.config.budget_s
+        _LIVE.add(self)
+        if build_roadmap and self.config.roadmap_nodes > 0:
+            self._roadmap_thread = threading.Thread(target=self._roadmap_worker, name="switch-roadmap", daemon=True)
+            self._roadmap_thread.start()
+
+    def _roadmap_worker(self) -> None:
+        try:  # below the control loop for the CPU (Linux: per-thread niceness); the GIL is shared anyway
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+        except (AttributeError, OSError):
+            pass
+        try:
+            self.planner.build_roadmap(separate=True, should_stop=self._stop.is_set)
+        except Exception:  # no roadmap: switches still plan with RRT-Connect alone
+            pass
+
+    def wait_roadmap(self, timeout_s: float) -> bool:
+        """For tests and tools: wait until the roadmap thread has finished; True if it did."""
+        t = self._roadmap_thread
+        if t is not None:
+            t.join(timeout_s)
+        return self.planner.roadmap is not None
+
+    def shutdown(self, timeout_s: float = 2.0) -> None:
+        """Cancel planning, stop the roadmap build and wait for both threads (also run at exit)."""
+        self._stop.set()
+        self.cancel("service shutdown")
+        for t in (self._thread, self._roadmap_thread):
+            if t is not None and t.is_alive() and t is not threading.current_thread():
+                t.join(timeout_s)
 
     # ------------------------------------------------------------------ commands (control loop thread)
     def request(self, q_measured: np.ndarray, request: SwitchRequest) -> int:
@@ -122,6 +170,9 @@ class ConfigurationSwitch:
                 path = self.planner.plan(q_start, request, should_stop=cancel.is_set)
                 error = None
                 break
+            except GoalNotConnectedError as e:  # definite: another part of the free space
+                path, error = None, e
+                break
             except NoPathFoundError as e:  # out of time: RRT-Connect is randomised, try again
                 error = e
                 with self._lock:
@@ -144,7 +195,8 @@ class ConfigurationSwitch:
             else:
                 self._path = path
                 # resume checks keep the clearance the path was planned with
-                validity = StateValidity(self.model, path.threshold_m, path.ground_threshold_m)
+                validity = StateValidity(self.model, path.threshold_m, path.ground_threshold_m,
+                                         check=self.validity.check)
                 self._executor = TrajectoryExecutor(
                     path.waypoints, path.trajectory, validity, self.config, self.model.velocity_limit
                 )
@@ -212,7 +264,8 @@ class ConfigurationSwitch:
                 progress = self._executor.progress
             else:
                 progress = 1.0 if self._state == DONE else 0.0
-            return SwitchStatus(self._state, self._reason, progress, self._error, self._path, self._request_id)
+            return SwitchStatus(self._state, self._reason, progress, self._error, self._path, self._request_id,
+                                self.planner.roadmap is not None)
 
     def wait_planned(self, timeout_s: float) -> bool:
         """For tests and tools: wait until the planning thread has finished; True if it did."""
@@ -221,3 +274,12 @@ class ConfigurationSwitch:
             return True
         t.join(timeout_s)
         return not t.is_alive()
+
+
+_LIVE: weakref.WeakSet[ConfigurationSwitch] = weakref.WeakSet()
+
+
+@atexit.register
+def _shutdown() -> None:
+    for sw in list(_LIVE):
+        sw.shutdown()

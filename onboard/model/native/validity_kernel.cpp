@@ -1,0 +1,260 @@
+// Validity kernel for the configuration-switch planner: one call per configuration answers "is every
+// collision pair at least its margin apart and every walled frame inside its walls?" (issue 14 item 3).
+//
+// The same model as onboard/model/robot_model.py, handed over as flat arrays by
+// onboard/model/collision_check.py (no Pinocchio types cross the boundary):
+//   forward kinematics   oMi[j] = oMi[parent(j)] * placement(j) * X_j(q)   (revolute / prismatic, unit axis)
+//   geometry placements  oMg = oMi[joint(g)] * placement(g)
+//   sphere bounds        per pair, |c_a - c_b| - r_a - r_b of one sphere around each object (ground:
+//                        n.c - d - r), then, if that is not above the margin, the minimum of the same over
+//                        the pieces' spheres (robot_model.py, _build_bounds): lower bounds of the pair's
+//                        distance, so a pair whose bound is above its margin cannot be closer and is skipped
+//   exact test           coal::ComputeCollision with security_margin = the pair's margin (early-exit GJK)
+//   walls (paper eq. 2-4) p = R_b^T (p_f - p_b); excess = max(max(p - hi), max(lo - p), |p| - R) <= -limit
+// The answer: -1 valid, k in [0, n_pairs) the first pair closer than its margin, n_pairs + w wall w.
+// Plain C ABI, loaded with ctypes: no binding library, no Python objects.
+
+#include <cmath>
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <coal/collision.h>
+#include <coal/shape/geometric_shapes.h>
+
+namespace {
+
+struct Pose {
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+  Pose operator*(const Pose& o) const { return Pose{R * o.R, R * o.t + t}; }
+};
+
+Pose pose_from(const double* m) {  // row-major 4 x 4 homogeneous matrix
+  Pose p;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) p.R(r, c) = m[4 * r + c];
+    p.t(r) = m[4 * r + 3];
+  }
+  return p;
+}
+
+enum JointType { REVOLUTE = 0, PRISMATIC = 1 };
+enum Shape { BOX = 0, CYLINDER = 1, CAPSULE = 2, SPHERE = 3, HALFSPACE = 4 };
+
+struct Kernel {
+  int nq = 0;
+  std::vector<int> jparent, jtype, jq;
+  std::vector<Eigen::Vector3d> jaxis;
+  std::vector<Pose> jplace, oMi;
+  std::vector<int> gjoint;
+  std::vector<Pose> gplace;
+  std::vector<std::shared_ptr<coal::CollisionGeometry>> shapes;
+  std::vector<int> sjoint;
+  std::vector<Eigen::Vector3d> slocal, sworld, cworld;
+  std::vector<double> srad;
+  std::vector<Eigen::Vector3d> clocal;  // one sphere around each object (centre in its joint frame)
+  std::vector<double> crad;
+  std::vector<int> pa, pb, psp_start, psp_a, psp_b;
+  std::vector<double> pmargin;
+  std::vector<bool> pground;
+  std::vector<coal::ComputeCollision> calc;
+  std::vector<coal::CollisionRequest> req;
+  std::vector<int> wjoint, wbjoint;
+  std::vector<Pose> wplace, wbplace;
+  std::vector<Eigen::Vector3d> wlo, whi;
+  std::vector<double> wrad;
+  double wall_limit = 0.0;
+  std::vector<int> free_idx;
+  std::vector<double> q;
+  long long exact_queries = 0;
+
+  void forward(const double* qv) {
+    oMi[0] = Pose{};
+    for (size_t j = 1; j < jparent.size(); ++j) {
+      Pose x;
+      const double v = jq[j] >= 0 ? qv[jq[j]] : 0.0;
+      if (jtype[j] == REVOLUTE)
+        x.R = Eigen::AngleAxisd(v, jaxis[j]).toRotationMatrix();
+      else
+        x.t = v * jaxis[j];
+      oMi[j] = oMi[jparent[j]] * jplace[j] * x;
+    }
+  }
+
+  int check(const double* qv) {
+    for (int i = 0; i < nq; ++i)
+      if (!std::isfinite(qv[i])) return 0;
+    forward(qv);
+    for (size_t w = 0; w < wjoint.size(); ++w) {
+      const Pose f = oMi[wjoint[w]] * wplace[w];
+      const Pose b = oMi[wbjoint[w]] * wbplace[w];
+      const Eigen::Vector3d p = b.R.transpose() * (f.t - b.t);
+      const double excess = std::max(std::max((p - whi[w]).maxCoeff(), (wlo[w] - p).maxCoeff()), p.norm() - wrad[w]);
+      if (!(excess <= -wall_limit)) return static_cast<int>(pa.size() + w);
+    }
+    for (size_t s = 0; s < sjoint.size(); ++s) sworld[s] = oMi[sjoint[s]].R * slocal[s] + oMi[sjoint[s]].t;
+    for (size_t g = 0; g < gjoint.size(); ++g) cworld[g] = oMi[gjoint[g]].R * clocal[g] + oMi[gjoint[g]].t;
+    for (size_t k = 0; k < pa.size(); ++k) {
+      const int a = pa[k], b = pb[k];
+      if (pground[k]) {
+        const int plane = psp_b[psp_start[k]], other = plane == a ? b : a;
+        const auto* hs = static_cast<const coal::Halfspace*>(shapes[plane].get());
+        if (hs->n.dot(cworld[other]) - hs->d - crad[other] > pmargin[k]) continue;
+      } else {
+        const double reach = pmargin[k] + crad[a] + crad[b];
+        if (reach < 0.0 || (cworld[a] - cworld[b]).squaredNorm() > reach * reach) continue;
+      }
+      double bound = INFINITY;
+      for (int i = psp_start[k]; i < psp_start[k + 1]; ++i) {
+        double d;
+        if (pground[k]) {
+          // ground pairs: psp_b holds the plane; bound = n . c - d - r
+          const auto* hs = static_cast<const coal::Halfspace*>(shapes[psp_b[i]].get());
+          d = hs->n.dot(sworld[psp_a[i]]) - hs->d - srad[psp_a[i]];
+        } else {
+          d = (sworld[psp_a[i]] - sworld[psp_b[i]]).norm() - srad[psp_a[i]] - srad[psp_b[i]];
+        }
+        bound = std::min(bound, d);
+      }
+      if (bound > pmargin[k]) continue;
+      const Pose A = oMi[gjoint[a]] * gplace[a], B = oMi[gjoint[b]] * gplace[b];
+      coal::CollisionResult res;
+      ++exact_queries;
+      calc[k](coal::Transform3s(A.R, A.t), coal::Transform3s(B.R, B.t), req[k], res);
+      if (res.isCollision()) return static_cast<int>(k);
+    }
+    return -1;
+  }
+};
+
+Eigen::Vector3d vec3(const double* p) { return Eigen::Vector3d(p[0], p[1], p[2]); }
+
+}  // namespace
+
+extern "C" {
+
+void* vk_new(int nj, const int* jparent, const int* jtype, const double* jaxis, const double* jplace, const int* jq,
+             int ng, const int* gjoint, const double* gplace, const int* gshape, const double* gparam,
+             int ns, const int* sjoint, const double* slocal, const double* srad,
+             int np, const int* pa, const int* pb, const int* psp_start, const int* psp_a, const int* psp_b,
+             int nw, const int* wjoint, const double* wplace, const int* wbjoint, const double* wbplace,
+             const double* wlo, const double* whi, const double* wrad, int nq, const double* clocal,
+             const double* crad) {
+  auto* k = new Kernel();
+  k->nq = nq;
+  for (int j = 0; j < nj; ++j) {
+    k->jparent.push_back(jparent[j]);
+    k->jtype.push_back(jtype[j]);
+    k->jaxis.push_back(vec3(jaxis + 3 * j));
+    k->jplace.push_back(pose_from(jplace + 16 * j));
+    k->jq.push_back(jq[j]);
+  }
+  k->oMi.resize(nj);
+  for (int g = 0; g < ng; ++g) {
+    k->gjoint.push_back(gjoint[g]);
+    k->gplace.push_back(pose_from(gplace + 16 * g));
+    const double* a = gparam + 4 * g;
+    std::shared_ptr<coal::CollisionGeometry> s;
+    switch (gshape[g]) {
+      case BOX: s = std::make_shared<coal::Box>(2 * a[0], 2 * a[1], 2 * a[2]); break;
+      case CYLINDER: s = std::make_shared<coal::Cylinder>(a[0], 2 * a[1]); break;
+      case CAPSULE: s = std::make_shared<coal::Capsule>(a[0], 2 * a[1]); break;
+      case SPHERE: s = std::make_shared<coal::Sphere>(a[0]); break;
+      default: s = std::make_shared<coal::Halfspace>(coal::Vec3s(a[0], a[1], a[2]), a[3]); break;
+    }
+    s->computeLocalAABB();
+    k->shapes.push_back(s);
+    k->clocal.push_back(vec3(clocal + 3 * g));
+    k->crad.push_back(crad[g]);
+  }
+  k->cworld.resize(ng);
+  for (int s = 0; s < ns; ++s) {
+    k->sjoint.push_back(sjoint[s]);
+    k->slocal.push_back(vec3(slocal + 3 * s));
+    k->srad.push_back(srad[s]);
+  }
+  k->sworld.resize(ns);
+  for (int p = 0; p < np; ++p) {
+    k->pa.push_back(pa[p]);
+    k->pb.push_back(pb[p]);
+    const bool ground = gshape[pa[p]] == HALFSPACE || gshape[pb[p]] == HALFSPACE;
+    k->pground.push_back(ground);
+    k->calc.emplace_back(k->shapes[pa[p]].get(), k->shapes[pb[p]].get());
+    coal::CollisionRequest r(coal::NO_REQUEST, 1);
+    k->req.push_back(r);
+    k->pmargin.push_back(0.0);
+  }
+  for (int p = 0; p <= np; ++p) k->psp_start.push_back(psp_start[p]);
+  for (int i = 0; i < psp_start[np]; ++i) {
+    k->psp_a.push_back(psp_a[i]);
+    k->psp_b.push_back(psp_b[i]);
+  }
+  for (int w = 0; w < nw; ++w) {
+    k->wjoint.push_back(wjoint[w]);
+    k->wplace.push_back(pose_from(wplace + 16 * w));
+    k->wbjoint.push_back(wbjoint[w]);
+    k->wbplace.push_back(pose_from(wbplace + 16 * w));
+    k->wlo.push_back(vec3(wlo + 3 * w));
+    k->whi.push_back(vec3(whi + 3 * w));
+    k->wrad.push_back(wrad[w]);
+  }
+  k->q.assign(nq, 0.0);
+  return k;
+}
+
+// margins per pair (m) and the wall limit: a walled frame must be at least wall_limit inside (< 0: outside by
+// at most -wall_limit)
+void vk_set_margins(void* h, const double* pmargin, double wall_limit) {
+  auto* k = static_cast<Kernel*>(h);
+  for (size_t p = 0; p < k->pa.size(); ++p) {
+    k->pmargin[p] = pmargin[p];
+    k->req[p].security_margin = pmargin[p];
+  }
+  k->wall_limit = wall_limit;
+}
+
+// the configuration the free joints are written into by vk_check_free
+void vk_set_template(void* h, const double* q, int nfree, const int* free_idx) {
+  auto* k = static_cast<Kernel*>(h);
+  k->q.assign(q, q + k->nq);
+  k->free_idx.assign(free_idx, free_idx + nfree);
+}
+
+int vk_check(void* h, const double* q) { return static_cast<Kernel*>(h)->check(q); }
+
+int vk_check_free(void* h, const double* x) {
+  auto* k = static_cast<Kernel*>(h);
+  for (size_t i = 0; i < k->free_idx.size(); ++i) k->q[k->free_idx[i]] = x[i];
+  return k->check(k->q.data());
+}
+
+// straight motion between two free-joint vectors a -> b, states every <= step (L2) apart, end points not
+// checked (assumed valid), coarse to fine (odd multiples of the largest power of two below the number of
+// parts first, then of each smaller one: an invalid edge is usually found early);
+// returns -1 if every state is valid, else the blocking code of the first invalid state found (vk_check)
+int vk_check_motion_free(void* h, const double* a, const double* b, double step) {
+  auto* k = static_cast<Kernel*>(h);
+  const size_t n = k->free_idx.size();
+  double len2 = 0.0;
+  for (size_t i = 0; i < n; ++i) len2 += (b[i] - a[i]) * (b[i] - a[i]);
+  const long parts = std::max(1L, static_cast<long>(std::ceil(std::sqrt(len2) / step - 1e-12)));
+  // bisection order over j = 1 .. parts - 1: levels of a binary subdivision
+  long stride = 1;
+  while (stride < parts) stride <<= 1;
+  for (; stride >= 1; stride >>= 1) {
+    for (long j = stride; j < parts; j += 2 * stride) {
+      const double s = static_cast<double>(j) / static_cast<double>(parts);
+      for (size_t i = 0; i < n; ++i) k->q[k->free_idx[i]] = a[i] + s * (b[i] - a[i]);
+      const int code = k->check(k->q.data());
+      if (code >= 0) return code;
+    }
+  }
+  return -1;
+}
+
+long long vk_exact_queries(void* h) { return static_cast<Kernel*>(h)->exact_queries; }
+
+void vk_free(void* h) { delete static_cast<Kernel*>(h); }
+}
