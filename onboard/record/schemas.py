@@ -240,6 +240,8 @@ SETPOINTS = _obj(
                        "description": "the supervisor braked at the quick-stop deceleration this tick"},
         "reseeded": {"type": "boolean",
                      "description": "setpoints restarted from the measured positions (after a drive fault reset)"},
+        "group": {**_STR_LIST, "description": "the joints the motion source commanded this tick; every other "
+                                              "joint kept its setpoint (one still moving only decelerated)"},
     },
     ["timestamp", "tick", "period_s", "joint_names", "positions", "track_names", "track_velocities"],
 )

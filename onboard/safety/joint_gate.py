@@ -36,6 +36,16 @@ class JointGate:
         self.accel = a
         self.a_step = a * dt_s * dt_s
 
+    def box(self, q: np.ndarray, dq_last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The step box ``lo <= dq <= hi`` of :meth:`limit` (position, velocity and acceleration together);
+        where the three cannot all hold, ``lo > hi`` (the supervisor leaves those joints to :meth:`limit`)."""
+        dt = self.dt_s
+        d_up = np.maximum(self.hi - q, 0.0)
+        d_dn = np.maximum(q - self.lo, 0.0)
+        up = np.minimum(np.minimum(d_up, np.sqrt(self.accel * d_up) * dt), self.v_step)
+        dn = np.maximum(-np.minimum(d_dn, np.sqrt(self.accel * d_dn) * dt), -self.v_step)
+        return np.maximum(dn, dq_last - self.a_step), np.minimum(up, dq_last + self.a_step)
+
     def limit(self, q: np.ndarray, dq_last: np.ndarray, dq: np.ndarray,
               status: SupervisorStatus | None, accel_scale: float = 1.0) -> np.ndarray:
         """``accel_scale`` > 1 only for the emergency brake of the final check (the quick-stop deceleration,

@@ -247,7 +247,24 @@ class Supervisor:
         rows = rows_w + rows_c
         dq = dq_req
         if rows:
-            dq = project_onto_halfspaces(dq_req, np.array(rows), np.array(b_w + b_c))
+            A, b = np.array(rows), np.array(b_w + b_c)
+            dq = project_onto_halfspaces(dq_req, A, b)
+            # The joint gate's box (limits, velocity, acceleration) joins the projection where the first
+            # result leaves it: clipping a joint afterwards would turn the step off the constraints (e.g. a
+            # joint at its bound while the tool slides along a wall) and leave the final check to brake.
+            lo, hi = self.gate.box(q, self.dq_last)
+            for _ in range(3):
+                out = group & (lo <= hi) & ((dq < lo - 1e-12) | (dq > hi + 1e-12))
+                if not np.any(out):
+                    break
+                extra_rows, extra_b = [], []
+                for j in np.flatnonzero(out):
+                    e = np.zeros(m.nq)
+                    e[j] = 1.0
+                    extra_rows += [e, -e]
+                    extra_b += [hi[j], -lo[j]]
+                A, b = np.vstack([A, extra_rows]), np.concatenate([b, extra_b])
+                dq = project_onto_halfspaces(dq_req, A, b, max_iter=40)
             dq = np.where(group, dq, 0.0)   # exact zeros outside the group (the rows are zero there)
         # 6: joint gate (a joint outside the group that is still moving only brakes: its request is zero)
         dq = self.gate.limit(q, self.dq_last, dq, st)

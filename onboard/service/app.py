@@ -514,10 +514,9 @@ class OnboardService:
             self.link.ack(cmd, MAV_RESULT_FAILED, text="no configuration switch is running")
             return
         self.switch.cancel(f"cancelled by sysid {cmd.source_sysid}")
-        if self._switch_cmd is not None:
-            self.link.ack(self._switch_cmd, MAV_RESULT_CANCELLED, text="switch cancelled")
-            self._switch_cmd = None
-        self.link.ack(cmd, MAV_RESULT_ACCEPTED, text="switch cancelled")
+        # COMMAND_CANCEL has no ACK of its own: the cancelled command is answered with CANCELLED
+        self.link.ack(cmd, MAV_RESULT_CANCELLED, text="switch cancelled")
+        self._switch_cmd = None
 
     def _handle_edges(self, inp: OperatorInput, now: float) -> None:
         p = inp.pressed
@@ -777,6 +776,7 @@ class OnboardService:
                                                             source=request.source))
         sp = T.setpoints(stamp_ns, self.tick, self.dt_s, self.model.joint_names, self.q_setpoint,
                          TRACK_JOINTS, self.track_setpoint, source=request.source)
+        sp["group"] = [self.model.joint_names[i] for i in st.group]   # what the motion source commanded
         if self._reseeded:
             sp["reseeded"] = True
             self._reseeded = False

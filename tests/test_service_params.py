@@ -1,0 +1,59 @@
+"""Parameters that cannot break the loop (issue 11 item 6): a PARAM_SET is checked against the whole
+configuration it makes; a corrupt parameter file is kept and reported; persisted values reach the supervisor."""
+
+from __future__ import annotations
+
+import json
+
+from onboard.link.params import ParamStore
+from onboard.service.config import load_config
+from onboard.service.service_params import PARAMS, apply_changes, configuration_problem, register_service_params
+
+
+def store(path=None) -> tuple[ParamStore, object]:
+    cfg = load_config()
+    s = ParamStore(path=path)
+    register_service_params(s, cfg)
+    return s, cfg
+
+
+def test_a_value_in_its_own_range_that_breaks_a_cross_rule_is_refused_and_the_old_one_kept():
+    s, cfg = store()
+    # 0.2 m is inside SAF_THRESH_M's own range but above collision_watch_m (0.1 m)
+    r = s.set("SAF_THRESH_M", 0.2)
+    assert not r.accepted and "collision_watch_m" in r.reason and s.get("SAF_THRESH_M") == 0.05
+    assert configuration_problem(cfg, {"SAF_THRESH_M": 0.2})
+    assert not s.take_changes()
+
+
+def test_every_parameter_set_to_a_valid_value_yields_a_configuration_that_loads():
+    s, cfg = store()
+    for name in PARAMS:
+        spec = s.spec(name)
+        v = s.get(name)
+        hi = spec.maximum if spec.maximum is not None else v + 1.0
+        r = s.set(name, v + 0.1 * (hi - v))
+        if r.accepted:
+            apply_changes(cfg, s.values()).safety.validate()
+        else:
+            assert r.reason, f"{name} refused without a reason"
+        s.set(name, v)
+
+
+def test_a_corrupt_parameter_file_is_kept_under_a_new_name_and_reported(tmp_path):
+    path = tmp_path / "params.json"
+    path.write_text("{not json")
+    s, _ = store(path)
+    assert s.get("SAF_THRESH_M") == 0.05
+    kept = tmp_path / "params.json.corrupt-0"
+    assert kept.read_text() == "{not json" and "kept as" in s.last_load_error
+    assert s.set("SAF_THRESH_M", 0.06).accepted           # persisting again does not touch the kept file
+    assert kept.read_text() == "{not json" and json.loads(path.read_text())["SAF_THRESH_M"] == 0.06
+
+
+def test_persisted_values_are_part_of_the_configuration(tmp_path):
+    path = tmp_path / "params.json"
+    path.write_text(json.dumps({"SAF_THRESH_M": 0.07, "SAF_D0_M": 0.06}))
+    s, cfg = store(path)
+    new = apply_changes(cfg, {k: v for k, v in s.values().items() if k in PARAMS})
+    assert new.safety.threshold_m == 0.07 and new.safety.d0_m == 0.06
