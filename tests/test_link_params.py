@@ -113,3 +113,33 @@ def test_button_parameters_default_to_the_issue_layout():
         assert fns[bit_of(button)] == fn
         assert s.get(f"BTN{bit_of(button)}_FN") == BUTTON_FUNCTIONS.index(fn)
     assert len(BUTTON_NAMES) <= 32 and not s.set("BTN0_FN", len(BUTTON_FUNCTIONS)).accepted
+
+
+def test_param_values_travel_as_real32_and_int_sets_are_understood_c_cast_or_bytewise(tmp_path):
+    """MAVSDK reads and writes INT32 bytewise for a generic autopilot, MAVProxy C-cast: REAL32 on the wire is
+    the same in both, and a PARAM_SET of either integer encoding is decoded."""
+    import os
+    import struct
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from test_link_util import RawGcs, make_endpoint
+
+    e = make_endpoint(tmp_path)
+    e.start()
+    g = RawGcs(e.local_address[1])
+    try:
+        d = g.d
+        g.send(d.MAVLink_param_request_read_message(1, 1, b"BTN12_FN", -1))
+        pv = g.wait("PARAM_VALUE")
+        assert pv.param_type == d.MAV_PARAM_TYPE_REAL32 and pv.param_value == e.params.get("BTN12_FN")
+        g.send(d.MAVLink_param_set_message(1, 1, b"BTN15_FN", 3.0, d.MAV_PARAM_TYPE_INT32))           # C-cast
+        assert g.wait("PARAM_VALUE", pred=lambda m: m.param_id == "BTN15_FN").param_value == 3.0
+        bytewise = struct.unpack("<f", struct.pack("<i", 4))[0]                                         # 5.6e-45
+        g.send(d.MAVLink_param_set_message(1, 1, b"BTN15_FN", bytewise, d.MAV_PARAM_TYPE_INT32))
+        assert g.wait("PARAM_VALUE", pred=lambda m: m.param_id == "BTN15_FN" and m.param_value == 4.0)
+        assert e.params.get("BTN15_FN") == 4
+        g.send(d.MAVLink_param_set_message(1, 1, b"BTN15_FN", 2.5, d.MAV_PARAM_TYPE_REAL32))            # not an int
+        assert g.wait("PARAM_ERROR").param_id == "BTN15_FN" and e.params.get("BTN15_FN") == 4
+    finally:
+        g.close()
+        e.stop()

@@ -956,7 +956,8 @@ class MavlinkEndpoint:
             self._param_error(msg, name, d.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
             self._refusal(f"param:{src}", f"PARAM_SET {name} refused: wrong type {int(msg.param_type)}")
         else:
-            result = self.params.set(name, float(msg.param_value))
+            value = param_protocol.decode_set_value(self.params, name, int(msg.param_type), float(msg.param_value))
+            result = self.params.set(name, value)
             if not result.accepted:
                 self.counters.param_refused += 1
                 self._param_error(msg, name, d.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
