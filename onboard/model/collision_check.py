@@ -76,6 +76,12 @@ class ClearanceCheck(ABC):
     @abstractmethod
     def set_margins(self, robot_m: float, ground_m: float, wall_pad_m: float = 0.0) -> None: ...
 
+    def use(self, robot_m: float, ground_m: float, wall_pad_m: float = 0.0) -> ClearanceCheck:
+        """Set the margins unless they are already these (several users share one check)."""
+        if self.requested != (robot_m, ground_m, wall_pad_m):
+            self.set_margins(robot_m, ground_m, wall_pad_m)
+        return self
+
     @abstractmethod
     def check(self, q: np.ndarray) -> Blocker | None: ...
 
@@ -83,8 +89,9 @@ class ClearanceCheck(ABC):
         return self.check(q) is None
 
     def for_free_joints(self, template: np.ndarray, free: np.ndarray) -> FreeJointCheck:
-        """The check as a function of the free joints ``x`` only (``q = template`` with ``q[free] = x``):
-        what OMPL and the roadmap call per state and per straight motion."""
+        """The check as a function of the free joints ``x`` only (``q = template`` with ``q[free] = x``), with
+        the margins set now (:meth:`use`; they are set again if another user changed them in between): what
+        OMPL and the roadmap call per state and per straight motion."""
         return FreeJointCheck(self, template, free)
 
     def _pair_blocker(self, k: int) -> Blocker:
@@ -104,6 +111,7 @@ class PythonClearanceCheck(ClearanceCheck):
     """Pure Python + Pinocchio/coal calls: ``RobotModel.is_clear`` and the supervisor's ``Walls``."""
 
     def set_margins(self, robot_m: float, ground_m: float, wall_pad_m: float = 0.0) -> None:
+        self.requested = (robot_m, ground_m, wall_pad_m)
         self.margins = (robot_m + SLACK_M, ground_m + SLACK_M, wall_pad_m)
 
     def check(self, q: np.ndarray) -> Blocker | None:
@@ -147,6 +155,9 @@ class FreeJointCheck:
         self.template = np.array(template, dtype=float)
         self.free = np.asarray(free, dtype=int)
         self.buffer = np.zeros(len(self.free))   # OMPL's callback may write x here, then call raw()
+        if check.requested is None:
+            raise ValueError("set the check's margins (ClearanceCheck.use) before taking a free-joint view")
+        self.margins = check.requested
 
     def full(self, x: np.ndarray) -> np.ndarray:
         q = self.template.copy()
@@ -154,6 +165,8 @@ class FreeJointCheck:
         return q
 
     def blocker(self, x: np.ndarray) -> Blocker | None:
+        if self.parent.requested != self.margins:
+            self.parent.use(*self.margins)
         return self.parent.check(self.full(x))
 
     def __call__(self, x: np.ndarray) -> bool:
@@ -189,6 +202,8 @@ class _CompiledFreeJointCheck(FreeJointCheck):
 
     def _own(self) -> None:
         k = self.parent
+        if k.requested != self.margins:
+            k.use(*self.margins)
         k._lib.vk_set_template(k._handle, self.template.ctypes.data_as(ctypes.c_void_p), len(self._idx),
                                self._idx.ctypes.data_as(ctypes.c_void_p))
         k._owner = self
@@ -355,11 +370,13 @@ class CompiledClearanceCheck(ClearanceCheck):
             self._handle = None
 
     def set_margins(self, robot_m: float, ground_m: float, wall_pad_m: float = 0.0) -> None:
+        self.requested = (robot_m, ground_m, wall_pad_m)
         self.margins = (robot_m + SLACK_M, ground_m + SLACK_M, wall_pad_m)
         per_pair = np.concatenate([np.full(len(self.robot_pairs), robot_m + SLACK_M),
                                    np.full(len(self.ground_pairs), ground_m + SLACK_M)])
         self._lib.vk_set_margins(self._handle, per_pair.ctypes.data_as(ctypes.c_void_p),
                                  ctypes.c_double(wall_pad_m))
+        self._owner = None   # a free-joint view re-checks its margins before its next call
 
     def _blocker(self, code: int) -> Blocker | None:
         if code < 0:

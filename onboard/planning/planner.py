@@ -196,7 +196,8 @@ class SwitchPlanner:
             goal_q = random_reachable_configuration(
                 m, self.validity, rng, q_start, self._usable_roadmap(q_start, request),
                 self.config.motion_check_step_rad, self.roadmap_settings.connect_tries,
-                pad_m=self.config.clearance_pad_m, margin_rad=self.config.joint_margin_rad)
+                pad_m=self.config.clearance_pad_m, margin_rad=self.config.joint_margin_rad,
+                start_validity=self.start_validity(q_start))
             request = replace(request, goal_q=goal_q, random_seed=None)
         goal = resolve_goal(m, self.presets, q_start, request)
         err = joint_limit_error(m, q_start, "start configuration", StartOutsideLimitsError)
@@ -228,6 +229,16 @@ class SwitchPlanner:
             )
         return goal
 
+    def start_validity(self, q_start: np.ndarray) -> StateValidity:
+        """The validity a path from ``q_start`` keeps: the nominal thresholds, or, for a start inside the
+        limited zone (d0 <= d < threshold), its own clearance less 1 mm (numerical slack), never below d0."""
+        d_robot, d_ground = (r.distance_m for r in self.validity.clearance(q_start))
+        thr = min(self.validity.threshold_m, max(self.floor_m, d_robot - 1e-3))
+        gthr = min(self.validity.ground_threshold_m, max(self.ground_floor_m, d_ground - 1e-3))
+        if (thr, gthr) == (self.validity.threshold_m, self.validity.ground_threshold_m):
+            return self.validity
+        return StateValidity(self.model, thr, gthr, self.validity.walls, check=self.validity.check)
+
     def _threshold_for(self, r) -> float:
         return self.validity.ground_threshold_m if r.body_other == "ground" else self.validity.threshold_m
 
@@ -256,11 +267,8 @@ class SwitchPlanner:
         box = JointBox(free, lo, hi)
         # a start inside the limited zone (d0 <= d < threshold): keep at least its own clearance (1 mm less, for
         # numerical slack), never less than d0
-        d_robot, d_ground = (r.distance_m for r in self.validity.clearance(q_start))
-        thr = min(self.validity.threshold_m, max(self.floor_m, d_robot - 1e-3))
-        gthr = min(self.validity.ground_threshold_m, max(self.ground_floor_m, d_ground - 1e-3))
-        validity = (self.validity if (thr, gthr) == (self.validity.threshold_m, self.validity.ground_threshold_m)
-                    else StateValidity(m, thr, gthr, self.validity.walls))
+        validity = self.start_validity(q_start)
+        thr, gthr = validity.threshold_m, validity.ground_threshold_m
         # the pad is at most half the start's and goal's own margins, so both stay strictly valid
         pad = max(0.0, min(cfg.clearance_pad_m, *(0.5 * x for x in (*validity.margins_m(q_start),
                                                                     *validity.margins_m(goal)))))

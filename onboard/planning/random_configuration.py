@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from onboard.model.robot_model import RobotModel
+from onboard.planning.dense_validation import WALL_TOLERANCE_M
 from onboard.planning.errors import PlanningError
 from onboard.planning.validity import StateValidity
 
@@ -54,15 +55,19 @@ def random_reachable_configuration(
     pad_m: float = 0.005,
     margin_rad: float = 0.02,
     max_candidates: int = 200,
+    start_validity: StateValidity | None = None,
 ) -> np.ndarray:
     """A random safe configuration (as :func:`random_safe_configuration`, other joints from ``start``) that
     the start can reach: joined to one of the start's roadmap components. Without a roadmap (not built
-    yet, or the start's other joints differ from its template) any safe one; the plan then validates it."""
+    yet, or the start's other joints differ from its template) any safe one; the plan then validates it.
+    ``start_validity``: what a motion from the start must keep (a start in the limited zone keeps its own
+    clearance, ``SwitchPlanner.start_validity``); the start may touch a wall within its tolerance."""
     if roadmap is None:
         return random_safe_configuration(model, validity, rng, start, pad_m, margin_rad)
     free = roadmap.free
     check = validity.clear_check(pad_m, pad_m).for_free_joints(start, free)
-    reach = roadmap.components(roadmap.connect(np.asarray(start)[free], check, step_rad, tries))
+    start_check = (start_validity or validity).clear_check(0.0, -WALL_TOLERANCE_M).for_free_joints(start, free)
+    reach = roadmap.components(roadmap.connect(np.asarray(start)[free], start_check, step_rad, tries))
     if not reach:
         return random_safe_configuration(model, validity, rng, start, pad_m, margin_rad)
     for _ in range(max_candidates):

@@ -61,11 +61,7 @@ class StateValidity:
 
     def clear_check(self, pad_m: float = 0.0, wall_pad_m: float = 0.0) -> ClearanceCheck:
         """The yes/no check with margins threshold + ``pad_m`` and walls ``wall_pad_m`` inside."""
-        margins = (self.threshold_m + pad_m, self.ground_threshold_m + pad_m, wall_pad_m)
-        if self.check.margins is None or self.check.requested != margins:
-            self.check.set_margins(*margins)
-            self.check.requested = margins
-        return self.check
+        return self.check.use(self.threshold_m + pad_m, self.ground_threshold_m + pad_m, wall_pad_m)
 
     def blocker(self, q: np.ndarray, pad_m: float = 0.0, wall_pad_m: float = 0.0) -> Blocker | None:
         """What makes ``q`` invalid for :meth:`is_clear` (the first pair or walled frame found), or None."""
