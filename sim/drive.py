@@ -1,104 +1,200 @@
-"""One emulated CiA 402 servo drive: NMT slave, SDO server, heartbeat producer and consumer, PDOs, state
-machine.
+"""One emulated CiA 402 servo drive, started from its EDS vendor defaults: NMT slave, SDO server (expedited and
+segmented), heartbeat producer and consumer, PDOs, the CiA 402 state machine with its stop options, a holding
+brake and the factor group.
 
-Protocol behaviour (CiA 301 v4.2, CiA 402-2 v4.1):
-- NMT (7.2.8.3.1): boot-up message after reset, PRE-OPERATIONAL (SDO only), OPERATIONAL (PDOs), STOPPED.
-  Reset communication restores 0x1000..0x1FFF; reset node restores everything and the CiA 402 state.
-- SDO server, expedited only (7.2.4.3.3/6), with abort codes for unknown objects, read-only objects, wrong
-  lengths, invalid values and PDO mapping changed while the PDO is valid (7.2.2.2 mapping procedure).
-- Synchronous PDOs (7.2.2.4): RPDO data received between two SYNCs takes effect at the next SYNC; at each
-  SYNC the
-  drive samples its actual values and sends every valid TPDO whose transmission type n (1..240) is due.
-- Heartbeat producer 0x1017 and consumer 0x1016 (7.2.8.3.2.2); a consumer timeout sends EMCY 0x8130 and
-  runs the
-  abort connection option 0x6007 (CiA 402-2 6.1.1): 1 fault, 2 disable voltage, 3 quick stop. Leaving
-  OPERATIONAL (NMT stop, pre-operational, reset) runs it too.
-- CiA 402 state machine (``onboard.motors.cia402.next_state``), CSP (8) with linear interpolation of the
-  target
-  over the measured SYNC interval, CSV (9). Quick stop and disabled states hold the position (brake).
+What the twin does that a master must configure (every default comes from the drive's EDS):
+- Units (CiA 402-2 6.4, factor group): positions in encoder increments scaled by 0x6091 gear ratio and 0x6092
+  feed constant (where the drive has them), velocities in 0x60A9 (rpm of the motor shaft by default; the
+  prefix byte selects 0.1 / 0.01 rpm), accelerations in velocity units per second. 0x608F holds the motor
+  encoder's resolution (commissioned; read-only over CAN).
+- Interpolation (0x60C2): a CSP target is approached linearly over the interpolation period; the drive
+  compares the median of 32 SYNC intervals with that period and faults (EMCY 0xFF01) when they differ by more
+  than 4x (a loaded host's loop may run at half its rate; a wrong 0x60C2 is off by far more).
+- SYNC monitoring (0x1006): with a cycle period set, no SYNC for 40 periods while enabled is a fault (0xFF02).
+- Stopping: quick stop 0x605A (0 coast, 1 slow-down ramp 0x6084, 2/3 quick-stop ramp 0x6085, each then SWITCH
+  ON DISABLED; 5/6/7/8 the same ramps and stay in QUICK STOP ACTIVE, from where transition 16 re-enables),
+  shutdown 0x605B and disable operation 0x605C (0 coast, 1 ramp 0x6084), fault reaction 0x605E (0 coast,
+  1 ramp 0x6084, 2 ramp 0x6085), disable voltage always coasts. Coasting cuts the torque at once and the
+  holding brake closes after its closing delay (0x2011): a gravity-loaded joint sags in between. A ramp ends
+  with the brake closed while the motor still holds, then the torque is cut. Statusword bit 14 = brake applied.
+- Limits: 0x607D software position limits clamp CSP targets (statusword bit 11), 0x6080 max motor speed,
+  0x6072 max torque (per mille of 0x6076) is the force the joint can exert.
+- Following error (0x6065 window in position units, 0x6066 time in ms; 0xFFFFFFFF = off): statusword bit 13,
+  EMCY 0x8611, fault.
+- Heartbeat consumer 0x1016 with abort connection option 0x6007 (0 nothing, 1 fault, 2 disable voltage,
+  3 quick stop); TPDO COB-IDs refuse a write that clears bit 30 (the drive does not support RTR).
+- Referencing: 0x2010 = 1 with a multi-turn absolute encoder, else 0 until homed.
 
 No I/O here: frames come in through ``handle_*``, frames to send are collected in ``outbox`` as
-``(cob_id, bytes)``, and the robot loop (``sim/robot.py``) moves them and the motor commands to pybullet.
+``(cob_id, bytes)``; ``sim/robot.py`` moves them and the motor commands to pybullet.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import struct
 from collections import deque
 
-from onboard.motors import cia301, cia402, emcy, pdo, sdo
-from onboard.motors.cia301 import NmtCommand, NmtState
-from onboard.motors.cia402 import Cia402State
-from sim.object_dictionary import Entry, ObjectDictionary, pack_format
+from sim import cia402
+from sim import protocol as p
+from sim.cia402 import State
+from sim.hardware import JointHardware
+from sim.object_dictionary import Entry, ObjectDictionary, in_range, pack_format
 from sim.physics import JointLimits
 
-_S = Cia402State
-_FAULT_REACTION_S = 0.002  # time spent in FAULT REACTION ACTIVE before FAULT
+_FAULT_REACTION_MIN_S = 0.002
+_SYNC_WINDOW = 32  # SYNC intervals averaged for the 0x60C2 check
+_SYNC_LOST_PERIODS = 40  # 0x1006 monitoring: no SYNC for this many periods (after the heartbeat consumer)
+_BRAKE_TORQUE_FACTOR = 3.0  # holding brake torque, in multiples of the motor's peak joint torque
+EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
+EMCY_SYNC_PERIOD = 0xFF01  # manufacturer-specific: SYNC interval does not match 0x60C2
+EMCY_SYNC_LOST = 0xFF02  # manufacturer-specific: no SYNC within 40 x 0x1006
+RPM_UNIT = 0xB44700  # 0x60A9 bits 23..0: revolutions (0xB4) per minute (0x47)
+MODE_HOMING, MODE_CSP, MODE_CSV = 6, 8, 9
 
 
-class _CompiledPdo:
-    def __init__(self, cob_id: int, entries: list[Entry], sync_every: int) -> None:
-        self.cob_id = cob_id
-        self.entries = entries
+class _Pdo:
+    def __init__(self, number: int, cob_id: int, entries: list[Entry], ttype: int, inhibit: int, timer: int):
+        self.number, self.cob_id, self.entries, self.ttype = number, cob_id, entries, ttype
         self.struct = pack_format([e.kind for e in entries])
-        self.sync_every = max(1, sync_every)
+        self.inhibit_s, self.timer_s = inhibit * 1e-4, timer * 1e-3
         self.sync_count = 0
         self.pending: tuple[int, ...] | None = None
+        self.last_data: bytes | None = None
+        self.last_sent_s = -math.inf
 
 
 class DriveEmulator:
-    """Emulated drive of one joint (``counts_per_unit`` is its firmware scaling, as in the master's
-    config)."""
+    """The drive of one joint, built from ``hw`` (the physical facts) and its EDS."""
 
-    def __init__(
-        self,
-        joint: str,
-        node_id: int,
-        counts_per_unit: float,
-        limits: JointLimits,
-        initial_position: float = 0.0,
-    ) -> None:
-        self.joint, self.node_id, self.counts, self.limits = joint, node_id, counts_per_unit, limits
-        self.od = ObjectDictionary(node_id)
+    def __init__(self, hw: JointHardware, limits: JointLimits, initial_position: float = 0.0) -> None:
+        self.hw, self.limits = hw, limits
+        self.joint, self.node_id = hw.joint, hw.node_id
+        self.od = ObjectDictionary(hw.eds, hw.node_id)
+        self._commission()
         self.outbox: list[tuple[int, bytes]] = []
-        self.nmt = NmtState.BOOT_UP
-        self.state = _S.NOT_READY_TO_SWITCH_ON
+        self.nmt = p.NmtState.BOOT_UP
+        self.state = State.NOT_READY_TO_SWITCH_ON
         self.prev_controlword = 0
-        self.q, self.dq, self.tau_fraction = initial_position, 0.0, 0.0
-        self.hold_position = initial_position
-        self.interp_from = self.interp_to = initial_position
-        self.interp_t0 = 0.0
-        self.sync_period_s = 0.005
-        self.last_sync_s: float | None = None
+        self.q, self.dq, self.tau = initial_position, 0.0, 0.0
+        self.referenced = hw.absolute
+        # power stage: "off" (no torque), "follow" (mode of operation), "ramp" (stopping), "hold" (torque on,
+        # standing still), "closing" (torque on, brake closing), "coast" (no torque, brake closing)
+        self.phase = "off"
+        self.brake_applied = True
+        self.brake_position = initial_position
+        self._phase_since_s = 0.0
+        self._after_stop: State | None = None  # state entered when a ramp (+ brake) is done
+        self._ramp_decel = 0.0
+        self.demand_q, self.demand_v = initial_position, 0.0
+        self._interp_from = self._interp_to = initial_position
+        self._interp_t0 = 0.0
         self.velocity_target = 0.0
-        self.rpdos: list[_CompiledPdo] = []
-        self.tpdos: list[_CompiledPdo] = []
-        self.rx_version = 0  # bumped when the RPDO COB-IDs change (the robot re-routes)
-        self._hb_last_sent_s: float | None = None
-        self._consumer_last_s: float | None = None  # None = consumer not (yet) active
-        self._fault_reaction_since_s: float | None = None
-        # fault injection (set by SimulatedRobot)
+        self.last_sync_s: float | None = None
+        self._sync_intervals: deque[float] = deque(maxlen=_SYNC_WINDOW)
+        self._fe_since_s: float | None = None
+        self.following_error = False
+        self.limit_active = False
+        self.rpdos: list[_Pdo] = []
+        self.tpdos: list[_Pdo] = []
+        self.rx_version = 0
+        self._hb_last_s: float | None = None
+        self._consumers: dict[int, float | None] = {}
+        self._fault_since_s: float | None = None
+        self._sdo_session: tuple | None = None
         self.heartbeat_stopped = False
         self.refuse_enable = False
         self.jammed_at: float | None = None
-        # observations for tests
-        self.events: deque[tuple[float, str]] = deque(maxlen=2000)
-        self.quick_stop_at_s: float | None = None
-        self.consumer_timeout_at_s: float | None = None
-        self.last_master_heartbeat_s: float | None = None
+        self.events: deque[tuple[float, str]] = deque(maxlen=4000)
         self.malformed = 0
         self.pdo_length_errors = 0
-        self._set_state(_S.SWITCH_ON_DISABLED, 0.0)  # transition 1: initialisation done
+        self.dt_s = 0.001  # the physics step (set by the robot)
+        self.last_master_heartbeat_s: float | None = None
+        self.quirks: dict[tuple[int, int], int] = {}  # (index, sub) -> value kept whatever is written
+        self._cache: tuple | None = None
+        self._last_sync_stamp: float | None = None
+        self._event_tpdos: list[_Pdo] = []
+        self._set_state(State.SWITCH_ON_DISABLED, 0.0)  # transition 1
         self._boot(0.0)
+
+    # ------------------------------------------------------------------ construction
+
+    def _commission(self) -> None:
+        """What the vendor's commissioning tool stores for this motor: the encoder resolution, the serial."""
+        for key, value in (((0x608F, 1), self.hw.encoder_counts), ((0x1018, 4), self.hw.serial_number)):
+            if key in self.od and value:
+                e = self.od.entries[key]
+                e.value = value
+                e.obj = dataclasses.replace(e.obj, default=value)
+
+    def power_cycle(self, now: float) -> None:
+        """Supply interruption: every object back to its default, state machine restarts, boot-up sent."""
+        self.od.reset_application()
+        self.referenced = self.hw.absolute
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self._power_off(now, brake_now=True)
+        self._set_state(State.SWITCH_ON_DISABLED, now)
+        self.prev_controlword = 0
+        self._boot(now)
+
+    # ------------------------------------------------------------------ units (CiA 402-2 6.4, own code)
+
+    def _user_per_increment(self) -> float:
+        od = self.od
+        if not od.has(0x6092):
+            return 1.0
+        res = od.get(0x608F, 1) / od.get(0x608F, 2)
+        gear = od.get(0x6091, 1) / od.get(0x6091, 2)
+        feed = od.get(0x6092, 1) / od.get(0x6092, 2)
+        return feed / (res * gear)
+
+    def _increments(self, q: float) -> float:
+        hw = self.hw
+        res = self.od.get(0x608F, 1) / self.od.get(0x608F, 2)
+        return hw.direction * q * hw.joint_rev_per_unit * hw.gear_ratio * res + hw.zero_offset_counts
+
+    def position_user(self, q: float) -> float:
+        return self._increments(q) * self._user_per_increment()
+
+    def position_joint(self, user: float) -> float:
+        hw = self.hw
+        res = self.od.get(0x608F, 1) / self.od.get(0x608F, 2)
+        inc = user / self._user_per_increment()
+        return (inc - hw.zero_offset_counts) / (hw.direction * hw.joint_rev_per_unit * hw.gear_ratio * res)
+
+    def _velocity_user_per_joint(self) -> float:
+        """Velocity units per joint unit/s: motor revolutions per minute (or second) / 10^prefix."""
+        si = self.od.get(0x60A9)
+        prefix = struct.unpack("b", bytes([si >> 24]))[0]
+        per_s = ((si >> 8) & 0xFF) == 0x03
+        motor_rev_per_joint = self.hw.joint_rev_per_unit * self.hw.gear_ratio
+        return self.hw.direction * motor_rev_per_joint * (1.0 if per_s else 60.0) / 10.0**prefix
+
+    def _accel_joint(self, user: int) -> float:
+        return abs(user / self._velocity_user_per_joint())
+
+    def _max_speed_joint(self) -> float:
+        rpm = self.od.get(0x6080) if self.od.has(0x6080) else math.inf
+        v_motor = rpm / 60.0 / (self.hw.joint_rev_per_unit * self.hw.gear_ratio)
+        return min(v_motor, self.limits.velocity)
+
+    def peak_force(self) -> float:
+        """Joint torque (force) limit from 0x6072 max torque (per mille of 0x6076 rated torque, mN m)."""
+        motor_nm = self.od.get(0x6072) / 1000.0 * self.od.get(0x6076) / 1000.0
+        return motor_nm * self.hw.gear_ratio * 2.0 * math.pi * self.hw.joint_rev_per_unit
+
+    def _interpolation_period_s(self) -> float:
+        return self.od.get(0x60C2, 1) * 10.0 ** self.od.get(0x60C2, 2)
 
     # ------------------------------------------------------------------ frames in
 
     def rx_cob_ids(self) -> dict[int, str]:
-        """COB-IDs this node consumes besides the broadcasts (NMT, SYNC, heartbeats)."""
-        ids = {cia301.SDO_RX_BASE + self.node_id: "sdo"}
-        for p in self.rpdos:
-            ids[p.cob_id] = "rpdo"
+        ids = {p.SDO_RX + self.node_id: "sdo"}
+        for pd in self.rpdos:
+            ids[pd.cob_id] = "rpdo"
         return ids
 
     def handle_nmt(self, data: bytes, now: float) -> None:
@@ -108,21 +204,23 @@ class DriveEmulator:
         cmd, target = data[0], data[1]
         if target not in (0, self.node_id):
             return
-        was_operational = self.nmt is NmtState.OPERATIONAL
-        if cmd == NmtCommand.START:
-            self.nmt = NmtState.OPERATIONAL
-        elif cmd == NmtCommand.STOP:
-            self.nmt = NmtState.STOPPED
-        elif cmd == NmtCommand.ENTER_PRE_OPERATIONAL:
-            self.nmt = NmtState.PRE_OPERATIONAL
-        elif cmd == NmtCommand.RESET_NODE:
+        was_op = self.nmt is p.NmtState.OPERATIONAL
+        if cmd == p.NmtCommand.START:
+            self.nmt = p.NmtState.OPERATIONAL
+        elif cmd == p.NmtCommand.STOP:
+            self.nmt = p.NmtState.STOPPED
+        elif cmd == p.NmtCommand.PRE_OPERATIONAL:
+            self.nmt = p.NmtState.PRE_OPERATIONAL
+        elif cmd == p.NmtCommand.RESET_NODE:
             self._abort_connection(now, "NMT reset node")
             self.od.reset_application()
-            self._set_state(_S.SWITCH_ON_DISABLED, now)
+            self.state = State.NOT_READY_TO_SWITCH_ON
+            self._power_off(now, brake_now=False)
+            self._set_state(State.SWITCH_ON_DISABLED, now)
             self._boot(now)
             return
-        elif cmd == NmtCommand.RESET_COMMUNICATION:
-            if was_operational:
+        elif cmd == p.NmtCommand.RESET_COMMUNICATION:
+            if was_op:
                 self._abort_connection(now, "NMT reset communication")
             self.od.reset_communication()
             self._boot(now)
@@ -130,282 +228,565 @@ class DriveEmulator:
         else:
             self.malformed += 1
             return
-        if was_operational and self.nmt is not NmtState.OPERATIONAL:
-            self._abort_connection(now, f"NMT {self.nmt.name}")
         self.events.append((now, f"nmt {self.nmt.name}"))
+        if was_op and self.nmt is not p.NmtState.OPERATIONAL:
+            self._abort_connection(now, f"NMT {self.nmt.name}")
 
-    def handle_heartbeat(self, producer_id: int, data: bytes, now: float) -> None:
-        consumer = self.od.get(pdo.OD_CONSUMER_HEARTBEAT, 1)
-        if len(data) != 1 or producer_id != (consumer >> 16) & 0x7F or consumer & 0xFFFF == 0:
+    def handle_heartbeat(self, producer: int, data: bytes, now: float) -> None:
+        if len(data) != 1:
             return
-        self._consumer_last_s = now  # first heartbeat activates the consumer (CiA 301 7.2.8.3.2.2)
-        self.last_master_heartbeat_s = now
+        for sub in range(1, self.od.get(0x1016, 0) + 1):
+            v = self.od.get(0x1016, sub)
+            if (v >> 16) & 0x7F == producer and v & 0xFFFF:
+                self._consumers[sub] = now  # the first heartbeat arms the consumer (CiA 301 7.2.8.3.2.2)
+                self.last_master_heartbeat_s = now
 
     def handle_sdo(self, data: bytes, now: float) -> None:
-        f = sdo.decode(data)
-        if f is None:
+        if len(data) != 8:
             self.malformed += 1
             return
-        if f.command == sdo.CS_ABORT:
+        head = data[0]
+        cs = head >> 5
+        index, sub = struct.unpack_from("<HB", data, 1)
+        sess = self._sdo_session
+        if cs == p.CS_ABORT:
+            self._sdo_session = None
             return
-        if f.command == sdo.CCS_UPLOAD_INITIATE:
-            r = self.od.read(f.index, f.subindex)
-            self._send_sdo(
-                sdo.abort(f.index, f.subindex, r)
-                if isinstance(r, int)
-                else sdo.upload_response(f.index, f.subindex, r)
-            )
+        if cs == p.CCS_DOWNLOAD_SEGMENT and sess and sess[0] == "down":
+            self._download_segment(data, sess, now)
             return
-        if f.command != sdo.CCS_DOWNLOAD_INITIATE or not f.expedited:
-            self._send_sdo(sdo.abort(f.index, f.subindex, sdo.ABORT_COMMAND_UNKNOWN))
+        if cs == p.CCS_UPLOAD_SEGMENT and sess and sess[0] == "up":
+            self._upload_segment(data, sess)
             return
-        code = self.od.write(f.index, f.subindex, f.data, self._write_hook)
+        self._sdo_session = None
+        if cs == p.CCS_UPLOAD_INITIATE:
+            r = self.od.read(index, sub)
+            if isinstance(r, int):
+                self._sdo(p.sdo_abort(index, sub, r))
+            elif len(r) <= 4:
+                n = 4 - len(r)
+                self._sdo(struct.pack("<BHB", (p.SCS_UPLOAD_INITIATE << 5) | (n << 2) | 3, index, sub) + r + bytes(n))
+            else:
+                self._sdo_session = ("up", index, sub, r, 0, 0)
+                self._sdo(struct.pack("<BHBI", (p.SCS_UPLOAD_INITIATE << 5) | 1, index, sub, len(r)))
+            return
+        if cs == p.CCS_DOWNLOAD_INITIATE:
+            expedited, sized = bool(head & 2), bool(head & 1)
+            if expedited:
+                n = (head >> 2) & 3 if sized else 0
+                self._finish_download(index, sub, bytes(data[4 : 8 - n]), now)
+            else:
+                size = struct.unpack_from("<I", data, 4)[0] if sized else None
+                self._sdo_session = ("down", index, sub, bytearray(), 0, size)
+                self._sdo(struct.pack("<BHB", p.SCS_DOWNLOAD_INITIATE << 5, index, sub) + bytes(4))
+            return
+        self._sdo(p.sdo_abort(index, sub, p.ABORT_COMMAND))
+
+    def _download_segment(self, data: bytes, sess: tuple, now: float) -> None:
+        _, index, sub, buf, toggle, size = sess
+        head = data[0]
+        if (head >> 4) & 1 != toggle:
+            self._sdo_session = None
+            self._sdo(p.sdo_abort(index, sub, p.ABORT_TOGGLE))
+            return
+        n = (head >> 1) & 7
+        buf += data[1 : 8 - n]
+        self._sdo(bytes([(p.SCS_DOWNLOAD_SEGMENT << 5) | (toggle << 4)]) + bytes(7))
+        if head & 1:
+            self._sdo_session = None
+            if size is not None and size != len(buf):
+                self._sdo(p.sdo_abort(index, sub, p.ABORT_LENGTH))
+                return
+            # the last segment's confirmation is the response; an error is reported as an abort after it
+            code = self.od.write(index, sub, bytes(buf), self._write_hook)
+            if code:
+                self._sdo(p.sdo_abort(index, sub, code))
+            else:
+                self._after_write(index, sub, now)
+        else:
+            self._sdo_session = ("down", index, sub, buf, toggle ^ 1, size)
+
+    def _upload_segment(self, data: bytes, sess: tuple) -> None:
+        _, index, sub, payload, toggle, offset = sess
+        if (data[0] >> 4) & 1 != toggle:
+            self._sdo_session = None
+            self._sdo(p.sdo_abort(index, sub, p.ABORT_TOGGLE))
+            return
+        chunk = payload[offset : offset + 7]
+        last = offset + 7 >= len(payload)
+        n = 7 - len(chunk)
+        self._sdo(bytes([(p.SCS_UPLOAD_SEGMENT << 5) | (toggle << 4) | (n << 1) | int(last)]) + chunk + bytes(n))
+        self._sdo_session = None if last else ("up", index, sub, payload, toggle ^ 1, offset + 7)
+
+    def _finish_download(self, index: int, sub: int, payload: bytes, now: float) -> None:
+        code = self.od.write(index, sub, payload, self._write_hook)
         if code:
-            self._send_sdo(sdo.abort(f.index, f.subindex, code))
+            self._sdo(p.sdo_abort(index, sub, code))
             return
-        self._after_write(f.index, f.subindex, now)
-        self._send_sdo(sdo.download_response(f.index, f.subindex))
+        self._after_write(index, sub, now)
+        self._sdo(struct.pack("<BHB", p.SCS_DOWNLOAD_INITIATE << 5, index, sub) + bytes(4))
 
     def handle_rpdo(self, cob_id: int, data: bytes, now: float) -> None:
-        if self.nmt is not NmtState.OPERATIONAL:
+        if self.nmt is not p.NmtState.OPERATIONAL:
             return
-        for p in self.rpdos:
-            if p.cob_id == cob_id:
-                if len(data) < p.struct.size:  # CiA 301 7.2.2.2: too short -> EMCY, not processed
-                    self.pdo_length_errors += 1
-                    self._emcy(EMCY_PDO_LENGTH, now)
-                    return
-                p.pending = p.struct.unpack_from(data)
-                return
-
-    def handle_sync(self, now: float) -> None:
-        if self.nmt is not NmtState.OPERATIONAL:
-            return
-        if self.last_sync_s is not None:
-            self.sync_period_s = min(max(now - self.last_sync_s, 0.0005), 0.1)
-        self.last_sync_s = now
-        controlword = None
-        for p in self.rpdos:
-            if p.pending is None:
+        for pd in self.rpdos:
+            if pd.cob_id != cob_id:
                 continue
-            for e, v in zip(p.entries, p.pending, strict=True):
-                e.value = v
-                if e is self.od.entries[(pdo.OD_CONTROLWORD, 0)]:
-                    controlword = v
-            p.pending = None
-        if controlword is not None:
-            self._apply_controlword(controlword, now)
-        if self.state is _S.OPERATION_ENABLED and self.jammed_at is None:
-            if self.mode == pdo.MODE_CSP:
-                q_now = self._interpolated(now)[0]
-                self.interp_from = q_now
-                target = self.od.get(pdo.OD_TARGET_POSITION) / self.counts
-                self.interp_to = self._clamp(target)
-                self.interp_t0 = now
-            elif self.mode == pdo.MODE_CSV:
-                v = self.od.get(pdo.OD_TARGET_VELOCITY) / self.counts
-                self.velocity_target = min(max(v, -self.limits.velocity), self.limits.velocity)
+            if len(data) < pd.struct.size:  # CiA 301 7.2.2.2: too short -> EMCY, not processed
+                self.pdo_length_errors += 1
+                self._emcy(EMCY_PDO_LENGTH, now)
+                return
+            values = pd.struct.unpack_from(data)
+            if pd.ttype <= 240:
+                pd.pending = values
+            else:
+                self._apply_rpdo(pd, values, now)
+            return
+
+    def handle_sync(self, now: float, stamp: float | None = None) -> None:
+        """``stamp``: the frame's receive timestamp (the interval check uses it, so a twin that drains several
+        SYNCs in one late step still sees their real spacing)."""
+        if self.nmt is not p.NmtState.OPERATIONAL:
+            return
+        t = now if stamp is None else stamp
+        if self._last_sync_stamp is not None:
+            self._sync_intervals.append(t - self._last_sync_stamp)
+        self._last_sync_stamp = t
+        self.last_sync_s = now
+        for pd in self.rpdos:
+            if pd.pending is not None:
+                values, pd.pending = pd.pending, None
+                self._apply_rpdo(pd, values, now)
+        if self.state is State.OPERATION_ENABLED and self.phase == "follow":
+            self._check_sync_period(now)
         self._sample_actuals()
-        for p in self.tpdos:
-            p.sync_count += 1
-            if p.sync_count >= p.sync_every:
-                p.sync_count = 0
-                self.outbox.append((p.cob_id, p.struct.pack(*(e.value for e in p.entries))))
+        for pd in self.tpdos:
+            if pd.ttype == 0 or pd.ttype > 240:
+                continue
+            pd.sync_count += 1
+            if pd.sync_count >= pd.ttype:
+                pd.sync_count = 0
+                self._send_tpdo(pd, now)
 
     # ------------------------------------------------------------------ time
 
+    def _params(self) -> tuple:
+        """Per-tick parameters from the OD, recomputed only after an SDO write or a reset."""
+        if self._cache is None:
+            od = self.od
+            consumers = {s: (od.get(0x1016, s) & 0xFFFF) / 1000.0 for s in range(1, od.get(0x1016, 0) + 1)}
+            self._cache = (
+                od.get(0x1017) / 1000.0,
+                consumers,
+                od.get(0x1006) * 1e-6,
+                od.get(0x2011) / 1000.0 if od.has(0x2011) else 0.0,
+                self.peak_force(),
+            )
+        return self._cache
+
     def tick(self, now: float) -> None:
-        period_ms = self.od.get(pdo.OD_PRODUCER_HEARTBEAT)
-        if period_ms and not self.heartbeat_stopped and self.nmt is not NmtState.BOOT_UP:
-            if self._hb_last_sent_s is None or now - self._hb_last_sent_s >= period_ms / 1000.0:
-                self._hb_last_sent_s = now
-                self.outbox.append((cia301.HEARTBEAT_BASE + self.node_id, bytes([self.nmt])))
-        consumer = self.od.get(pdo.OD_CONSUMER_HEARTBEAT, 1)
-        timeout_s = (consumer & 0xFFFF) / 1000.0
-        if self._consumer_last_s is not None and timeout_s > 0 and now - self._consumer_last_s > timeout_s:
-            self._consumer_last_s = None  # re-armed by the next heartbeat
-            self.consumer_timeout_at_s = now
-            self.events.append((now, "heartbeat consumer timeout"))
-            self._emcy(EMCY_HEARTBEAT, now)
-            self._abort_connection(now, "master heartbeat lost")
-        if self.state is _S.FAULT_REACTION_ACTIVE and self._fault_reaction_since_s is not None:
-            if now - self._fault_reaction_since_s >= _FAULT_REACTION_S:
-                self._set_state(_S.FAULT, now)  # transition 14
+        hb_s, consumers, cycle_s, _, _ = self._params()
+        if hb_s and not self.heartbeat_stopped and self.nmt is not p.NmtState.BOOT_UP:
+            if self._hb_last_s is None or now - self._hb_last_s >= hb_s:
+                self._hb_last_s = now
+                self.outbox.append((p.HEARTBEAT + self.node_id, bytes([self.nmt])))
+        if self._consumers:
+            for sub, last in list(self._consumers.items()):
+                timeout_s = consumers.get(sub, 0.0)
+                if last is not None and timeout_s > 0 and now - last > timeout_s:
+                    self._consumers[sub] = None
+                    self.events.append((now, "heartbeat consumer timeout"))
+                    self._emcy(EMCY_HEARTBEAT, now)
+                    self._abort_connection(now, "heartbeat consumer timeout")
+        if (
+            cycle_s
+            and self.state is State.OPERATION_ENABLED
+            and self.last_sync_s is not None
+            and now - self.last_sync_s > _SYNC_LOST_PERIODS * cycle_s
+        ):
+            self.events.append((now, "SYNC lost"))
+            self._fault(EMCY_SYNC_LOST, now)
+        if self.phase != "off":
+            self._run_phase(now)
+        if self.state is State.FAULT_REACTION_ACTIVE and self.phase == "off":
+            if self._fault_since_s is not None and now - self._fault_since_s >= _FAULT_REACTION_MIN_S:
+                self._set_state(State.FAULT, now)  # transition 14
+        if self._event_tpdos and self.nmt is p.NmtState.OPERATIONAL:
+            self._sample_actuals()
+            for pd in self._event_tpdos:
+                data = pd.struct.pack(*(e.value for e in pd.entries))
+                due = pd.timer_s and now - pd.last_sent_s >= pd.timer_s
+                if (data != pd.last_data or due) and now - pd.last_sent_s >= pd.inhibit_s:
+                    self._send_tpdo(pd, now)
 
-    def update_actual(self, q: float, dq: float, tau_fraction: float) -> None:
-        self.q, self.dq, self.tau_fraction = q, dq, tau_fraction
+    def update_actual(self, q: float, dq: float, tau: float) -> None:
+        self.q, self.dq, self.tau = q, dq, tau
 
-    def motor_command(self, now: float) -> tuple[str, float, float]:
-        """("pos", q, dq_feedforward) or ("vel", dq, 0) for the physics step at ``now``."""
+    def motor_command(self, now: float) -> tuple:
+        """For the physics step: ("pos", q, dq_ff, force), ("vel", dq, force), ("free",), ("brake", q, force)."""
+        force = self._params()[4]
         if self.jammed_at is not None:
-            return ("pos", self.jammed_at, 0.0)
-        csv = self.mode == pdo.MODE_CSV
-        if self.state is _S.OPERATION_ENABLED:
-            if csv:
-                return ("vel", self.velocity_target, 0.0)
-            if self.mode == pdo.MODE_CSP:
-                q, dq = self._interpolated(now)
-                return ("pos", q, dq)
-        if csv or self.limits.continuous:
-            return ("vel", 0.0, 0.0)
-        return ("pos", self.hold_position, 0.0)
+            return ("brake", self.jammed_at, 1e6)
+        if self.brake_applied:
+            return ("brake", self.brake_position, _BRAKE_TORQUE_FACTOR * max(force, self.limits.effort))
+        if self.phase in ("off", "coast"):
+            return ("free",)
+        if self.phase == "follow" and self.mode == MODE_CSV:
+            return ("vel", self.velocity_target, force)
+        if self.phase == "follow" and self.mode == MODE_CSP:
+            return ("pos", self.demand_q, self.demand_v, force)
+        if self.limits.continuous and self.phase == "hold":
+            return ("vel", 0.0, force)
+        return ("pos", self.demand_q, self.demand_v, force)
 
     # ------------------------------------------------------------------ fault injection
 
     def inject_emcy(self, code: int, now: float, enter_fault: bool = True) -> None:
-        self._emcy(code, now)
-        if enter_fault and code != 0 and self.state is not _S.FAULT:
-            self._fault_reaction_since_s = now
-            self._set_state(_S.FAULT_REACTION_ACTIVE, now)  # transition 13
+        if enter_fault and code:
+            self._fault(code, now)
+        else:
+            self._emcy(code, now, register=0)  # a warning: the drive is not in an error state
 
-    # ------------------------------------------------------------------ internals
+    # ------------------------------------------------------------------ internals: motion
 
     @property
     def mode(self) -> int:
-        return self.od.get(pdo.OD_MODES_OF_OPERATION)
+        return self.od.get(0x6060)
 
     def _interpolated(self, now: float) -> tuple[float, float]:
-        alpha = (now - self.interp_t0) / self.sync_period_s
+        period = max(self._interpolation_period_s(), 1e-4)
+        alpha = (now - self._interp_t0) / period
         if alpha >= 1.0:
-            return self.interp_to, 0.0
-        alpha = max(alpha, 0.0)
-        span = self.interp_to - self.interp_from
-        return self.interp_from + alpha * span, span / self.sync_period_s
+            return self._interp_to, 0.0
+        span = self._interp_to - self._interp_from
+        return self._interp_from + max(alpha, 0.0) * span, span / period
 
-    def _clamp(self, q: float) -> float:
-        lim = self.limits
-        return q if lim.continuous else min(max(q, lim.lower), lim.upper)
+    def _new_position_target(self, user: int, now: float) -> None:
+        lo, hi = self.od.get(0x607D, 1), self.od.get(0x607D, 2)
+        self.limit_active = False
+        if lo < hi and not lo <= user <= hi:
+            user = min(max(user, lo), hi)
+            self.limit_active = True
+        q_now = self._interpolated(now)[0]
+        self._interp_from, self._interp_to, self._interp_t0 = q_now, self.position_joint(user), now
 
-    def _sample_actuals(self) -> None:
-        od = self.od
-        od.set(pdo.OD_STATUSWORD, 0, cia402.statusword_for(self.state))
-        od.set(pdo.OD_POSITION_ACTUAL, 0, _i32(round(self.q * self.counts)))
-        od.set(pdo.OD_VELOCITY_ACTUAL, 0, _i32(round(self.dq * self.counts)))
-        od.set(pdo.OD_TORQUE_ACTUAL, 0, max(-32768, min(32767, round(self.tau_fraction * 1000))))
+    def _check_sync_period(self, now: float) -> None:
+        if self.mode != MODE_CSP or len(self._sync_intervals) < _SYNC_WINDOW:
+            return
+        median = sorted(self._sync_intervals)[_SYNC_WINDOW // 2]
+        t_ip = self._interpolation_period_s()
+        if not t_ip / 4.0 <= median <= 4.0 * t_ip:
+            self.events.append((now, f"SYNC interval {1000 * median:.2f} ms vs 0x60C2 {1000 * t_ip:.2f} ms"))
+            self._fault(EMCY_SYNC_PERIOD, now)
+
+    def _check_following_error(self, now: float) -> None:
+        window = self.od.get(0x6065)
+        if self.phase != "follow" or self.mode != MODE_CSP or window == 0xFFFFFFFF:
+            self._fe_since_s = None
+            return
+        err = abs(self.position_user(self.demand_q) - self.position_user(self.q))
+        if err <= window:
+            self._fe_since_s = None
+            self.following_error = False
+            return
+        if self._fe_since_s is None:
+            self._fe_since_s = now
+            self.events.append((now, f"following error {err:.0f} > window {window}"))
+        if now - self._fe_since_s > self.od.get(0x6066) / 1000.0:
+            self.following_error = True
+            self._fault(EMCY_FOLLOWING_ERROR, now)
+
+    def _start_ramp(self, decel_user: int, now: float, then: State | None) -> None:
+        self.phase = "ramp"
+        self._phase_since_s = now
+        self._after_stop = then
+        self._ramp_decel = max(self._accel_joint(decel_user), 1e-6)
+        self.demand_q = self.q if self.mode != MODE_CSP else self._interpolated(now)[0]
+        self.demand_v = self.dq
+
+    def _coast(self, now: float, then: State | None = None) -> None:
+        self.phase = "coast"
+        self._phase_since_s = now
+        self._after_stop = then
+
+    def _power_off(self, now: float, brake_now: bool) -> None:
+        self.phase = "off"
+        if brake_now or not self.brake_applied:
+            self.brake_applied = True
+            self.brake_position = self.q
+        self._phase_since_s = now
+
+    def _run_phase(self, now: float) -> None:
+        dt = self.dt_s
+        delay = self._params()[3]
+        if self.phase == "follow":
+            if self.mode == MODE_CSP:
+                self.demand_q, self.demand_v = self._interpolated(now)
+            self._check_following_error(now)
+        elif self.phase == "ramp":
+            v = self.demand_v
+            dv = self._ramp_decel * dt
+            v = 0.0 if abs(v) <= dv else v - math.copysign(dv, v)
+            self.demand_v = v
+            self.demand_q += v * dt
+            if v == 0.0:
+                self.phase = "closing" if self._after_stop is not None else "hold"
+                self._phase_since_s = now
+        elif self.phase == "closing" and now - self._phase_since_s >= delay:
+            self.brake_applied, self.brake_position = True, self.q
+            self._power_off(now, brake_now=False)
+            self._finish_stop(now)
+        elif self.phase == "coast" and now - self._phase_since_s >= delay:
+            self._power_off(now, brake_now=True)
+            self._finish_stop(now)
+
+    def _finish_stop(self, now: float) -> None:
+        then, self._after_stop = self._after_stop, None
+        if then is not None and then is not self.state:
+            self._set_state(then, now)
+
+    # ------------------------------------------------------------------ internals: state machine
+
+    def _apply_rpdo(self, pd: _Pdo, values: tuple[int, ...], now: float) -> None:
+        cw = None
+        target_pos = None
+        for e, v in zip(pd.entries, values, strict=True):
+            e.value = v
+            key = (e.obj.index, e.obj.sub)
+            if key == (0x6040, 0):
+                cw = v
+            elif key == (0x607A, 0):
+                target_pos = v
+            elif key == (0x60FF, 0):
+                self._new_velocity_target(v)
+        if cw is not None:
+            self._apply_controlword(cw, now)
+        if target_pos is not None and self.phase == "follow" and self.mode == MODE_CSP:
+            self._new_position_target(target_pos, now)
+
+    def _new_velocity_target(self, user: int) -> None:
+        v = user / self._velocity_user_per_joint()
+        vmax = self._max_speed_joint()
+        self.limit_active = abs(v) > vmax
+        self.velocity_target = min(max(v, -vmax), vmax) if self.phase == "follow" else 0.0
 
     def _apply_controlword(self, cw: int, now: float) -> None:
         prev, self.prev_controlword = self.prev_controlword, cw
-        if self.state is _S.FAULT_REACTION_ACTIVE:
+        new, transition = cia402.next_state(self.state, cw, prev, self.od.get(0x605A))
+        if self.refuse_enable and self.state is State.SWITCH_ON_DISABLED:
+            return  # e.g. the safe torque off input is open
+        if new is State.OPERATION_ENABLED and self.state is not State.OPERATION_ENABLED:
+            if self.mode not in (MODE_CSP, MODE_CSV, MODE_HOMING):
+                self.events.append((now, f"enable refused (mode {self.mode})"))
+                return
+        if transition is None:
             return
-        new = cia402.next_state(self.state, cw, prev)
-        if self.refuse_enable and self.state is _S.SWITCH_ON_DISABLED:
-            new = self.state  # e.g. safe torque off input open
-        if self.mode not in (pdo.MODE_CSP, pdo.MODE_CSV) and new is _S.OPERATION_ENABLED:
-            new = self.state  # no mode of operation selected: refuse to enable
-        if new is _S.SWITCH_ON_DISABLED and self.state is _S.FAULT:
-            self.od.set(pdo.OD_ERROR_CODE, 0, 0)
-            self.od.set(pdo.OD_ERROR_REGISTER, 0, 0)
-            self.outbox.append((cia301.EMCY_BASE + self.node_id, emcy.encode(0, 0)))  # error reset
+        if transition == 15:
+            self.od.set(0x603F, 0, 0)
+            self.od.set(0x1001, 0, 0)
+            self.following_error = False
+            self.outbox.append((p.EMCY + self.node_id, p.emcy_frame(0, 0)))  # error reset
         self._set_state(new, now)
+        self._power_for_transition(transition, now)
 
-    def _set_state(self, new: Cia402State, now: float) -> None:
-        old = self.state
-        if new is old:
-            return
-        if old is _S.OPERATION_ENABLED:
-            self.hold_position = self._clamp(self.q)
+    def _power_for_transition(self, transition: int, now: float) -> None:
+        od = self.od
+        if transition in (4, 34, 16):
+            self.brake_applied = False
+            self.phase = "follow"
+            self.demand_q, self.demand_v = self.q, 0.0
+            self._interp_from = self._interp_to = self.q
+            self._interp_t0 = now
             self.velocity_target = 0.0
-        if new is _S.OPERATION_ENABLED:
-            self.interp_from = self.interp_to = self._clamp(self.q)
-            self.interp_t0 = now
-            self.quick_stop_at_s = None
-        if new is _S.QUICK_STOP_ACTIVE:
-            self.quick_stop_at_s = now
+            self._fe_since_s = None
+            self._sync_intervals.clear()
+            return
+        if transition == 11:  # quick stop: the state stays QUICK STOP ACTIVE during the ramp
+            option = od.get(0x605A)
+            then = State.SWITCH_ON_DISABLED if option in (1, 2, 3) else None
+            if option == 0:
+                self._coast(now, State.SWITCH_ON_DISABLED)
+            elif option in (1, 5):
+                self._start_ramp(od.get(0x6084), now, then)
+            else:
+                self._start_ramp(od.get(0x6085), now, then)
+            return
+        if self.phase not in ("follow", "ramp", "hold"):
+            return
+        if transition == 8 and od.get(0x605B) == 1 or transition == 5 and od.get(0x605C) == 1:
+            self._start_ramp(od.get(0x6084), now, self.state)
+        elif transition in (5, 8, 9, 12):
+            self._coast(now)
+
+    def _set_state(self, new: State, now: float) -> None:
+        if new is self.state:
+            return
         self.state = new
         self.events.append((now, f"state {new.value}"))
 
+    def _fault(self, code: int, now: float) -> None:
+        self._emcy(code, now)
+        if self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            return
+        was_moving = self.phase in ("follow", "ramp", "hold")
+        self._fault_since_s = now
+        self._set_state(State.FAULT_REACTION_ACTIVE, now)  # transition 13
+        option = self.od.get(0x605E)
+        if not was_moving:
+            self._power_off(now, brake_now=False)
+        elif option == 1:
+            self._start_ramp(self.od.get(0x6084), now, State.FAULT)
+        elif option == 2:
+            self._start_ramp(self.od.get(0x6085), now, State.FAULT)
+        else:
+            self._coast(now, State.FAULT)
+
     def _abort_connection(self, now: float, why: str) -> None:
         """CiA 402-2 0x6007 abort connection option code."""
-        option = self.od.get(pdo.OD_ABORT_CONNECTION_OPTION)
+        option = self.od.get(0x6007) if self.od.has(0x6007) else 1
         self.events.append((now, f"abort connection ({why}): option {option}"))
         if option == 1:
-            self._enter_fault(now)
-        elif option == 2:
-            self._set_state(
-                cia402.next_state(self.state, cia402.CMD_DISABLE_VOLTAGE, self.prev_controlword), now
-            )
-        elif option == 3:
-            self._set_state(cia402.next_state(self.state, cia402.CMD_QUICK_STOP, self.prev_controlword), now)
+            self._fault(EMCY_HEARTBEAT, now)
+        elif option in (2, 3):
+            cw = 0x0000 if option == 2 else 0x0002
+            new, transition = cia402.next_state(self.state, cw, self.prev_controlword, self.od.get(0x605A))
+            if transition is not None:
+                self._set_state(new, now)
+                self._power_for_transition(transition, now)
 
-    def _enter_fault(self, now: float) -> None:
-        if self.state not in (_S.FAULT, _S.FAULT_REACTION_ACTIVE):
-            self._fault_reaction_since_s = now
-            self._set_state(_S.FAULT_REACTION_ACTIVE, now)
+    def _sample_actuals(self) -> None:
+        od = self.od
+        sw = cia402.statusword(self.state)
+        if self.brake_applied:
+            sw |= cia402.SW_BRAKE_APPLIED
+        if self.limit_active:
+            sw |= cia402.SW_INTERNAL_LIMIT
+        if self.following_error:
+            sw |= cia402.SW_OP_SPECIFIC_13
+        if self.phase == "follow":
+            sw |= cia402.SW_OP_SPECIFIC_12
+        if self.phase in ("off", "hold", "follow") and abs(self.dq) < 1e-3:
+            sw |= cia402.SW_TARGET_REACHED
+        od.set(0x6041, 0, sw)
+        od.set(0x6064, 0, _wrap32(round(self.position_user(self.q))))
+        od.set(0x606C, 0, _clamp32(round(self.dq * self._velocity_user_per_joint())))
+        rated = od.get(0x6076) / 1000.0
+        motor_nm = self.tau / (self.hw.gear_ratio * 2.0 * math.pi * self.hw.joint_rev_per_unit)
+        if rated:
+            od.set(0x6077, 0, max(-32768, min(32767, round(1000.0 * motor_nm / rated))))
+        od.set(0x6061, 0, self.mode)
+        if od.has(0x2010):
+            od.set(0x2010, 0, int(self.referenced))
 
-    def _emcy(self, code: int, now: float) -> None:
-        reg = emcy.error_register_bit_for(code)
-        self.od.set(pdo.OD_ERROR_CODE, 0, code)
-        self.od.set(pdo.OD_ERROR_REGISTER, 0, reg)
-        if self.nmt is not NmtState.STOPPED:
-            self.outbox.append((cia301.EMCY_BASE + self.node_id, emcy.encode(code, reg)))
+    def _send_tpdo(self, pd: _Pdo, now: float) -> None:
+        data = pd.struct.pack(*(e.value for e in pd.entries))
+        pd.last_data, pd.last_sent_s = data, now
+        self.outbox.append((pd.cob_id, data))
+
+    def _emcy(self, code: int, now: float, register: int | None = None) -> None:
+        reg = p.error_register_for(code) if register is None else register
+        self.od.set(0x603F, 0, code)
+        self.od.set(0x1001, 0, reg)
+        if self.nmt is not p.NmtState.STOPPED:
+            self.outbox.append((p.EMCY + self.node_id, p.emcy_frame(code, reg)))
         self.events.append((now, f"emcy 0x{code:04X}"))
 
     def _boot(self, now: float) -> None:
-        self.nmt = NmtState.PRE_OPERATIONAL
-        self._consumer_last_s = None
-        self._hb_last_sent_s = now
+        if self.od.has(0x2010):
+            self.od.set(0x2010, 0, int(self.referenced))
+        self.nmt = p.NmtState.PRE_OPERATIONAL
+        self._consumers = {}
+        self._hb_last_s = now
+        self._sdo_session = None
+        self.last_sync_s = None
+        self._last_sync_stamp = None
+        self._sync_intervals.clear()
         self._compile_pdos()
-        self.outbox.append((cia301.HEARTBEAT_BASE + self.node_id, bytes([NmtState.BOOT_UP])))
+        self.outbox.append((p.HEARTBEAT + self.node_id, bytes([p.NmtState.BOOT_UP])))
         self.events.append((now, "boot-up"))
 
-    def _send_sdo(self, payload: bytes) -> None:
-        self.outbox.append((cia301.SDO_TX_BASE + self.node_id, payload))
+    def _sdo(self, payload: bytes) -> None:
+        self.outbox.append((p.SDO_TX + self.node_id, payload))
 
-    def _write_hook(self, index: int, sub: int, value: int) -> int:
+    # ------------------------------------------------------------------ internals: SDO write rules
+
+    def _write_hook(self, index: int, sub: int, value: int | bytes) -> int:
+        if isinstance(value, bytes):
+            return 0
         od = self.od
-        if index == pdo.OD_MODES_OF_OPERATION:
-            return 0 if value in (pdo.MODE_CSP, pdo.MODE_CSV) else sdo.ABORT_INVALID_VALUE
-        if index == pdo.OD_ABORT_CONNECTION_OPTION:
-            return 0 if 0 <= value <= 3 else sdo.ABORT_INVALID_VALUE
+        if index == 0x6060:
+            return 0 if value in (0, MODE_HOMING, MODE_CSP, MODE_CSV) else p.ABORT_VALUE
+        if index == 0x6007:
+            return 0 if 0 <= value <= 3 else p.ABORT_VALUE
+        if index == 0x605A:
+            return 0 if value in (0, 1, 2, 3, 5, 6, 7, 8) else p.ABORT_VALUE
+        if index in (0x605B, 0x605C):
+            return 0 if value in (0, 1) else p.ABORT_VALUE
+        if index == 0x605E:
+            return 0 if value in (0, 1, 2) else p.ABORT_VALUE
+        if index == 0x60A9:
+            prefix = struct.unpack("b", bytes([value >> 24]))[0]
+            return 0 if value & 0xFFFFFF == RPM_UNIT and -2 <= prefix <= 0 else p.ABORT_VALUE
+        if index in (0x6091, 0x6092, 0x608F) and value == 0:
+            return p.ABORT_VALUE_LOW
+        if index == 0x60C2 and sub == 2 and not -6 <= value <= 0:
+            return p.ABORT_VALUE
+        if index in (0x6085, 0x6084) and value == 0:
+            return p.ABORT_VALUE_LOW
         comm = _pdo_comm(index)
         if comm is not None:
+            rpdo, mapping = comm
             if sub == 1:
                 current = od.get(index, 1)
-                if value & 0x2000_0000 or value & 0x1FFF_F800:
-                    return sdo.ABORT_INVALID_VALUE  # 29-bit ids are not supported
-                both_valid = not current & cia301.PDO_COB_ID_INVALID and not value & cia301.PDO_COB_ID_INVALID
+                if value & p.COB_EXTENDED or value & 0x1FFF_F800:
+                    return p.ABORT_VALUE  # 29-bit identifiers not supported
+                if not rpdo and not value & p.COB_NO_RTR:
+                    return p.ABORT_VALUE  # this drive does not answer remote frames: bit 30 must stay set
+                both_valid = not current & p.COB_INVALID and not value & p.COB_INVALID
                 if both_valid and (current & 0x7FF) != (value & 0x7FF):
-                    return sdo.ABORT_INVALID_VALUE  # change the id of a valid PDO: disable it first
-                if not value & cia301.PDO_COB_ID_INVALID:
-                    code = self._check_mapping(comm[0], comm[1], od.get(comm[1], 0))
-                    if code:
-                        return code
-            elif sub == 2 and not 0 <= value <= 240:
-                return sdo.ABORT_INVALID_VALUE  # only synchronous PDOs are emulated
+                    return p.ABORT_VALUE  # the id of a valid PDO changes only while it is invalid
+                if not value & p.COB_INVALID:
+                    return self._check_mapping(rpdo, mapping, od.get(mapping, 0))
+            elif sub == 2 and not (0 <= value <= 240 or value in (254, 255)):
+                return p.ABORT_VALUE
             return 0
-        mapping = _pdo_mapping(index)
-        if mapping is not None:
-            direction, comm_index = mapping
-            if not od.get(comm_index, 1) & cia301.PDO_COB_ID_INVALID:
-                return sdo.ABORT_DEVICE_STATE  # mapping may only change while the PDO is invalid
+        m = _pdo_mapping(index)
+        if m is not None:
+            rpdo, comm_index = m
+            if not od.get(comm_index, 1) & p.COB_INVALID:
+                return p.ABORT_STATE  # mapping changes only while the PDO is invalid (CiA 301 7.2.2.2)
             if sub == 0:
-                if value > 8:
-                    return sdo.ABORT_INVALID_VALUE
-                return self._check_mapping(direction, index, value)
+                return p.ABORT_VALUE if value > 8 else self._check_mapping(rpdo, index, value)
             if od.get(index, 0) != 0:
-                return sdo.ABORT_DEVICE_STATE  # sub-index 0 must be 0 while entries change
-            r = od.mappable_bits(value, direction)
+                return p.ABORT_STATE  # sub-index 0 must be 0 while the entries change
+            r = od.mappable(value, rpdo)
             return r if isinstance(r, int) else 0
+        e = od.entries.get((index, sub))
+        if e is not None and not in_range(e.kind, value):
+            return p.ABORT_VALUE
         return 0
 
-    def _check_mapping(self, direction: str, mapping_index: int, count: int) -> int:
+    def _check_mapping(self, rpdo: bool, mapping_index: int, count: int) -> int:
         bits = 0
         for s in range(1, count + 1):
-            r = self.od.mappable_bits(self.od.get(mapping_index, s), direction)
+            r = self.od.mappable(self.od.get(mapping_index, s), rpdo)
             if isinstance(r, int):
                 return r
-            bits += r[1]
-        return sdo.ABORT_PDO_TOO_LONG if bits > 64 else 0
+            bits += self.od.get(mapping_index, s) & 0xFF
+        return p.ABORT_PDO_LENGTH if bits > 64 else 0
 
     def _after_write(self, index: int, sub: int, now: float) -> None:
-        if index == pdo.OD_MODES_OF_OPERATION:
-            self.od.set(pdo.OD_MODES_OF_OPERATION_DISPLAY, 0, self.od.get(index))
-        elif index == pdo.OD_CONTROLWORD:
+        self._cache = None
+        if (index, sub) in self.quirks:
+            self.od.set(index, sub, self.quirks[(index, sub)])
+        if index == 0x6040:
             self._apply_controlword(self.od.get(index), now)
-        elif index == pdo.OD_PRODUCER_HEARTBEAT:
-            self._hb_last_sent_s = now
-        elif index == pdo.OD_CONSUMER_HEARTBEAT:
-            self._consumer_last_s = None
+        elif index == 0x1017:
+            self._hb_last_s = now
+        elif index == 0x1016:
+            self._consumers.pop(sub, None)
+        elif index == 0x6060:
+            self.od.set(0x6061, 0, self.od.get(0x6060))
         if _pdo_comm(index) is not None or _pdo_mapping(index) is not None:
             self._compile_pdos()
 
@@ -413,39 +794,47 @@ class DriveEmulator:
         od = self.od
         self.rpdos, self.tpdos = [], []
         for n in range(4):
-            for comm, mapping, out, direction in (
-                (pdo.OD_RPDO_COMM + n, pdo.OD_RPDO_MAPPING + n, self.rpdos, "rpdo"),
-                (pdo.OD_TPDO_COMM + n, pdo.OD_TPDO_MAPPING + n, self.tpdos, "tpdo"),
+            for comm, mapping, out, rpdo in (
+                (0x1400 + n, 0x1600 + n, self.rpdos, True),
+                (0x1800 + n, 0x1A00 + n, self.tpdos, False),
             ):
-                cob = od.get(comm, 1)
-                if cob & cia301.PDO_COB_ID_INVALID:
+                if (comm, 1) not in od or od.get(comm, 1) & p.COB_INVALID:
                     continue
                 entries = []
                 for s in range(1, od.get(mapping, 0) + 1):
-                    r = od.mappable_bits(od.get(mapping, s), direction)
+                    r = od.mappable(od.get(mapping, s), rpdo)
                     if not isinstance(r, int):
-                        entries.append(r[0])
-                if entries:
-                    out.append(_CompiledPdo(cob & 0x7FF, entries, od.get(comm, 2)))
+                        entries.append(r)
+                if not entries:
+                    continue
+                inhibit = od.get(comm, 3) if (comm, 3) in od else 0
+                timer = od.get(comm, 5) if (comm, 5) in od else 0
+                out.append(_Pdo(n + 1, od.get(comm, 1) & 0x7FF, entries, od.get(comm, 2), inhibit, timer))
+        self._event_tpdos = [pd for pd in self.tpdos if pd.ttype >= 254]
+        self._cache = None
         self.rx_version += 1
 
 
-def _pdo_comm(index: int) -> tuple[str, int] | None:
-    """(direction, mapping parameter index) for a PDO communication parameter index."""
-    if pdo.OD_RPDO_COMM <= index < pdo.OD_RPDO_COMM + 4:
-        return ("rpdo", pdo.OD_RPDO_MAPPING + index - pdo.OD_RPDO_COMM)
-    if pdo.OD_TPDO_COMM <= index < pdo.OD_TPDO_COMM + 4:
-        return ("tpdo", pdo.OD_TPDO_MAPPING + index - pdo.OD_TPDO_COMM)
+def _pdo_comm(index: int) -> tuple[bool, int] | None:
+    """(is RPDO, mapping parameter index) for a PDO communication parameter index."""
+    if 0x1400 <= index < 0x1404:
+        return True, 0x1600 + index - 0x1400
+    if 0x1800 <= index < 0x1804:
+        return False, 0x1A00 + index - 0x1800
     return None
 
 
-def _pdo_mapping(index: int) -> tuple[str, int] | None:
-    if pdo.OD_RPDO_MAPPING <= index < pdo.OD_RPDO_MAPPING + 4:
-        return ("rpdo", pdo.OD_RPDO_COMM + index - pdo.OD_RPDO_MAPPING)
-    if pdo.OD_TPDO_MAPPING <= index < pdo.OD_TPDO_MAPPING + 4:
-        return ("tpdo", pdo.OD_TPDO_COMM + index - pdo.OD_TPDO_MAPPING)
+def _pdo_mapping(index: int) -> tuple[bool, int] | None:
+    if 0x1600 <= index < 0x1604:
+        return True, 0x1400 + index - 0x1600
+    if 0x1A00 <= index < 0x1A04:
+        return False, 0x1800 + index - 0x1A00
     return None
 
 
-def _i32(v: int) -> int:
+def _wrap32(v: int) -> int:
+    return (v + 2**31) % 2**32 - 2**31
+
+
+def _clamp32(v: int) -> int:
     return max(-(2**31), min(2**31 - 1, v))

@@ -2,9 +2,9 @@
 
 The joints are driven with pybullet's constraint motors (POSITION_CONTROL for CSP, VELOCITY_CONTROL for CSV)
 whose force is limited to the URDF ``effort`` and whose speed to the URDF ``velocity``; CSP targets are
-clamped
-to the URDF position limits, as a drive's software position limits (CiA 402 0x607D) would. A disabled or
-faulted drive's holding brake is a position hold at the position where it was switched off.
+not
+clamped here (the drive's 0x607D does that; pybullet's joint limits are the mechanical end stops). A closed
+holding brake is a stiff position hold; a drive without torque and with the brake open leaves the joint free.
 """
 
 from __future__ import annotations
@@ -100,15 +100,13 @@ class JointPhysics:
         self._last_cmd: list[tuple | None] = [None] * n
         self.read()
 
-    def clamp_position(self, k: int, q: float) -> float:
+    def command_position(self, k: int, q: float, dq_ff: float = 0.0, force: float | None = None) -> None:
+        """Position control with the drive's torque limit ``force`` (default: the URDF effort). Targets are not
+        clamped here: the drive's software limits (0x607D) do that, pybullet's joint limits are the end stops."""
         lim = self.limits[k]
-        return q if lim.continuous else min(max(q, lim.lower), lim.upper)
-
-    def command_position(self, k: int, q: float, dq_ff: float = 0.0) -> None:
-        lim = self.limits[k]
-        q = self.clamp_position(k, q)
         dq_ff = min(max(dq_ff, -lim.velocity), lim.velocity)
-        cmd = ("p", q, dq_ff)
+        f = lim.effort if force is None else force
+        cmd = ("p", q, dq_ff, f)
         if cmd == self._last_cmd[k]:
             return
         self._last_cmd[k] = cmd
@@ -118,17 +116,18 @@ class JointPhysics:
             pb.POSITION_CONTROL,
             targetPosition=q,
             targetVelocity=dq_ff,
-            force=lim.effort,
+            force=f,
             maxVelocity=lim.velocity,
             positionGain=POSITION_GAIN,
             velocityGain=VELOCITY_GAIN,
             physicsClientId=self.client,
         )
 
-    def command_velocity(self, k: int, dq: float) -> None:
+    def command_velocity(self, k: int, dq: float, force: float | None = None) -> None:
         lim = self.limits[k]
         dq = min(max(dq, -lim.velocity), lim.velocity)
-        cmd = ("v", dq)
+        f = lim.effort if force is None else force
+        cmd = ("v", dq, f)
         if cmd == self._last_cmd[k]:
             return
         self._last_cmd[k] = cmd
@@ -137,7 +136,29 @@ class JointPhysics:
             self.indices[k],
             pb.VELOCITY_CONTROL,
             targetVelocity=dq,
-            force=lim.effort,
+            force=f,
+            physicsClientId=self.client,
+        )
+
+    def command_free(self, k: int) -> None:
+        """No torque (power stage off, brake open): the joint moves under gravity and its own inertia."""
+        self.command_velocity(k, 0.0, force=0.0)
+
+    def command_brake(self, k: int, q: float, torque: float) -> None:
+        """Holding brake closed at ``q``: a stiff hold up to the brake's torque."""
+        cmd = ("b", q, torque)
+        if cmd == self._last_cmd[k]:
+            return
+        self._last_cmd[k] = cmd
+        pb.setJointMotorControl2(
+            self.robot,
+            self.indices[k],
+            pb.POSITION_CONTROL,
+            targetPosition=q,
+            targetVelocity=0.0,
+            force=torque,
+            positionGain=1.0,
+            velocityGain=1.0,
             physicsClientId=self.client,
         )
 

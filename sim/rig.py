@@ -9,12 +9,15 @@ from __future__ import annotations
 import time
 import uuid
 from collections.abc import Callable, Mapping
+from typing import Any
 
+import can
 import numpy as np
 
 from onboard.motors.config import MotorsConfig
 from onboard.motors.feedback import Feedback
 from onboard.motors.master import DriveMaster, FrameHook
+from sim.hardware import JointHardware
 from sim.robot import SimulatedRobot
 
 TargetsFn = Callable[[float, Feedback], tuple[object, object]]
@@ -27,11 +30,19 @@ class SimRig:
         initial_positions: Mapping[str, float] | None = None,
         frame_hook: FrameHook | None = None,
         physics_hz: float = 1000.0,
+        hardware: Mapping[str, JointHardware] | None = None,
+        master_buses: Mapping[str, can.BusABC] | None = None,
+        **master_kwargs: Any,
     ) -> None:
+        """``hardware``: the twin's physical facts per joint where they differ from the configuration (a
+        swapped drive, another motor); ``master_buses``: the master's buses (default: opened from the config);
+        ``master_kwargs``: more DriveMaster arguments (e.g. ``following_error_window_rad``)."""
         base = config or MotorsConfig()
         self.config = base.with_channels(f"rig-{uuid.uuid4().hex[:10]}")
-        self.sim = SimulatedRobot(self.config, initial_positions=initial_positions, physics_hz=physics_hz)
-        self.master = DriveMaster(self.config, frame_hook=frame_hook)
+        self.sim = SimulatedRobot(
+            self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware
+        )
+        self.master = DriveMaster(self.config, buses=master_buses, frame_hook=frame_hook, **master_kwargs)
         self.period_s = self.config.cycle_period_s
         self.cycle_starts_s: list[float] = []
 

@@ -19,48 +19,51 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
+from typing import Any
 
 import can
 
-from onboard.motors import cia301
-from onboard.motors.cia301 import NmtState
-from onboard.motors.cia402 import Cia402State
-from onboard.motors.config import MotorsConfig
+from sim import protocol
+from sim.cia402 import State
 from sim.drive import DriveEmulator
+from sim.hardware import JointHardware, hardware_from_config
 from sim.physics import DEFAULT_URDF, JointPhysics
+from sim.protocol import NmtState
 
 _MAX_CATCH_UP = 5
 
 
 class SimulatedRobot:
-    """Emulated drives + physics. ``buses``: opened python-can buses by bus name (default: open the configured
-    interface and channel). ``initial_positions``: joint -> rad (m) at start. Use as a context manager or call
-    :meth:`start` / :meth:`stop`."""
+    """Emulated drives + physics. ``config``: the ``[motors]`` section, of which the twin reads only the wiring
+    (buses) and the physical facts of each joint (:func:`sim.hardware.hardware_from_config`); ``hardware``
+    overrides those facts per joint (a test's wrong wiring or a different motor). ``buses``: opened python-can
+    buses by bus name (default: open the configured interface and channel). ``initial_positions``: joint ->
+    rad (m) at start. Use as a context manager or call :meth:`start` / :meth:`stop`."""
 
     def __init__(
         self,
-        config: MotorsConfig,
+        config: Any,
         buses: Mapping[str, can.BusABC] | None = None,
         realtime: bool = True,
         initial_positions: Mapping[str, float] | None = None,
         physics_hz: float = 1000.0,
         urdf_path: str = str(DEFAULT_URDF),
         gravity: bool = True,
+        hardware: Mapping[str, JointHardware] | None = None,
     ) -> None:
         if not 240.0 <= physics_hz <= 10_000.0:
             raise ValueError(f"physics_hz = {physics_hz}: must be in [240, 10000]")
-        config.validate()
         self.config = config
         self.realtime = realtime
         self.dt_s = 1.0 / physics_hz
-        self.joint_names = config.joint_names
+        self.hardware = {**hardware_from_config(config), **dict(hardware or {})}
+        self.joint_names = tuple(self.hardware)
         self.physics = JointPhysics(self.joint_names, initial_positions, self.dt_s, urdf_path, gravity)
         self.drives: dict[str, DriveEmulator] = {}
         for k, joint in enumerate(self.joint_names):
-            nc = config.nodes[joint]
-            self.drives[joint] = DriveEmulator(
-                joint, nc.node_id, nc.counts_per_unit, self.physics.limits[k], float(self.physics.q[k])
-            )
+            d = DriveEmulator(self.hardware[joint], self.physics.limits[k], float(self.physics.q[k]))
+            d.dt_s = self.dt_s
+            self.drives[joint] = d
         given = dict(buses or {})
         self._owned: list[can.BusABC] = []
         self.buses: dict[str, can.BusABC] = {}
@@ -73,7 +76,7 @@ class SimulatedRobot:
                 self._owned.append(b)
         self._on_bus: dict[str, list[tuple[int, DriveEmulator]]] = {name: [] for name in self.buses}
         for k, joint in enumerate(self.joint_names):
-            self._on_bus[config.nodes[joint].bus].append((k, self.drives[joint]))
+            self._on_bus[self.hardware[joint].bus].append((k, self.drives[joint]))
         self._routes: dict[str, dict[int, tuple[str, DriveEmulator]]] = {}
         self._route_versions: dict[str, int] = {}
         self._commands: queue.SimpleQueue[Callable[[float], None]] = queue.SimpleQueue()
@@ -119,8 +122,16 @@ class SimulatedRobot:
         with self._lock:
             return dict(self._snapshot)
 
-    def drive_state(self, joint: str) -> Cia402State:
+    def drive_state(self, joint: str) -> State:
         return self.drives[joint].state
+
+    def brake_applied(self, joint: str) -> bool:
+        return self.drives[joint].brake_applied
+
+    def power_cycle(self, joint: str) -> None:
+        """The drive loses its supply for a moment: defaults restored, boot-up sent, brake closed."""
+        d = self.drives[joint]
+        self._commands.put(d.power_cycle)
 
     def nmt_state(self, joint: str) -> NmtState:
         return self.drives[joint].nmt
@@ -134,9 +145,15 @@ class SimulatedRobot:
         self._commands.put(lambda now: setattr(d, "heartbeat_stopped", stopped))
 
     def send_emcy(self, joint: str, code: int, enter_fault: bool = True) -> None:
-        """The node sends EMCY ``code`` and (by default) goes through FAULT REACTION ACTIVE to FAULT."""
+        """The node sends EMCY ``code`` and (by default) goes through FAULT REACTION ACTIVE to FAULT; with
+        ``enter_fault=False`` it is a warning: error register 0, the drive keeps running."""
         d = self.drives[joint]
         self._commands.put(lambda now: d.inject_emcy(code, now, enter_fault))
+
+    def store_other_value(self, joint: str, index: int, sub: int, stored: int) -> None:
+        """A firmware quirk: the drive acknowledges writes to (index, sub) but keeps ``stored``."""
+        d = self.drives[joint]
+        self._commands.put(lambda now: d.quirks.__setitem__((index, sub), stored))
 
     def inject_following_error(self, joint: str, jammed: bool = True) -> None:
         """The joint jams where it is (an obstruction): it no longer follows targets, the encoder stays
@@ -181,17 +198,19 @@ class SimulatedRobot:
         ph = self.physics
         for k, d in enumerate(self.drives.values()):
             d.tick(now)
-            kind, value, ff = d.motor_command(now)
+            cmd = d.motor_command(now)
+            kind = cmd[0]
             if kind == "pos":
-                ph.command_position(k, value, ff)
+                ph.command_position(k, cmd[1], cmd[2], cmd[3])
+            elif kind == "vel":
+                ph.command_velocity(k, cmd[1], cmd[2])
+            elif kind == "brake":
+                ph.command_brake(k, cmd[1], cmd[2])
             else:
-                ph.command_velocity(k, value)
+                ph.command_free(k)
         ph.step()
         for k, d in enumerate(self.drives.values()):
-            lim = ph.limits[k]
-            d.update_actual(
-                float(ph.q[k]), float(ph.dq[k]), float(ph.tau[k]) / lim.effort if lim.effort else 0.0
-            )
+            d.update_actual(float(ph.q[k]), float(ph.dq[k]), float(ph.tau[k]))
         self.steps += 1
         with self._lock:
             for k, j in enumerate(self.joint_names):
@@ -227,15 +246,15 @@ class SimulatedRobot:
                 self.unrouted_frames += 1
                 continue
             cob, data = msg.arbitration_id, bytes(msg.data)
-            if cob == cia301.NMT_COB_ID:
+            if cob == protocol.NMT:
                 for _, d in drives:
                     d.handle_nmt(data, now)
-            elif cob == cia301.SYNC_COB_ID:
+            elif cob == protocol.SYNC:
                 for _, d in drives:
-                    d.handle_sync(now)
-            elif cia301.HEARTBEAT_BASE < cob <= cia301.HEARTBEAT_BASE + 127:
+                    d.handle_sync(now, msg.timestamp or None)
+            elif protocol.HEARTBEAT < cob <= protocol.HEARTBEAT + 127:
                 for _, d in drives:
-                    d.handle_heartbeat(cob - cia301.HEARTBEAT_BASE, data, now)
+                    d.handle_heartbeat(cob - protocol.HEARTBEAT, data, now)
             else:
                 hit = self._route(name).get(cob)
                 if hit is None:

@@ -14,9 +14,10 @@ import pytest
 from onboard.motors.cia402 import Cia402State
 from onboard.motors.errors import DriveDidNotEnable
 from onboard.motors.faults import FaultReason
+from sim.cia402 import State as DriveState
 from sim.rig import SimRig
 
-QSA = Cia402State.QUICK_STOP_ACTIVE
+STOPPED = (DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCH_ON_DISABLED)
 MARGIN_S = 0.1
 
 
@@ -37,8 +38,8 @@ def _wait_fault(rig, reason, timeout_s=1.0):
 
 def _all_others_quick_stopped(rig, joint, timeout_s=MARGIN_S + 0.05):
     others = [j for j in rig.config.joint_names if j != joint]
-    rig.run(timeout_s, until=lambda f: all(rig.sim.drive_state(j) is QSA for j in others))
-    return [j for j in others if rig.sim.drive_state(j) is not QSA]
+    rig.run(timeout_s, until=lambda f: all(rig.sim.drive_state(j) in STOPPED for j in others))
+    return [j for j in others if rig.sim.drive_state(j) not in STOPPED]
 
 
 def test_lost_node_heartbeat_is_a_fault_within_its_consumer_time_and_stops_all(rig):
@@ -62,14 +63,17 @@ def test_emcy_is_decoded_latched_and_stops_all_within_100_ms_and_is_never_reset_
     assert _all_others_quick_stopped(rig, "short_arm_wrist1") == []
     fb = rig.run(0.3)
     assert not fb.enabled and fb.state("short_arm_wrist1") is Cia402State.FAULT
-    assert rig.sim.drive_state("short_arm_wrist1") is Cia402State.FAULT
+    assert rig.sim.drive_state("short_arm_wrist1") is DriveState.FAULT
     rig.master.fault_reset()
     fb = rig.run(2.0, until=lambda f: f.enabled)
     assert fb.enabled and not fb.faults
-    assert all(rig.sim.drive_state(j) is Cia402State.OPERATION_ENABLED for j in rig.config.joint_names)
+    assert all(rig.sim.drive_state(j) is DriveState.OPERATION_ENABLED for j in rig.config.joint_names)
 
 
-def test_jammed_joint_gives_a_following_error_fault_after_bound_over_speed_plus_its_time(rig):
+def test_jammed_joint_is_a_drive_following_error_after_the_window_time_and_stops_all(rig):
+    """The drive's own monitoring (0x6065 window, 0x6066 time, written from the joint's window in rad):
+    EMCY 0x8611 -> FOLLOWING_ERROR latched for that joint. Timing from the twin's own clock: the fault comes
+    0x6066 after the error first exceeded the window (plus at most a few 1 ms physics steps)."""
     joint = "long_arm_elbow"
     cfg = rig.config.nodes[joint]
     i = rig.index(joint)
@@ -83,28 +87,33 @@ def test_jammed_joint_gives_a_following_error_fault_after_bound_over_speed_plus_
         q[i] += speed * t
         return q, None
 
-    t0 = time.monotonic()
     fb = rig.run(1.5, ramp, until=lambda f: any(x.reason is FaultReason.FOLLOWING_ERROR for x in f.faults))
-    dt = time.monotonic() - t0
     fault = next(x for x in fb.faults if x.reason is FaultReason.FOLLOWING_ERROR)
-    expected = cfg.following_error_bound / speed + cfg.following_error_time_s
-    assert fault.joint == joint and "rad > bound 0.1 rad" in fault.detail
-    assert expected - 0.02 <= dt <= expected + 2 * rig.period_s + MARGIN_S, (dt, expected)
+    assert fault.joint == joint and "0x8611" in fault.detail
+    events = rig.sim.drives[joint].events
+    t_window = next(t for t, e in events if e.startswith("following error"))
+    t_fault = next(t for t, e in events if e == "emcy 0x8611")
+    assert cfg.following_error_time_s <= t_fault - t_window <= cfg.following_error_time_s + 0.05
+    window_units = rig.sim.drives[joint].od.get(0x6065)
+    assert window_units == round(cfg.following_error_window * 1e6)  # 1 position unit = 1 urad on a GS-402
     assert _all_others_quick_stopped(rig, joint) == []
 
 
 def test_master_stopping_makes_every_drive_quick_stop_within_its_consumer_time():
+    """The drives' heartbeat consumer (0x1016) with 0x6007 = 3: quick stop, then switch-on disabled, brake."""
     with SimRig() as rig:
         rig.master.bring_up()
         rig.run(0.2)
-        time.sleep(0.4)  # the control loop stops: no more cycles, no more master heartbeat
+        time.sleep(0.6)  # the control loop stops: no more cycles, no more master heartbeat
         for joint in rig.config.joint_names:
             d = rig.sim.drives[joint]
             consumer_s = rig.config.nodes[joint].master_heartbeat_timeout_s
-            assert d.state is QSA, joint
-            reaction = d.quick_stop_at_s - d.last_master_heartbeat_s
+            assert d.state is DriveState.SWITCH_ON_DISABLED and d.brake_applied, joint
+            t_timeout = next(t for t, e in d.events if e == "heartbeat consumer timeout")
+            reaction = t_timeout - d.last_master_heartbeat_s
             assert consumer_s <= reaction <= consumer_s + 0.02, (joint, reaction)
             assert any("emcy 0x8130" in e for _, e in d.events)
+            assert any(e == "state QUICK_STOP_ACTIVE" for _, e in d.events)
 
 
 def test_drive_refusing_to_enable_fails_bring_up_naming_node_joint_and_state():

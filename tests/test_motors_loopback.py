@@ -15,6 +15,8 @@ import pytest
 
 from onboard.motors.cia301 import NmtState
 from onboard.motors.cia402 import Cia402State
+from sim.cia402 import State as DriveState
+from sim.protocol import NmtState as DriveNmt
 from sim.rig import SimRig
 
 OE = Cia402State.OPERATION_ENABLED
@@ -33,13 +35,21 @@ def test_all_nodes_come_up_operation_enabled(rig):
     assert all(s is OE for s in fb.states)
     assert all(n is NmtState.OPERATIONAL for n in fb.nmt_states)
     for joint in rig.config.joint_names:
-        assert rig.sim.drive_state(joint) is OE
-        assert rig.sim.nmt_state(joint) is NmtState.OPERATIONAL
+        assert rig.sim.drive_state(joint) is DriveState.OPERATION_ENABLED
+        assert rig.sim.nmt_state(joint) is DriveNmt.OPERATIONAL
+        assert not rig.sim.brake_applied(joint)
+    assert not fb.brakes.any()
     # the configuration the master wrote over SDO is what the drives now hold
     d = rig.sim.drives["left_track"]
     assert d.mode == 9 and d.od.get(0x1017) == 50 and d.od.get(0x6007) == 3
     assert d.od.get(0x1016, 1) == (127 << 16) | 150
     assert rig.sim.drives["long_arm_elbow"].mode == 8
+    # and the bring-up report lists it, per drive, with the read-back value
+    rep = rig.master.bringup_report["drives"]["left_track"]
+    assert rep["identity"]["device name"] == "CX-402 compact drive"
+    assert {"object": "0x1017:00", "value": 50, "read_back": 50}.items() <= next(
+        o for o in rep["objects"] if o["object"] == "0x1017:00"
+    ).items()
 
 
 def test_trajectory_is_tracked_within_20_mrad_p99(rig):
@@ -132,17 +142,38 @@ def test_non_finite_targets_are_rejected_and_counted_and_the_joint_holds(rig):
         rig.master.cycle({"no_such_joint": 0.0})
 
 
-def test_quick_stop_command_stops_every_drive_and_needs_a_reset(rig):
+def test_quick_stop_ends_every_drive_switch_on_disabled_with_its_brake_and_enable_resumes(rig):
+    """Stop category 1: quick stop ramp, then SWITCH ON DISABLED with the brake applied (0x605A = 2), seen
+    in the master's feedback (statusword) and in the twin itself; never undone automatically."""
     rig.master.bring_up()
     rig.master.quick_stop("operator e-stop")
-    fb = rig.run(1.0, until=lambda f: all(s is Cia402State.QUICK_STOP_ACTIVE for s in f.states))
-    assert all(rig.sim.drive_state(j) is Cia402State.QUICK_STOP_ACTIVE for j in rig.config.joint_names)
-    assert not fb.enabled and fb.faults[0].reason.value == "QUICK_STOP_COMMANDED"
+    sod = Cia402State.SWITCH_ON_DISABLED
+    fb = rig.run(2.0, until=lambda f: all(s is sod for s in f.states) and f.brakes.all())
+    assert all(s is sod for s in fb.states) and fb.brakes.all()
+    assert fb.quick_stop_commanded and fb.faults[0].reason.value == "QUICK_STOP_COMMANDED"
+    for j in rig.config.joint_names:
+        d = rig.sim.drives[j]
+        assert d.state is DriveState.SWITCH_ON_DISABLED and d.brake_applied, j
+        states = [e for _, e in d.events if e.startswith("state")]
+        assert states[-2:] == ["state QUICK_STOP_ACTIVE", "state SWITCH_ON_DISABLED"], (j, states[-3:])
     fb = rig.run(0.2)  # never reset automatically
-    assert not fb.enabled and all(s is Cia402State.QUICK_STOP_ACTIVE for s in fb.states)
+    assert not fb.enabled and all(s is sod for s in fb.states)
+    assert rig.master.enable()  # the e-stop reset: no drive fault involved
+    fb = rig.run(2.0, until=lambda f: f.enabled)
+    assert fb.enabled and not fb.faults and not fb.brakes.any()
+
+
+def test_enable_refuses_while_a_drive_fault_is_latched(rig):
+    rig.master.bring_up()
+    rig.master.quick_stop()
+    rig.sim.send_emcy("long_arm_wrist1", 0x2310)
+    rig.run(1.0, until=lambda f: any(x.reason.value == "EMCY" for x in f.faults))
+    assert rig.master.enable() is False
+    fb = rig.run(0.3)
+    assert not fb.enabled and fb.faults
     rig.master.fault_reset()
     fb = rig.run(2.0, until=lambda f: f.enabled)
-    assert fb.enabled and not fb.faults
+    assert fb.enabled
 
 
 def test_disable_switches_power_off_and_enable_walks_back(rig):
@@ -176,5 +207,6 @@ def test_shutdown_leaves_drives_pre_operational_and_disabled(rig):
     rig.master.shutdown()
     time.sleep(0.05)
     for j in rig.config.joint_names:
-        assert rig.sim.nmt_state(j) is NmtState.PRE_OPERATIONAL
-        assert rig.sim.drive_state(j) is not OE
+        assert rig.sim.nmt_state(j) is DriveNmt.PRE_OPERATIONAL
+        assert rig.sim.drive_state(j) is not DriveState.OPERATION_ENABLED
+        assert rig.sim.brake_applied(j)

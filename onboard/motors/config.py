@@ -1,10 +1,9 @@
 """Configuration of the CAN motor layer (TOML section ``[motors]``), validated at load by ``onboard.config``.
 
-Units: ``counts_per_unit`` is encoder counts per radian (revolute/continuous joints: encoder resolution x gear
-ratio / 2 pi) or per metre (prismatic grippers: counts per revolution / lead). ``following_error_bound`` is in
-the joint's unit (rad or m) for CSP nodes and in rad/s for CSV nodes. Times are in seconds here and
-converted to
-the CANopen milliseconds only when written to the drives (0x1016, 0x1017).
+Each joint names a drive type (an EDS under ``models/drives/``) and its mechanics (gear, encoder, lead, direction,
+zero offset); the master derives every drive-unit value from those and from what the drive reports
+(``onboard/motors/units.py``). SI units here (rad, m, s); converted to drive units and CANopen milliseconds only
+when written to the drives.
 
 Defaults: two 1 Mbit/s buses, ``arm_long`` (long arm, 7 nodes) and ``arm_short_base`` (short arm, flippers,
 tracks; 11 nodes), 200 Hz cycle, the master's own heartbeat as node 127 (CiA 301 node ids are 1..127).
@@ -13,7 +12,6 @@ tracks; 11 nodes), 200 Hz cycle, the master's own heartbeat as node 127 (CiA 301
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 from onboard.config import ConfigError, choice, rng
@@ -42,70 +40,102 @@ JOINT_NAMES: tuple[str, ...] = (
     "right_track",
 )
 
-_ENCODER_COUNTS_PER_REV = 2**17  # 17-bit absolute encoder on the motor shaft
-
-
-def _counts_per_rad(gear_ratio: float) -> float:
-    return _ENCODER_COUNTS_PER_REV * gear_ratio / (2.0 * math.pi)
-
-
-_GRIPPER_COUNTS_PER_M = 4096 / 0.002  # 4096-count encoder on a 2 mm lead screw
-
-
 @dataclass(frozen=True)
 class BusConfig:
-    interface: str = field(default="virtual", metadata=choice("virtual", "socketcan"))
+    interface: str = field(default="virtual", metadata=choice("virtual", "socketcan", "udp_multicast"))
     channel: str = "vcan0"
     bitrate: int = field(default=1_000_000, metadata=rng(10_000, 1_000_000))  # classic CAN: at most 1 Mbit/s
 
 
 @dataclass(frozen=True)
+class DriveTypeConfig:
+    """A kind of drive: its EDS (relative to ``models/``), whose ``[DeviceInfo]`` vendor, product and revision
+    numbers are checked against the drive's 0x1018 before anything is written, and the statusword bit that
+    reports its holding brake (manufacturer-specific bits 14/15; -1: the drive does not report it)."""
+
+    eds: str = "drives/gs402.eds"
+    brake_status_bit: int = field(default=14, metadata=rng(-1, 15))
+    check_revision: bool = True
+
+
+@dataclass(frozen=True)
 class NodeConfig:
+    """One joint's drive: wiring, mechanics and what the master configures on it.
+
+    Mechanics: ``gear_ratio`` motor revolutions per joint revolution (per screw revolution for a prismatic
+    joint, whose ``lead_m`` is the travel per screw revolution; 0 for revolute joints), ``encoder_counts`` the
+    motor encoder's increments per revolution (checked against the drive's 0x608F), ``direction`` +1 when
+    motor and joint turn the same way, ``zero_offset_counts`` the multi-turn absolute encoder's raw reading
+    with the joint at its zero. ``referencing``: "absolute" (the drive reports 0x2010 = 1 at power-up),
+    "homing" (``homing_method`` 0x6098 run on request), "none" (velocity-only joints such as tracks).
+
+    Stops and windows, in SI: ``quick_stop_decel`` (rad/s^2, m/s^2) -> 0x6085, ``following_error_window``
+    (rad, m) and ``following_error_time_s`` -> 0x6065/0x6066 (CSP only; a CSV drive gets 0xFFFFFFFF = off).
+    """
+
     bus: str = "arm_long"
     node_id: int = field(default=1, metadata=rng(1, 127))
-    counts_per_unit: float = field(default=_counts_per_rad(100.0), metadata=rng(1.0, 1e9))
+    drive: str = "gs402"
     mode: str = field(default="csp", metadata=choice("csp", "csv"))
-    # |target - actual| beyond this for longer than following_error_time_s is a fault (cf. CiA 402
-    # 0x6065/0x6066)
-    following_error_bound: float = field(default=0.1, metadata=rng(1e-6, 100.0))
+    gear_ratio: float = field(default=100.0, metadata=rng(0.01, 10_000.0))
+    encoder_counts: int = field(default=131072, metadata=rng(4, 2**31 - 1))
+    lead_m: float = field(default=0.0, metadata=rng(0.0, 1.0))
+    direction: int = field(default=1, metadata=rng(-1, 1))
+    zero_offset_counts: int = field(default=0, metadata=rng(-(2**31), 2**31 - 1))
+    referencing: str = field(default="absolute", metadata=choice("absolute", "homing", "none"))
+    homing_method: int = field(default=0, metadata=rng(-128, 127))
+    serial_number: int = field(default=0, metadata=rng(0, 2**32 - 1))  # 0: not checked
+    quick_stop_decel: float = field(default=4.0, metadata=rng(1e-3, 1e4))
+    following_error_window: float = field(default=0.1, metadata=rng(1e-6, 100.0))
     following_error_time_s: float = field(default=0.05, metadata=rng(0.0, 10.0))
     heartbeat_producer_s: float = field(default=0.05, metadata=rng(0.001, 10.0))  # drive's 0x1017
     heartbeat_timeout_s: float = field(default=0.15, metadata=rng(0.002, 30.0))  # master watching the drive
     master_heartbeat_timeout_s: float = field(default=0.15, metadata=rng(0.002, 30.0))  # drive's 0x1016
 
+    @property
+    def prismatic(self) -> bool:
+        return self.lead_m > 0
 
-def _node(bus: str, node_id: int, counts: float, mode: str = "csp", bound: float = 0.1) -> NodeConfig:
-    return NodeConfig(
-        bus=bus, node_id=node_id, counts_per_unit=counts, mode=mode, following_error_bound=bound
-    )
+
+def _node(bus: str, node_id: int, gear: float, **kw: object) -> NodeConfig:
+    return NodeConfig(bus=bus, node_id=node_id, gear_ratio=gear, **kw)  # type: ignore[arg-type]
 
 
 def _default_buses() -> dict[str, BusConfig]:
     return {"arm_long": BusConfig(channel="can0"), "arm_short_base": BusConfig(channel="can1")}
 
 
-def _default_nodes() -> dict[str, NodeConfig]:
-    big, small, wrist = _counts_per_rad(160.0), _counts_per_rad(100.0), _counts_per_rad(50.0)
-    lo, sb = "arm_long", "arm_short_base"
+def _default_drive_types() -> dict[str, DriveTypeConfig]:
     return {
-        "long_arm_turret": _node(lo, 1, big),
-        "long_arm_shoulder": _node(lo, 2, big),
-        "long_arm_elbow": _node(lo, 3, big),
-        "long_arm_wrist1": _node(lo, 4, wrist),
-        "long_arm_wrist2": _node(lo, 5, wrist),
-        "long_arm_wrist3": _node(lo, 6, wrist),
-        "long_arm_gripper": _node(lo, 7, _GRIPPER_COUNTS_PER_M, bound=0.01),
-        "short_arm_yaw": _node(sb, 1, small),
-        "short_arm_shoulder": _node(sb, 2, small),
-        "short_arm_elbow": _node(sb, 3, small),
-        "short_arm_wrist1": _node(sb, 4, wrist),
-        "short_arm_wrist2": _node(sb, 5, wrist),
-        "short_arm_wrist3": _node(sb, 6, wrist),
-        "short_arm_gripper": _node(sb, 7, _GRIPPER_COUNTS_PER_M, bound=0.01),
-        "front_flipper": _node(sb, 8, big),
-        "rear_flipper": _node(sb, 9, big),
-        "left_track": _node(sb, 10, _counts_per_rad(30.0), mode="csv", bound=5.0),
-        "right_track": _node(sb, 11, _counts_per_rad(30.0), mode="csv", bound=5.0),
+        "gs402": DriveTypeConfig(eds="drives/gs402.eds"),
+        "cx402": DriveTypeConfig(eds="drives/cx402.eds"),
+    }
+
+
+def _default_nodes() -> dict[str, NodeConfig]:
+    lo, sb = "arm_long", "arm_short_base"
+    grip = {"lead_m": 0.002, "following_error_window": 0.01, "quick_stop_decel": 0.5}
+    cx = {"drive": "cx402", "encoder_counts": 16384}
+    return {
+        "long_arm_turret": _node(lo, 1, 160.0, zero_offset_counts=1_204_112),
+        "long_arm_shoulder": _node(lo, 2, 160.0, zero_offset_counts=-877_301, direction=-1),
+        "long_arm_elbow": _node(lo, 3, 160.0, zero_offset_counts=533_020),
+        "long_arm_wrist1": _node(lo, 4, 50.0, zero_offset_counts=61_770),
+        "long_arm_wrist2": _node(lo, 5, 50.0, zero_offset_counts=-12_450),
+        "long_arm_wrist3": _node(lo, 6, 50.0, zero_offset_counts=99_001),
+        "long_arm_gripper": _node(lo, 7, 1.0, zero_offset_counts=4_096, **grip),
+        "short_arm_yaw": _node(sb, 1, 100.0, zero_offset_counts=-340_112),
+        "short_arm_shoulder": _node(sb, 2, 100.0, zero_offset_counts=720_555),
+        "short_arm_elbow": _node(sb, 3, 100.0, zero_offset_counts=-66_000, direction=-1),
+        "short_arm_wrist1": _node(sb, 4, 50.0, zero_offset_counts=10_203),
+        "short_arm_wrist2": _node(sb, 5, 50.0, zero_offset_counts=-41_000),
+        "short_arm_wrist3": _node(sb, 6, 50.0, zero_offset_counts=77_777),
+        "short_arm_gripper": _node(sb, 7, 1.0, zero_offset_counts=-2_048, **grip),
+        "front_flipper": _node(sb, 8, 160.0, zero_offset_counts=88_000, **cx),
+        "rear_flipper": _node(sb, 9, 160.0, zero_offset_counts=-123_000, direction=-1, **cx),
+        "left_track": _node(sb, 10, 15.0, mode="csv", referencing="none", quick_stop_decel=20.0, **cx),
+        "right_track": _node(sb, 11, 15.0, mode="csv", referencing="none", quick_stop_decel=20.0,
+                             direction=-1, **cx),
     }
 
 
@@ -113,6 +143,7 @@ def _default_nodes() -> dict[str, NodeConfig]:
 class MotorsConfig:
     buses: dict[str, BusConfig] = field(default_factory=_default_buses)
     nodes: dict[str, NodeConfig] = field(default_factory=_default_nodes)
+    drive_types: dict[str, DriveTypeConfig] = field(default_factory=_default_drive_types)
     cycle_hz: float = field(default=200.0, metadata=rng(10.0, 1000.0))
     master_node_id: int = field(
         default=127, metadata=rng(1, 127)
@@ -123,6 +154,11 @@ class MotorsConfig:
     bring_up_timeout_s: float = field(default=3.0, metadata=rng(0.05, 60.0))
     # no TPDO from a node for this many cycles in a row -> fault (stale feedback)
     pdo_timeout_cycles: int = field(default=20, metadata=rng(1, 10_000))
+    # who produces SYNC: "loop" (cycle() sends it after the RPDOs), "kernel" (python-can send_periodic, the
+    # SocketCAN broadcast manager), "auto" (kernel on socketcan, loop elsewhere)
+    sync_source: str = field(default="auto", metadata=choice("auto", "loop", "kernel"))
+    # shutdown(): clear each drive's heartbeat consumer (0x1016) and leave it PRE-OPERATIONAL, brake applied
+    clear_consumer_on_shutdown: bool = True
 
     @property
     def cycle_period_s(self) -> float:
@@ -165,6 +201,14 @@ class MotorsConfig:
             if other is not None:
                 raise ConfigError(f"{where}.node_id = {n.node_id}: already used by {other} on bus {n.bus}")
             seen[(n.bus, n.node_id)] = joint
+            if n.drive not in self.drive_types:
+                raise ConfigError(
+                    f"{where}.drive = {n.drive!r}: no such drive type; configured: {', '.join(self.drive_types)}"
+                )
+            if n.direction not in (-1, 1):
+                raise ConfigError(f"{where}.direction = {n.direction}: must be 1 or -1")
+            if n.mode == "csv" and n.referencing == "homing":
+                raise ConfigError(f"{where}: a CSV (velocity) joint is not referenced by homing")
             if n.heartbeat_timeout_s <= n.heartbeat_producer_s:
                 raise ConfigError(
                     f"{where}.heartbeat_timeout_s must exceed heartbeat_producer_s "

@@ -12,6 +12,8 @@ __all__ = [
     "SdoAborted",
     "SdoTimeout",
     "ConfigurationMismatch",
+    "IdentityMismatch",
+    "TxQueueTooShort",
     "DriveDidNotEnable",
     "FaultDuringBringUp",
     "UnknownJoint",
@@ -54,7 +56,29 @@ class SdoTimeout(BringUpError):
 
 
 class ConfigurationMismatch(BringUpError):
-    """A value read back from the drive differs from what was written (e.g. mode of operation display)."""
+    """A value read back from the drive differs from what was written (or from the configuration):
+    ``obj`` names the object ("0x6085:00"), ``expected`` and ``actual`` the two values."""
+
+    def __init__(
+        self,
+        message: str,
+        joint: str,
+        bus: str,
+        node_id: int,
+        obj: str = "",
+        expected: int | None = None,
+        actual: int | None = None,
+    ) -> None:
+        super().__init__(message, joint, bus, node_id)
+        self.obj, self.expected, self.actual = obj, expected, actual
+
+
+class IdentityMismatch(ConfigurationMismatch):
+    """0x1000 / 0x1018 differ from the drive type's EDS: checked before anything is written."""
+
+
+class TxQueueTooShort(MotorsError):
+    """A SocketCAN interface's txqueuelen cannot hold one cycle's burst of frames; the message names the fix."""
 
 
 class DriveDidNotEnable(BringUpError):

@@ -17,6 +17,27 @@ class FaultReason(Enum):
     ENABLE_TIMEOUT = "ENABLE_TIMEOUT"  # did not re-enable within the bring-up timeout after a reset
     BUS_TX_FAILED = "BUS_TX_FAILED"  # frames could not be sent for several cycles in a row
     QUICK_STOP_COMMANDED = "QUICK_STOP_COMMANDED"  # quick_stop() called by the service
+    NOT_REFERENCED = "NOT_REFERENCED"  # the drive's position is not referenced (0x2010 = 0): home it first
+    DRIVE_REBOOTED = "DRIVE_REBOOTED"  # boot-up while running: reconfigured, re-enabled on fault_reset()
+    RECONFIGURATION_FAILED = "RECONFIGURATION_FAILED"  # a rebooted drive could not be configured again
+    BUS_OFF = "BUS_OFF"  # the CAN controller went bus-off (error frame); the bus is re-opened
+    BUS_ERROR_PASSIVE = "BUS_ERROR_PASSIVE"  # reported, not latched: see MotorWarning
+
+
+@dataclass(frozen=True)
+class MotorWarning:
+    """Something reported, not latched: an EMCY without the error bit, an error-passive bus, a statusword
+    warning bit."""
+
+    joint: str | None
+    bus: str | None
+    node_id: int | None
+    detail: str
+    t_s: float
+
+    def __str__(self) -> str:
+        who = f"CAN node {self.node_id} ({self.joint}) on bus {self.bus}" if self.joint else f"bus {self.bus}"
+        return f"{who}: warning: {self.detail}"
 
 
 @dataclass(frozen=True)

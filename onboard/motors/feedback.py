@@ -8,7 +8,7 @@ import numpy as np
 
 from onboard.motors.cia301 import NmtState
 from onboard.motors.cia402 import Cia402State
-from onboard.motors.faults import Fault
+from onboard.motors.faults import Fault, MotorWarning
 
 
 @dataclass
@@ -27,6 +27,9 @@ class FrameCounters:
     missed_tpdo: int = 0  # a node's TPDO missing in a cycle
     tx_errors: int = 0
     rejected_targets: int = 0  # non-finite targets (kept the previous one) or targets saturated to int32
+    bus_off: int = 0  # bus-off error frames
+    error_passive: int = 0  # error-passive error frames
+    reopened: int = 0  # times the bus was re-opened after bus-off
 
 
 @dataclass(frozen=True)
@@ -51,9 +54,15 @@ class Feedback:
     nmt_states: tuple[NmtState, ...]
     enabled: bool  # every drive OPERATION ENABLED, nothing latched, nothing recovering
     faults: tuple[Fault, ...] = field(default=())
+    brakes: np.ndarray | None = None  # bool per drive: holding brake applied (statusword bit of the drive type)
+    warnings: tuple[MotorWarning, ...] = field(default=())  # the most recent ones (at most 32), not latched
+    quick_stop_commanded: bool = False  # quick_stop() latched; enable() or fault_reset() clears it
 
     def position(self, joint: str) -> float:
         return float(self.positions[self.joint_names.index(joint)])
 
     def state(self, joint: str) -> Cia402State:
         return self.states[self.joint_names.index(joint)]
+
+    def brake(self, joint: str) -> bool:
+        return bool(self.brakes is not None and self.brakes[self.joint_names.index(joint)])

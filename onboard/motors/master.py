@@ -1,39 +1,40 @@
-"""CiA 402 master over python-can: bring-up, the synchronous cycle, monitoring, faults.
+"""CiA 402 master over python-can: lifecycle (bring-up, enable, quick stop, fault reset, shutdown) and the
+synchronous cycle. Configuration is generated in ``configuration.py`` and run per drive by ``bringup.py``;
+receive and monitoring live in ``monitoring.py``; units in ``units.py``.
 
 Cycle (called by the control loop at ``cycle_hz``; CiA 301 7.2.5 SYNC, 7.2.2 PDO)::
 
-    drain   every frame received since the last cycle (TPDOs sampled at the last SYNC, heartbeats, EMCY)
+    drain   every frame received since the last cycle (TPDOs sampled at the last SYNC, heartbeats, EMCY, SDO)
     monitor heartbeat consumer times, EMCY, statusword state, following error, missing TPDOs -> latch faults
-    send    one RPDO per node (controlword + target), then SYNC; synchronous RPDO data takes effect at this
-            SYNC, at which the drives also sample the actual values they answer with (TPDO)
+    send    one RPDO per node (controlword + target), then SYNC (unless the kernel produces it); synchronous
+            RPDO data takes effect at that SYNC, at which the drives also sample what they answer (TPDO)
     produce the master heartbeat every ``master_heartbeat_s`` (drives watch it through 0x1016 and quick-stop
             through 0x6007 = 3 when it stops, i.e. when the control loop stops calling cycle())
 
-Receive is a non-blocking drain, ``bus.recv(timeout=0)`` until empty, in the caller's thread, rather than a
-``can.Notifier``: the loop is the only reader and writer of drive state, so there are no locks, no per-frame
-thread hand-off and no GIL contention with a receive thread, and the work per cycle is bounded by the frames
-that actually arrived. The frames wait in the interface's own queue in between (the kernel socket buffer for
-SocketCAN, the channel queue for ``virtual``), which at 200 Hz holds one cycle of traffic (~25 frames per
-bus).
-
-Faults are latched (:class:`Fault`, with node, joint and reason); on the first one every drive gets the
-quick-stop command and keeps getting it until :meth:`DriveMaster.fault_reset` is called. Nothing is reset
-automatically.
+Stops (IEC 60204-1 categories). Every latched fault, and :meth:`DriveMaster.quick_stop`, sends the CiA 402
+quick-stop command to every drive: with 0x605A = 2 each drive ramps down on its 0x6085 deceleration, then
+closes its holding brake and ends SWITCH ON DISABLED (category 1). :meth:`DriveMaster.disable` sends shutdown:
+with 0x605B = 1 the drive ramps (0x6084), closes the brake, then cuts the torque (category 2 then 0-safe hold).
+Nothing is reset automatically: :meth:`fault_reset` (rising-edge fault reset) and :meth:`enable` (after a
+commanded quick stop only) are the caller's decisions.
 """
 
 from __future__ import annotations
 
 import math
-import struct
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import Literal
+from pathlib import Path
+from typing import Any, Literal
 
 import can
+import canopen
 import numpy as np
 
-from onboard.motors import cia301, pdo, sdo
-from onboard.motors import emcy as emcy_codec
+from onboard.config import MODELS_DIR
+from onboard.motors import cia301, pdo
+from onboard.motors.bringup import DriveBringUp, DriveReport
 from onboard.motors.bus_load import BusLoad, check_bus_load
 from onboard.motors.cia301 import NmtCommand, NmtState
 from onboard.motors.cia402 import (
@@ -43,39 +44,41 @@ from onboard.motors.cia402 import (
     CMD_SHUTDOWN,
     Cia402State,
     controlword_toward_enabled,
-    state_from_statusword,
 )
 from onboard.motors.config import MotorsConfig, NodeConfig
 from onboard.motors.errors import (
-    ConfigurationMismatch,
+    BringUpError,
     DriveDidNotEnable,
     FaultDuringBringUp,
     NodeNotResponding,
-    SdoAborted,
-    SdoTimeout,
     UnknownJoint,
 )
-from onboard.motors.faults import Fault, FaultReason
+from onboard.motors.faults import Fault, FaultReason, MotorWarning
 from onboard.motors.feedback import Feedback, FrameCounters
+from onboard.motors.monitoring import Monitor
+from onboard.motors.sdo_client import DriveSdo, SdoFailed
+from onboard.motors.timing import PeriodicSync, check_txqueuelen, resolve_sync_source
+from onboard.motors.units import DriveUnits
+from onboard.motors.urdf_limits import DEFAULT_URDF, UrdfLimit, urdf_limits
 
 FrameHook = Callable[[str, Literal["rx", "tx"], can.Message], None]
 Targets = Mapping[str, float] | Sequence[float] | np.ndarray | None
 
-_TPDO, _HEARTBEAT, _EMCY, _SDO = range(4)
-_MAX_DRAIN_FRAMES = 4096  # per bus and cycle: a flooding bus cannot keep the loop in the drain
-_TX_FAIL_CYCLES = 3  # consecutive cycles with failed sends before BUS_TX_FAILED
 _S = Cia402State
 
 
-class _Node:
+class DriveImage:
     """Master-side image of one drive."""
 
-    def __init__(self, joint: str, index: int, bus: str, cfg: NodeConfig) -> None:
-        self.joint, self.index, self.bus, self.cfg = joint, index, bus, cfg
+    def __init__(self, joint: str, index: int, cfg: NodeConfig, od: canopen.ObjectDictionary, brake_bit: int):
+        self.joint, self.index, self.bus, self.cfg, self.od = joint, index, cfg.bus, cfg, od
         self.node_id = cfg.node_id
         self.layout = pdo.LAYOUTS[cfg.mode]
         self.csp = cfg.mode == "csp"
-        self.counts = cfg.counts_per_unit
+        self.brake_mask = (1 << brake_bit) if brake_bit >= 0 else 0
+        self.units: DriveUnits | None = None
+        self.report: DriveReport | None = None
+        self.sdo: DriveSdo | None = None
         self.rpdo = can.Message(
             arbitration_id=cia301.RPDO_BASE[0] + cfg.node_id,
             is_extended_id=False,
@@ -85,49 +88,53 @@ class _Node:
         self.statusword = 0
         self.nmt = NmtState.UNKNOWN
         self.last_heartbeat_s: float | None = None
-        self.tpdo_count = 0  # TPDOs since the last SYNC was sent
+        self.tpdo_count = 0
         self.missed_cycles = 0
-        self.value_counts = 0  # position (csp) or velocity (csv) actual, counts or counts/s
+        self.value_raw = 0  # position (csp) or velocity (csv) actual, drive units
         self.torque_permille = 0
         self.sample_sync_s: float | None = None
-        self.hold_counts = 0  # target while not commanded: the actual position
-        self.target_counts = 0  # sent with the last SYNC
-        self.prev_target_counts = 0  # sent with the SYNC before (what the last sample should match)
-        self.fe_since_s: float | None = None
+        self.hold_raw = 0
+        self.target_raw = 0
         self.reset_edge = False
         self.recovering_since_s: float | None = None
-        self.last_emcy: emcy_codec.Emcy | None = None
+        self.last_emcy: Any = None
         self.booted = False
-        self.sdo_reply: sdo.SdoFrame | None = None
-        self.sdo_waiting = False
+        # recovery of a rebooted drive: reconfigured in a worker thread, started on fault_reset()
+        self.reconfig: threading.Thread | None = None
+        self.reconfig_error: BaseException | None = None
+        self.needs_start = False
 
     @property
     def name(self) -> str:
         return f"CAN node {self.node_id} ({self.joint}) on bus {self.bus}"
 
 
-class _Bus:
-    def __init__(self, name: str, bus: can.BusABC, owned: bool) -> None:
+class BusImage:
+    def __init__(self, name: str, bus: can.BusABC, owned: bool, interface: str, channel: str, bitrate: int):
         self.name, self.bus, self.owned = name, bus, owned
-        self.nodes: list[_Node] = []
-        self.dispatch: dict[int, tuple[int, _Node]] = {}
+        self.interface, self.channel, self.bitrate = interface, channel, bitrate
+        self.nodes: list[DriveImage] = []
+        self.dispatch: dict[int, tuple[int, DriveImage]] = {}
         self.sync = can.Message(arbitration_id=cia301.SYNC_COB_ID, is_extended_id=False, data=b"")
         self.counters = FrameCounters()
         self.last_sync_s: float | None = None
         self.tx_failed_cycles = 0
         self.tx_failed_now = False
+        self.sync_source = "loop"
+        self.periodic: PeriodicSync | None = None
+        self.send_lock = threading.Lock()
 
 
 class DriveMaster:
-    """CiA 402 master for the configured drives; see the module docstring for the cycle.
+    """CiA 402 master for the configured drives; see the module docstring.
 
-    ``buses``: already opened python-can buses by bus name (tests and the simulator pass ``virtual`` ones);
-    any
+    ``buses``: already opened python-can buses by bus name (tests and the simulator pass ``virtual`` ones); any
     bus not given is opened from the configuration and closed again by :meth:`shutdown`. ``frame_hook`` is
-    called
-    for every frame received and sent (a copy for sent frames), e.g. for recording; its exceptions are
-    counted in
-    ``hook_errors`` and never reach the loop. ``clock`` is the monotonic time source in seconds.
+    called for every frame received and sent (a copy for sent frames), e.g. for recording; its exceptions are
+    counted in ``hook_errors`` and never reach the loop. ``clock`` is the monotonic time source in seconds.
+    ``following_error_window_rad``: per-joint following-error windows (rad; m for grippers) that override
+    ``motors.nodes.<joint>.following_error_window`` (e.g. from the safety margins); written to 0x6065 in drive
+    units at bring-up. ``urdf_path``: the URDF whose limits the drives get as backstops (0x607D, 0x6072, 0x6080).
     """
 
     def __init__(
@@ -136,6 +143,8 @@ class DriveMaster:
         buses: Mapping[str, can.BusABC] | None = None,
         frame_hook: FrameHook | None = None,
         clock: Callable[[], float] = time.monotonic,
+        following_error_window_rad: Mapping[str, float] | None = None,
+        urdf_path: str | Path | None = None,
     ) -> None:
         config.validate()
         self.config = config
@@ -144,26 +153,39 @@ class DriveMaster:
         self._clock = clock
         self._hook = frame_hook
         self.hook_errors = 0
+        fe = dict(following_error_window_rad or {})
+        unknown = sorted(set(fe) - set(self.joint_names))
+        if unknown:
+            raise UnknownJoint(f"following_error_window_rad names unknown joint(s) {', '.join(unknown)}")
+        self._fe_window = fe
+        limits = urdf_limits(urdf_path or DEFAULT_URDF)
+        missing = [j for j in self.joint_names if j not in limits]
+        if missing:
+            raise UnknownJoint(f"joint(s) {', '.join(missing)} not in the URDF {urdf_path or DEFAULT_URDF}")
+        self._limits: dict[str, UrdfLimit] = limits
         given = dict(buses or {})
-        self._buses: dict[str, _Bus] = {}
+        self._buses: dict[str, BusImage] = {}
         for name, bc in config.buses.items():
             if name in given:
-                self._buses[name] = _Bus(name, given[name], owned=False)
+                bus, owned = given[name], False
             else:
-                self._buses[name] = _Bus(
-                    name, can.Bus(interface=bc.interface, channel=bc.channel, bitrate=bc.bitrate), owned=True
-                )
-        self._nodes: list[_Node] = []
+                bus, owned = can.Bus(interface=bc.interface, channel=bc.channel, bitrate=bc.bitrate), True
+            self._buses[name] = BusImage(name, bus, owned, bc.interface, bc.channel, bc.bitrate)
+        self._nodes: list[DriveImage] = []
         for i, joint in enumerate(self.joint_names):
             nc = config.nodes[joint]
-            node = _Node(joint, i, nc.bus, nc)
-            self._nodes.append(node)
+            dt = config.drive_types[nc.drive]
+            eds = Path(dt.eds)
+            od = canopen.objectdictionary.import_od(str(eds if eds.is_absolute() else MODELS_DIR / eds), nc.node_id)
+            node = DriveImage(joint, i, nc, od, dt.brake_status_bit)
             b = self._buses[nc.bus]
+            node.sdo = DriveSdo(nc.node_id, od, self._sender(b), config.sdo_timeout_s)
+            self._nodes.append(node)
             b.nodes.append(node)
-            b.dispatch[cia301.TPDO_BASE[0] + node.node_id] = (_TPDO, node)
-            b.dispatch[cia301.HEARTBEAT_BASE + node.node_id] = (_HEARTBEAT, node)
-            b.dispatch[cia301.EMCY_BASE + node.node_id] = (_EMCY, node)
-            b.dispatch[cia301.SDO_TX_BASE + node.node_id] = (_SDO, node)
+        for b in self._buses.values():
+            if b.interface == "socketcan":
+                check_txqueuelen(b.name, b.channel, len(b.nodes))
+            b.sync_source = resolve_sync_source(config.sync_source, b.interface)
         self._by_joint = {n.joint: n for n in self._nodes}
         n = len(self._nodes)
         self._pos = np.zeros(n)
@@ -171,12 +193,14 @@ class DriveMaster:
         self._eff = np.zeros(n)
         self._sw = np.zeros(n, dtype=np.uint16)
         self._fresh = np.zeros(n, dtype=bool)
+        self._brakes = np.ones(n, dtype=bool)
         self._cmd_pos = np.full(n, np.nan)
         self._cmd_vel = np.full(n, np.nan)
         self._csv_mask = np.array([not nd.csp for nd in self._nodes], dtype=bool)
         self._faults: list[Fault] = []
         self._fault_keys: set[tuple[FaultReason, str | None]] = set()
-        self._armed = False  # monitoring active (after NMT start in bring-up)
+        self._warnings: list[MotorWarning] = []
+        self._armed = False
         self._want_enabled = False
         self._hb_msg = can.Message(
             arbitration_id=cia301.HEARTBEAT_BASE + config.master_node_id,
@@ -187,6 +211,8 @@ class DriveMaster:
         self._cycle = 0
         self._last_feedback: Feedback | None = None
         self._closed = False
+        self.bringup_report: dict[str, Any] = {}
+        self._monitor = Monitor(self)
 
     # ------------------------------------------------------------------ public API
 
@@ -198,19 +224,23 @@ class DriveMaster:
     def faults(self) -> tuple[Fault, ...]:
         return tuple(self._faults)
 
-    def bring_up(self, timeout_s: float | None = None, reset_faults: bool = False) -> Feedback:
-        """NMT reset communication, SDO configuration, NMT start, CiA 402 walk to OPERATION ENABLED.
+    @property
+    def warnings(self) -> tuple[MotorWarning, ...]:
+        return tuple(self._warnings)
 
-        SDO configuration per node (CiA 301 7.2.2 PDO mapping procedure, CiA 402-2 6.3): producer heartbeat
-        0x1017, consumer heartbeat 0x1016:1 watching the master, 0x6007 = 3 (quick stop on heartbeat loss),
-        0x6060 mode (read back through 0x6061), RPDO1/TPDO1 disabled, mapped, set synchronous and enabled,
-        PDOs
-        2..4 disabled. Nodes are configured concurrently (one SDO outstanding per node). Raises a
-        :class:`~onboard.motors.errors.BringUpError` subclass naming the node and joint that did not come up.
-        ``reset_faults`` sends a fault-reset edge to drives found in FAULT (an explicit operator decision).
-        """
+    def units(self, joint: str) -> DriveUnits | None:
+        return self._by_joint[joint].units
+
+    def bring_up(self, timeout_s: float | None = None, reset_faults: bool = False) -> Feedback:
+        """NMT reset communication, configuration of every drive (identity first; every write read back),
+        referencing check, NMT start, SYNC, CiA 402 walk to OPERATION ENABLED. Drives are configured
+        concurrently (a worker thread per drive while this thread drains the buses). Raises a
+        :class:`~onboard.motors.errors.BringUpError` subclass naming bus, node, joint (and object and values
+        for a mismatch). ``reset_faults`` sends a fault-reset edge to drives found in FAULT (an operator
+        decision). ``bringup_report`` holds what was checked and set per drive afterwards."""
         timeout_s = self.config.bring_up_timeout_s if timeout_s is None else timeout_s
         deadline = self._clock() + timeout_s
+        self._stop_periodic_sync()
         self._armed = False
         self._want_enabled = False
         self._faults.clear()
@@ -222,9 +252,10 @@ class DriveMaster:
             node.booted = False
             node.nmt = NmtState.UNKNOWN
             node.state = _S.UNKNOWN
+            node.last_heartbeat_s = None
             self._send_nmt(node, NmtCommand.RESET_COMMUNICATION)
         while not all(n.booted for n in self._nodes):
-            self._poll(deadline)
+            self._poll()
             missing = [n for n in self._nodes if not n.booted]
             if missing and self._clock() > deadline:
                 n = missing[0]
@@ -236,9 +267,10 @@ class DriveMaster:
                     n.bus,
                     n.node_id,
                 )
-        # 2. SDO configuration
-        self._configure_all(deadline, timeout_s)
-        # 3. NMT start -> OPERATIONAL, then 4. CiA 402 state machine through RPDO controlwords
+        # 2. configuration, every drive in its own worker; this thread drains the buses
+        self._configure(self._nodes, deadline)
+        self.bringup_report = self._make_report()
+        # 3. NMT start -> OPERATIONAL, SYNC, then 4. CiA 402 state machine through RPDO controlwords
         for node in self._nodes:
             self._send_nmt(node, NmtCommand.START)
         now = self._clock()
@@ -247,8 +279,21 @@ class DriveMaster:
             node.missed_cycles = 0
             node.last_heartbeat_s = now if node.last_heartbeat_s is None else node.last_heartbeat_s
             node.reset_edge = False
+            node.needs_start = False
         self._armed = True
+        self._start_periodic_sync()
         self._want_enabled = True
+        for node in self._nodes:
+            if node.report is not None and node.report.referenced is False and node.cfg.referencing != "none":
+                self._latch(
+                    FaultReason.NOT_REFERENCED,
+                    node,
+                    "position not referenced (0x2010 = 0); run homing before enabling"
+                    if node.cfg.referencing == "homing"
+                    else "absolute encoder reports no valid position (0x2010 = 0); check the encoder and its "
+                    "battery, then reference the joint",
+                    now,
+                )
         period = self.config.cycle_period_s
         next_t = self._clock()
         reset_sent: set[str] = set()
@@ -297,16 +342,14 @@ class DriveMaster:
         ``position_targets`` (rad / m) are used for CSP joints, ``velocity_targets`` (rad/s) for CSV joints;
         each a mapping joint -> value (missing joints keep their previous target) or a full-length array in
         ``joint_names`` order (entries of the other mode are ignored). Non-finite values are rejected and
-        counted
-        (the previous target stays). Targets only reach drives that are OPERATION ENABLED with nothing
-        latched;
-        otherwise the drive holds its actual position (CSP) or zero velocity (CSV).
+        counted (the previous target stays). Targets only reach drives that are OPERATION ENABLED with nothing
+        latched; otherwise the drive holds its actual position (CSP) or zero velocity (CSV).
         """
         now = self._clock()
         for b in self._buses.values():
-            self._drain(b, now)
+            self._monitor.drain(b, now)
         if self._armed:
-            self._monitor(now)
+            self._monitor.check(now)
         self._take_targets(self._cmd_pos, position_targets, csv=False)
         self._take_targets(self._cmd_vel, velocity_targets, csv=True)
         self._send_cycle(now)
@@ -320,14 +363,19 @@ class DriveMaster:
         return self._last_feedback or self._make_feedback(self._clock())
 
     def quick_stop(self, detail: str = "commanded by the service") -> None:
-        """Latch a QUICK_STOP_COMMANDED fault: every drive gets the quick-stop command from the next cycle."""
+        """E-stop, stop category 1: latch QUICK_STOP_COMMANDED; from the next cycle every drive gets the CiA 402
+        quick-stop controlword, ramps down on its 0x6085 deceleration and ends SWITCH ON DISABLED with the
+        holding brake applied (0x605A = 2). :meth:`enable` (no other fault latched) or :meth:`fault_reset`
+        resumes."""
         self._latch(FaultReason.QUICK_STOP_COMMANDED, None, detail, self._clock())
 
     def fault_reset(self) -> None:
         """Clear the latched faults (an operator command; never called automatically), send the CiA 402 fault-
-        reset edge to drives in FAULT, and walk every drive back to OPERATION ENABLED. Commanded targets are
-        forgotten: drives hold their actual position until the caller sends new targets. A drive that does not
-        re-enable within ``bring_up_timeout_s`` latches ENABLE_TIMEOUT."""
+        reset edge to drives in FAULT, start drives that rebooted and have been reconfigured, and walk every
+        drive back to OPERATION ENABLED. Commanded targets are forgotten: drives hold their actual position
+        until the caller sends new targets. A drive that does not re-enable within ``bring_up_timeout_s``
+        latches ENABLE_TIMEOUT; a rebooted drive whose reconfiguration failed latches
+        RECONFIGURATION_FAILED again."""
         now = self._clock()
         self._faults.clear()
         self._fault_keys.clear()
@@ -337,25 +385,48 @@ class DriveMaster:
         for node in self._nodes:
             node.reset_edge = node.state in (_S.FAULT, _S.FAULT_REACTION_ACTIVE)
             node.recovering_since_s = now
-            node.fe_since_s = None
             node.missed_cycles = 0
+            if node.needs_start and node.reconfig is not None and not node.reconfig.is_alive():
+                if node.reconfig_error is None:
+                    self._send_nmt(node, NmtCommand.START)
+                    node.needs_start = False
+                    node.reconfig = None
+                else:
+                    self._latch(
+                        FaultReason.RECONFIGURATION_FAILED,
+                        node,
+                        f"{node.reconfig_error}; power-cycle the drive or call bring_up() again",
+                        now,
+                    )
 
     def disable(self) -> None:
         """Power stages off (controlword shutdown, CiA 402 transition 8 -> READY TO SWITCH ON) from the next
-        cycle; not a fault. :meth:`enable` walks them back."""
+        cycle; not a fault. With 0x605B = 1 each drive ramps down on 0x6084, closes its brake, then cuts the
+        torque. :meth:`enable` walks them back."""
         self._want_enabled = False
 
-    def enable(self) -> None:
+    def enable(self) -> bool:
+        """Re-enable after :meth:`disable` or after a commanded quick stop (e-stop reset): clears a latched
+        QUICK_STOP_COMMANDED and walks every drive from SWITCH ON DISABLED / READY TO SWITCH ON back to
+        OPERATION ENABLED; targets are forgotten (drives hold where they are). Returns False and changes
+        nothing while any other fault is latched: that needs :meth:`fault_reset`."""
+        if any(f.reason is not FaultReason.QUICK_STOP_COMMANDED for f in self._faults):
+            return False
         now = self._clock()
+        self._faults.clear()
+        self._fault_keys.clear()
         self._cmd_pos[:] = np.nan
         self._cmd_vel[:] = np.nan
         self._want_enabled = True
         for node in self._nodes:
             node.recovering_since_s = now
+        return True
 
-    def shutdown(self, timeout_s: float = 0.2) -> None:
-        """Disable the drives (a few cycles, up to ``timeout_s``), put every node PRE-OPERATIONAL (PDOs stop),
-        stop the master heartbeat and close the buses this master opened. Idempotent."""
+    def shutdown(self, timeout_s: float = 0.5) -> None:
+        """Disable the drives (ramp, brake, a few cycles up to ``timeout_s``), clear each drive's heartbeat
+        consumer 0x1016 (so the drives do not time out into a fault once we are gone and the next start can
+        resume without a power cycle), put every node PRE-OPERATIONAL, stop the master heartbeat and SYNC, and
+        close the buses this master opened. Idempotent."""
         if self._closed:
             return
         try:
@@ -365,10 +436,17 @@ class DriveMaster:
                 next_t = self._clock()
                 while self._clock() < deadline:
                     self.cycle()
-                    if all(n.state not in (_S.OPERATION_ENABLED, _S.QUICK_STOP_ACTIVE) for n in self._nodes):
+                    if all(
+                        n.state not in (_S.OPERATION_ENABLED, _S.QUICK_STOP_ACTIVE) and n.statusword & n.brake_mask
+                        or n.state is _S.UNKNOWN
+                        for n in self._nodes
+                    ):
                         break
                     next_t += self.config.cycle_period_s
                     self._sleep_until(next_t)
+            self._stop_periodic_sync()
+            if self.config.clear_consumer_on_shutdown:
+                self._clear_consumers(self._clock() + timeout_s)
             for node in self._nodes:
                 self._send_nmt(node, NmtCommand.ENTER_PRE_OPERATIONAL)
         finally:
@@ -378,220 +456,108 @@ class DriveMaster:
                 if b.owned:
                     b.bus.shutdown()
 
-    # ------------------------------------------------------------------ receive
+    # ------------------------------------------------------------------ configuration
 
-    def _drain(self, b: _Bus, now: float) -> None:
-        bus, c = b.bus, b.counters
-        for _ in range(_MAX_DRAIN_FRAMES):
+    def _configure(self, nodes: list[DriveImage], deadline: float) -> None:
+        errors: dict[str, BaseException] = {}
+
+        def work(node: DriveImage) -> None:
             try:
-                msg = bus.recv(timeout=0.0)
-            except can.CanError:
-                c.error_frames += 1
-                return
-            if msg is None:
-                return
-            c.rx_frames += 1
-            c.rx_bytes += len(msg.data)
-            if self._hook is not None:
-                self._call_hook(b.name, "rx", msg)
-            if msg.is_error_frame:
-                c.error_frames += 1
-                continue
-            if msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
-                c.malformed += 1
-                continue
-            entry = b.dispatch.get(msg.arbitration_id)
-            if entry is None:
-                c.unknown += 1
-                continue
-            kind, node = entry
-            data = msg.data
-            if kind == _TPDO:
-                if len(data) != node.layout.tpdo_struct.size:
-                    c.malformed += 1
-                    continue
-                node.tpdo_count += 1
-                if node.tpdo_count > 1:
-                    c.out_of_order += 1
-                sw, value, torque = node.layout.tpdo_struct.unpack(data)
-                node.nmt = NmtState.OPERATIONAL  # PDOs flow only in OPERATIONAL (CiA 301 7.3.2.2)
-                node.statusword, node.value_counts, node.torque_permille = sw, value, torque
-            elif kind == _HEARTBEAT:
-                if len(data) != 1 or (data[0] & 0x7F) not in cia301.HEARTBEAT_STATES:
-                    c.malformed += 1
-                    continue
-                state = NmtState(data[0] & 0x7F)  # bit 7 is the (unused here) toggle bit
-                if state is NmtState.BOOT_UP:
-                    if self._armed and node.nmt is NmtState.OPERATIONAL:
-                        self._latch(
-                            FaultReason.NMT_STATE,
-                            node,
-                            "the drive rebooted (boot-up message while OPERATIONAL); check its supply",
-                            now,
-                        )
-                    node.booted = True
-                node.nmt = state
-                node.last_heartbeat_s = now
-            elif kind == _EMCY:
-                e = emcy_codec.decode(data)
-                if e is None:
-                    c.malformed += 1
-                    continue
-                node.last_emcy = e
-                if e.is_error and self._armed:
-                    self._latch(FaultReason.EMCY, node, e.description, now)
-            else:  # SDO server -> client
-                frame = sdo.decode(data)
-                if frame is None:
-                    c.malformed += 1
-                    continue
-                if not node.sdo_waiting:
-                    c.out_of_order += 1
-                    continue
-                node.sdo_reply = frame
+                self._configure_one(node)
+            except BaseException as e:  # noqa: BLE001 - reported by the caller, by node order
+                errors[node.joint] = e
 
-    # ------------------------------------------------------------------ monitoring
-
-    def _monitor(self, now: float) -> None:
-        period = self.config.cycle_period_s
-        for b in self._buses.values():
-            if b.tx_failed_cycles >= _TX_FAIL_CYCLES:
-                self._latch(
-                    FaultReason.BUS_TX_FAILED,
-                    None,
-                    f"frames could not be sent for {b.tx_failed_cycles} "
-                    "cycles; check the CAN cable, termination and that the bus is not bus-off",
-                    now,
-                    bus=b.name,
-                )
-            for node in b.nodes:
-                i = node.index
-                cfg = node.cfg
-                if node.tpdo_count:
-                    node.missed_cycles = 0
-                    self._fresh[i] = True
-                    self._sw[i] = node.statusword
-                    node.state = state_from_statusword(node.statusword)
-                    self._eff[i] = node.torque_permille / 1000.0
-                    sync_s = b.last_sync_s if b.last_sync_s is not None else now
-                    if node.csp:
-                        pos = node.value_counts / node.counts
-                        if node.sample_sync_s is not None and sync_s > node.sample_sync_s:
-                            self._vel[i] = (pos - self._pos[i]) / (sync_s - node.sample_sync_s)
-                        self._pos[i] = pos
-                    else:
-                        vel = node.value_counts / node.counts
-                        dt = sync_s - node.sample_sync_s if node.sample_sync_s is not None else 0.0
-                        self._pos[i] += vel * min(max(dt, 0.0), 10 * period)
-                        self._vel[i] = vel
-                    node.sample_sync_s = sync_s
-                else:
-                    self._fresh[i] = False
-                    node.missed_cycles += 1
-                    b.counters.missed_tpdo += 1
-                    if node.missed_cycles >= self.config.pdo_timeout_cycles:
-                        self._latch(
-                            FaultReason.PDO_TIMEOUT,
-                            node,
-                            f"no TPDO for {node.missed_cycles} cycles "
-                            f"({node.missed_cycles * period * 1000:.0f} ms); check the node's NMT state "
-                            "and PDO configuration",
-                            now,
-                        )
-                node.tpdo_count = 0
-                if (
-                    node.last_heartbeat_s is not None
-                    and now - node.last_heartbeat_s > cfg.heartbeat_timeout_s
-                ):
-                    self._latch(
-                        FaultReason.HEARTBEAT_LOST,
-                        node,
-                        f"no heartbeat for {1000 * (now - node.last_heartbeat_s):.0f} ms (consumer time "
-                        f"{1000 * cfg.heartbeat_timeout_s:.0f} ms); check power and wiring",
-                        now,
-                    )
-                if node.recovering_since_s is None and node.nmt not in (
-                    NmtState.OPERATIONAL,
-                    NmtState.UNKNOWN,
-                ):
-                    self._latch(
-                        FaultReason.NMT_STATE,
-                        node,
-                        f"heartbeat reports {node.nmt.name}, not OPERATIONAL",
-                        now,
-                    )
-                if node.state in (_S.FAULT, _S.FAULT_REACTION_ACTIVE) and not node.reset_edge:
-                    if node.recovering_since_s is None:
-                        emcy = f" after {node.last_emcy.description}" if node.last_emcy else ""
-                        self._latch(
-                            FaultReason.DRIVE_FAULT,
-                            node,
-                            f"statusword 0x{node.statusword:04X} reports {node.state.value}{emcy}",
-                            now,
-                        )
-                if node.recovering_since_s is not None:
-                    if node.state is _S.OPERATION_ENABLED:
-                        node.recovering_since_s = None
-                        node.hold_counts = node.value_counts if node.csp else 0
-                        node.target_counts = node.prev_target_counts = node.hold_counts
-                    elif (
-                        self._want_enabled and now - node.recovering_since_s > self.config.bring_up_timeout_s
-                    ):
-                        self._latch(
-                            FaultReason.ENABLE_TIMEOUT,
-                            node,
-                            f"still {node.state.value} "
-                            f"{now - node.recovering_since_s:.2f} s after the enable command",
-                            now,
-                        )
-                        node.recovering_since_s = None
-                elif (
-                    self._want_enabled
-                    and not self._faults
-                    and node.state is not _S.OPERATION_ENABLED
-                    and node.state is not _S.UNKNOWN
-                ):
-                    self._latch(
-                        FaultReason.DRIVE_LEFT_ENABLED,
-                        node,
-                        f"left OPERATION ENABLED on its own, now "
-                        f"{node.state.value} (statusword 0x{node.statusword:04X})",
-                        now,
-                    )
-                self._check_following_error(node, now)
-
-    def _check_following_error(self, node: _Node, now: float) -> None:
-        """|target latched one SYNC before the sample - sampled actual| > bound for longer than the allowed
-        time (the master-side equivalent of CiA 402 0x6065 following error window / 0x6066 time out).
-        A cycle without a fresh sample neither starts nor clears the timer."""
-        cfg = node.cfg
-        if node.state is not _S.OPERATION_ENABLED or node.recovering_since_s is not None:
-            node.fe_since_s = None
-            return
-        if not self._fresh[node.index]:
-            return
-        if node.csp:
-            err = abs(node.prev_target_counts - node.value_counts) / node.counts
-        else:
-            err = abs(node.prev_target_counts / node.counts - self._vel[node.index])
-        if err <= cfg.following_error_bound:
-            node.fe_since_s = None
-            return
-        if node.fe_since_s is None:
-            node.fe_since_s = now
-        if now - node.fe_since_s >= cfg.following_error_time_s:
-            unit = ("m" if "gripper" in node.joint else "rad") if node.csp else "rad/s"
-            self._latch(
-                FaultReason.FOLLOWING_ERROR,
-                node,
-                f"following error {err:.4f} {unit} > bound "
-                f"{cfg.following_error_bound:g} {unit} for {1000 * (now - node.fe_since_s):.0f} ms; "
-                "check for an obstruction or a jammed joint",
-                now,
+        threads = [threading.Thread(target=work, args=(n,), name=f"bringup-{n.joint}", daemon=True) for n in nodes]
+        for t in threads:
+            t.start()
+        while any(t.is_alive() for t in threads):
+            self._poll()
+            if self._clock() > deadline + 2 * self.config.sdo_timeout_s:
+                break
+        for n in nodes:
+            if n.joint in errors:
+                raise errors[n.joint]
+        stuck = [n for n, t in zip(nodes, threads, strict=True) if t.is_alive()]
+        if stuck:
+            n = stuck[0]
+            raise BringUpError(
+                f"{n.name}: configuration did not finish within the bring-up timeout "
+                f"({len(stuck)} drive(s) still busy); raise motors.bring_up_timeout_s or check the bus load",
+                n.joint,
+                n.bus,
+                n.node_id,
             )
 
+    def _configure_one(self, node: DriveImage) -> None:
+        assert node.sdo is not None
+        job = DriveBringUp(
+            node.joint,
+            node.bus,
+            node.cfg,
+            self.config,
+            node.od,
+            node.sdo,
+            self._limits[node.joint],
+            self._fe_window.get(node.joint),
+        )
+        node.report = job.run()
+        node.units = node.report.units
+
+    def reconfigure_in_background(self, node: DriveImage) -> None:
+        """A rebooted drive: configure it again in a worker (responses arrive through the cycle's drain); it
+        is started (NMT) and re-enabled only by :meth:`fault_reset`."""
+        if node.reconfig is not None and node.reconfig.is_alive():
+            return
+        node.needs_start = True
+        node.reconfig_error = None
+
+        def work() -> None:
+            try:
+                self._configure_one(node)
+            except BaseException as e:  # noqa: BLE001 - latched on the next fault_reset
+                node.reconfig_error = e
+
+        node.reconfig = threading.Thread(target=work, name=f"reconfig-{node.joint}", daemon=True)
+        node.reconfig.start()
+
+    def _clear_consumers(self, deadline: float) -> None:
+        def work(node: DriveImage) -> None:
+            try:
+                assert node.sdo is not None
+                node.sdo.write(0x1016, 1, 0)
+            except SdoFailed:
+                pass  # a drive that does not answer is gone anyway
+
+        threads = [threading.Thread(target=work, args=(n,), daemon=True) for n in self._nodes if n.booted]
+        for t in threads:
+            t.start()
+        while any(t.is_alive() for t in threads) and self._clock() < deadline:
+            self._poll()
+
+    def _make_report(self) -> dict[str, Any]:
+        return {
+            "cycle_period_s": self.config.cycle_period_s,
+            "sync_source": {b.name: b.sync_source for b in self._buses.values()},
+            "drives": {n.joint: n.report.as_dict() for n in self._nodes if n.report is not None},
+        }
+
+    # ------------------------------------------------------------------ SYNC
+
+    def _start_periodic_sync(self) -> None:
+        for b in self._buses.values():
+            if b.sync_source == "kernel" and b.nodes and b.periodic is None:
+                b.periodic = PeriodicSync(b.bus, self.config.cycle_period_s)
+
+    def _stop_periodic_sync(self) -> None:
+        for b in self._buses.values():
+            if b.periodic is not None:
+                b.periodic.stop()
+                b.periodic = None
+
+    # ------------------------------------------------------------------ faults
+
     def _latch(
-        self, reason: FaultReason, node: _Node | None, detail: str, now: float, bus: str | None = None
+        self, reason: FaultReason, node: DriveImage | None, detail: str, now: float, bus: str | None = None
     ) -> None:
         key = (reason, node.joint if node else bus)
         if key in self._fault_keys:
@@ -607,6 +573,18 @@ class DriveMaster:
                 now,
             )
         )
+
+    def _warn(self, node: DriveImage | None, detail: str, now: float, bus: str | None = None) -> None:
+        self._warnings.append(
+            MotorWarning(
+                node.joint if node else None,
+                node.bus if node else bus,
+                node.node_id if node else None,
+                detail,
+                now,
+            )
+        )
+        del self._warnings[:-32]
 
     # ------------------------------------------------------------------ transmit
 
@@ -649,6 +627,8 @@ class DriveMaster:
         for b in self._buses.values():
             b.tx_failed_now = False
             for node in b.nodes:
+                if node.units is None or node.needs_start:
+                    continue  # not configured (yet): nothing to say in drive units
                 if latched:
                     cw = CMD_QUICK_STOP
                 elif node.reset_edge:
@@ -664,26 +644,30 @@ class DriveMaster:
                     and node.state is _S.OPERATION_ENABLED
                     and node.recovering_since_s is None
                 )
+                u = node.units
                 if node.csp:
                     if not commanded:
-                        node.hold_counts = node.value_counts
+                        node.hold_raw = node.value_raw
                     cmd = self._cmd_pos[node.index]
+                    convert = u.position_user
                 else:
-                    node.hold_counts = 0
+                    node.hold_raw = 0
                     cmd = self._cmd_vel[node.index]
+                    convert = u.velocity_user
                 if commanded and not math.isnan(cmd):
-                    target = round(cmd * node.counts)
+                    target = convert(cmd)
                     if not pdo.INT32_MIN <= target <= pdo.INT32_MAX:
                         b.counters.rejected_targets += 1
                         target = min(max(target, pdo.INT32_MIN), pdo.INT32_MAX)
                 else:
-                    target = node.hold_counts
-                node.prev_target_counts = node.target_counts
-                node.target_counts = target
+                    target = node.hold_raw
+                node.target_raw = target
                 node.layout.rpdo_struct.pack_into(node.rpdo.data, 0, cw, target)
                 self._send(b, node.rpdo)
-            if b.nodes and self._armed:
+            if b.nodes and self._armed and b.sync_source == "loop":
                 self._send(b, b.sync)
+                b.last_sync_s = now
+            elif b.periodic is not None:
                 b.last_sync_s = now
             b.tx_failed_cycles = b.tx_failed_cycles + 1 if b.tx_failed_now else 0
 
@@ -696,9 +680,16 @@ class DriveMaster:
             for b in self._buses.values():
                 self._send(b, self._hb_msg)
 
-    def _send(self, b: _Bus, msg: can.Message) -> None:
+    def _sender(self, b: BusImage) -> Callable[[int, bytes], None]:
+        def send(cob_id: int, data: bytes) -> None:
+            self._send(b, can.Message(arbitration_id=cob_id, is_extended_id=False, data=data))
+
+        return send
+
+    def _send(self, b: BusImage, msg: can.Message) -> None:
         try:
-            b.bus.send(msg, timeout=0.0)
+            with b.send_lock:
+                b.bus.send(msg, timeout=0.0)
         except can.CanError:
             b.counters.tx_errors += 1
             b.tx_failed_now = True
@@ -718,7 +709,7 @@ class DriveMaster:
                 ),
             )
 
-    def _send_nmt(self, node: _Node, command: NmtCommand) -> None:
+    def _send_nmt(self, node: DriveImage, command: NmtCommand) -> None:
         self._send(
             self._buses[node.bus],
             can.Message(
@@ -732,133 +723,15 @@ class DriveMaster:
         except Exception:  # noqa: BLE001 - a recorder's failure must never stop the motors
             self.hook_errors += 1
 
-    # ------------------------------------------------------------------ bring-up helpers
-
-    def _poll(self, deadline: float) -> None:
-        """Bring-up only: drain every bus, produce the heartbeat, sleep a little if nothing arrived."""
+    def _poll(self) -> None:
+        """Bring-up and shutdown: drain every bus, produce the heartbeat, sleep a little if nothing arrived."""
         now = self._clock()
         before = sum(b.counters.rx_frames for b in self._buses.values())
         for b in self._buses.values():
-            self._drain(b, now)
+            self._monitor.drain(b, now)
         self._heartbeat(now)
         if sum(b.counters.rx_frames for b in self._buses.values()) == before:
-            time.sleep(0.0005)
-
-    def _sdo_script(self, node: _Node) -> list[tuple[str, int, int, bytes]]:
-        cfg, nid, lay = node.cfg, node.node_id, node.layout
-        u8, u16, u32 = (
-            (lambda v: struct.pack("<B", v)),
-            (lambda v: struct.pack("<H", v)),
-            (lambda v: struct.pack("<I", v)),
-        )
-        i8, i16 = (lambda v: struct.pack("<b", v)), (lambda v: struct.pack("<h", v))
-        consumer = (self.config.master_node_id << 16) | round(cfg.master_heartbeat_timeout_s * 1000)
-        steps: list[tuple[str, int, int, bytes]] = [
-            ("w", pdo.OD_PRODUCER_HEARTBEAT, 0, u16(round(cfg.heartbeat_producer_s * 1000))),
-            ("w", pdo.OD_CONSUMER_HEARTBEAT, 1, u32(consumer)),
-            ("w", pdo.OD_ABORT_CONNECTION_OPTION, 0, i16(pdo.ABORT_OPTION_QUICK_STOP)),
-            ("w", pdo.OD_MODES_OF_OPERATION, 0, i8(pdo.MODE_CODES[cfg.mode])),
-        ]
-        for comm, mapping, base, entries in (
-            (pdo.OD_RPDO_COMM, pdo.OD_RPDO_MAPPING, cia301.RPDO_BASE[0], lay.rpdo),
-            (pdo.OD_TPDO_COMM, pdo.OD_TPDO_MAPPING, cia301.TPDO_BASE[0], lay.tpdo),
-        ):
-            steps.append(("w", comm, 1, u32(cia301.PDO_COB_ID_INVALID | (base + nid))))
-            steps.append(("w", comm, 2, u8(pdo.TRANSMISSION_SYNC_EVERY)))
-            steps.append(("w", mapping, 0, u8(0)))
-            steps += [("w", mapping, k + 1, u32(e)) for k, e in enumerate(entries)]
-            steps.append(("w", mapping, 0, u8(len(entries))))
-            steps.append(("w", comm, 1, u32(base + nid)))
-        for k in (1, 2, 3):
-            steps.append(
-                ("w", pdo.OD_RPDO_COMM + k, 1, u32(cia301.PDO_COB_ID_INVALID | (cia301.RPDO_BASE[k] + nid)))
-            )
-            steps.append(
-                ("w", pdo.OD_TPDO_COMM + k, 1, u32(cia301.PDO_COB_ID_INVALID | (cia301.TPDO_BASE[k] + nid)))
-            )
-        steps.append(("r", pdo.OD_MODES_OF_OPERATION_DISPLAY, 0, i8(pdo.MODE_CODES[cfg.mode])))
-        return steps
-
-    def _configure_all(self, deadline: float, timeout_s: float) -> None:
-        scripts = {n.joint: self._sdo_script(n) for n in self._nodes}
-        pos = dict.fromkeys(scripts, 0)
-        sent_at: dict[str, float] = {}
-        for n in self._nodes:
-            n.sdo_waiting, n.sdo_reply = False, None
-        try:
-            while True:
-                now = self._clock()
-                busy = False
-                for n in self._nodes:
-                    steps = scripts[n.joint]
-                    if pos[n.joint] >= len(steps):
-                        continue
-                    busy = True
-                    kind, index, sub, data = steps[pos[n.joint]]
-                    if not n.sdo_waiting:
-                        payload = (
-                            sdo.download_request(index, sub, data)
-                            if kind == "w"
-                            else sdo.upload_request(index, sub)
-                        )
-                        n.sdo_reply, n.sdo_waiting = None, True
-                        sent_at[n.joint] = now
-                        self._send(
-                            self._buses[n.bus],
-                            can.Message(
-                                arbitration_id=cia301.SDO_RX_BASE + n.node_id,
-                                is_extended_id=False,
-                                data=payload,
-                            ),
-                        )
-                        continue
-                    reply = n.sdo_reply
-                    where = f"0x{index:04X}:{sub:02X}"
-                    if reply is None:
-                        if now - sent_at[n.joint] > self.config.sdo_timeout_s or now > deadline:
-                            raise SdoTimeout(
-                                f"{n.name} did not answer the SDO {'write' if kind == 'w' else 'read'} "
-                                f"of {where} within {1000 * self.config.sdo_timeout_s:.0f} ms; check "
-                                "the node id and that the drive is in PRE-OPERATIONAL",
-                                n.joint,
-                                n.bus,
-                                n.node_id,
-                            )
-                        continue
-                    n.sdo_reply = None
-                    if reply.index != index or reply.subindex != sub:
-                        self._buses[n.bus].counters.out_of_order += 1
-                        continue
-                    if reply.command == sdo.CS_ABORT:
-                        raise SdoAborted(
-                            f"{n.name} refused the SDO {'write' if kind == 'w' else 'read'} of {where}: "
-                            f"abort 0x{reply.abort_code:08X} ({sdo.abort_text(reply.abort_code)}); "
-                            "check that the drive supports this object and value",
-                            n.joint,
-                            n.bus,
-                            n.node_id,
-                            reply.abort_code,
-                        )
-                    expected_cs = sdo.SCS_DOWNLOAD_INITIATE if kind == "w" else sdo.SCS_UPLOAD_INITIATE
-                    if reply.command != expected_cs:
-                        self._buses[n.bus].counters.out_of_order += 1
-                        continue
-                    if kind == "r" and reply.data != data:
-                        raise ConfigurationMismatch(
-                            f"{n.name} reports {reply.data.hex()} in {where}, expected {data.hex()}; "
-                            "the drive did not accept the configured mode of operation",
-                            n.joint,
-                            n.bus,
-                            n.node_id,
-                        )
-                    n.sdo_waiting = False
-                    pos[n.joint] += 1
-                if not busy:
-                    return
-                self._poll(deadline)
-        finally:
-            for n in self._nodes:
-                n.sdo_waiting = False
+            time.sleep(0.0003)
 
     def _sleep_until(self, t: float) -> None:
         dt = t - self._clock()
@@ -887,4 +760,7 @@ class DriveMaster:
             nmt_states=tuple(n.nmt for n in self._nodes),
             enabled=enabled,
             faults=tuple(self._faults),
+            brakes=self._brakes.copy(),
+            warnings=tuple(self._warnings),
+            quick_stop_commanded=any(f.reason is FaultReason.QUICK_STOP_COMMANDED for f in self._faults),
         )
