@@ -240,6 +240,34 @@ class _CompiledFreeJointCheck(FreeJointCheck):
         return self.motion_blocker(a, b, step) is None
 
 
+def containing_capsules(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per geometry object: end points (in its parent joint's frame) and radius of a capsule that contains it,
+    and 1 where the object is that capsule. Capsule: itself; sphere: a point and its radius; cylinder: its
+    axis and radius; box with half extents a >= b >= c: the segment +-a along its longest axis, radius
+    sqrt(b^2 + c^2) (every point of the box is that close to the segment). The ground: unused (zeros)."""
+    objs = model.geom.geometryObjects
+    p0, p1 = np.zeros((len(objs), 3)), np.zeros((len(objs), 3))
+    r, exact = np.zeros(len(objs)), np.zeros(len(objs), dtype=np.int32)
+    for i, g in enumerate(objs):
+        s = g.geometry
+        if isinstance(s, coal.Halfspace):
+            continue
+        if isinstance(s, (coal.Capsule, coal.Cylinder)):
+            half, r[i], exact[i] = s.halfLength * np.array([0.0, 0.0, 1.0]), s.radius, isinstance(s, coal.Capsule)
+        elif isinstance(s, coal.Sphere):
+            half, r[i], exact[i] = np.zeros(3), s.radius, 1
+        elif isinstance(s, coal.Box):
+            h = np.array(s.halfSide, dtype=float)
+            k = int(np.argmax(h))
+            half = np.zeros(3)
+            half[k] = h[k]
+            r[i] = float(np.hypot(*np.delete(h, k)))
+        else:
+            raise RuntimeError(f"collision shape {type(s).__name__} of {g.name}: no containing capsule")
+        p0[i], p1[i] = np.array(g.placement.act(-half)), np.array(g.placement.act(half))
+    return p0, p1, r, exact
+
+
 def _homogeneous(M) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(M.homogeneous, dtype=float))
 
@@ -250,7 +278,7 @@ class CompiledClearanceCheck(ClearanceCheck):
     SHAPES = {coal.Box: 0, coal.Cylinder: 1, coal.Capsule: 2, coal.Sphere: 3, coal.Halfspace: 4}
 
     def __init__(self, model: RobotModel, walls=None, lib: ctypes.CDLL | None = None,
-                 max_spheres: int = KERNEL_MAX_SPHERES) -> None:
+                 max_spheres: int = KERNEL_MAX_SPHERES, capsules: bool = True) -> None:
         super().__init__(model, walls)
         from onboard.model.native.build import load_kernel
 
@@ -356,6 +384,10 @@ class CompiledClearanceCheck(ClearanceCheck):
                 f64(np.array(whi).reshape(-1, 3)), f64(wrad), model.nq, f64(clocal), f64(crad)]
         c_args = [a if isinstance(a, int) else a.ctypes.data_as(ctypes.c_void_p) for a in args]
         self._handle = ctypes.c_void_p(self._lib.vk_new(*c_args))
+        if capsules:
+            k0, k1, kr, kx = containing_capsules(model)
+            self._lib.vk_set_capsules(self._handle, *(a.ctypes.data_as(ctypes.c_void_p)
+                                                      for a in (f64(k0), f64(k1), f64(kr), i32(kx))))
         self._n_pairs = len(pa)
         self._q = np.zeros(model.nq)
         self._q_ptr = self._q.ctypes.data_as(ctypes.c_void_p)

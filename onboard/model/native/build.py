@@ -95,6 +95,7 @@ def load_kernel(build_if_missing: bool = True) -> ctypes.CDLL | None:
     lib.vk_check_free.restype = ci
     lib.vk_check_motion_free.argtypes = [vp, vp, vp, cd]
     lib.vk_check_motion_free.restype = ci
+    lib.vk_set_capsules.argtypes = [vp, vp, vp, vp, vp]
     lib.vk_exact_queries.argtypes = [vp]
     lib.vk_exact_queries.restype = ctypes.c_longlong
     lib.vk_free.argtypes = [vp]

@@ -9,11 +9,16 @@
 //                        n.c - d - r), then, if that is not above the margin, the minimum of the same over
 //                        the pieces' spheres (robot_model.py, _build_bounds): lower bounds of the pair's
 //                        distance, so a pair whose bound is above its margin cannot be closer and is skipped
+//   capsule bound        when set (vk_set_capsules), instead of the pieces' spheres: the distance between
+//                        capsules that contain the two objects (segment-segment distance, Ericson 2005,
+//                        sec. 5.1.9, minus the radii); exact when both objects are capsules or spheres, so
+//                        such pairs are decided without coal
 //   exact test           coal::ComputeCollision with security_margin = the pair's margin (early-exit GJK)
 //   walls (paper eq. 2-4) p = R_b^T (p_f - p_b); excess = max(max(p - hi), max(lo - p), |p| - R) <= -limit
 // The answer: -1 valid, k in [0, n_pairs) the first pair closer than its margin, n_pairs + w wall w.
 // Plain C ABI, loaded with ctypes: no binding library, no Python objects.
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <vector>
@@ -40,6 +45,40 @@ Pose pose_from(const double* m) {  // row-major 4 x 4 homogeneous matrix
   return p;
 }
 
+Eigen::Vector3d vec3(const double* p) { return Eigen::Vector3d(p[0], p[1], p[2]); }
+
+// squared distance between segments p1-q1 and p2-q2 (Ericson, Real-Time Collision Detection, 5.1.9)
+double segment_distance2(const Eigen::Vector3d& p1, const Eigen::Vector3d& q1, const Eigen::Vector3d& p2,
+                         const Eigen::Vector3d& q2) {
+  const Eigen::Vector3d d1 = q1 - p1, d2 = q2 - p2, r = p1 - p2;
+  const double a = d1.squaredNorm(), e = d2.squaredNorm(), f = d2.dot(r);
+  const double eps = 1e-18;
+  double s, t;
+  if (a <= eps && e <= eps) return r.squaredNorm();
+  if (a <= eps) {
+    s = 0.0;
+    t = std::clamp(f / e, 0.0, 1.0);
+  } else {
+    const double c = d1.dot(r);
+    if (e <= eps) {
+      t = 0.0;
+      s = std::clamp(-c / a, 0.0, 1.0);
+    } else {
+      const double b = d1.dot(d2), denom = a * e - b * b;
+      s = denom > eps ? std::clamp((b * f - c * e) / denom, 0.0, 1.0) : 0.0;
+      t = (b * s + f) / e;
+      if (t < 0.0) {
+        t = 0.0;
+        s = std::clamp(-c / a, 0.0, 1.0);
+      } else if (t > 1.0) {
+        t = 1.0;
+        s = std::clamp((b - c) / a, 0.0, 1.0);
+      }
+    }
+  }
+  return ((p1 + s * d1) - (p2 + t * d2)).squaredNorm();
+}
+
 enum JointType { REVOLUTE = 0, PRISMATIC = 1 };
 enum Shape { BOX = 0, CYLINDER = 1, CAPSULE = 2, SPHERE = 3, HALFSPACE = 4 };
 
@@ -56,6 +95,10 @@ struct Kernel {
   std::vector<double> srad;
   std::vector<Eigen::Vector3d> clocal;  // one sphere around each object (centre in its joint frame)
   std::vector<double> crad;
+  bool capsules = false;  // containing capsules set: they replace the pieces' spheres as the second bound
+  std::vector<Eigen::Vector3d> k0local, k1local, k0world, k1world;
+  std::vector<double> krad;
+  std::vector<char> kexact;
   std::vector<int> pa, pb, psp_start, psp_a, psp_b;
   std::vector<double> pmargin;
   std::vector<bool> pground;
@@ -94,8 +137,15 @@ struct Kernel {
       const double excess = std::max(std::max((p - whi[w]).maxCoeff(), (wlo[w] - p).maxCoeff()), p.norm() - wrad[w]);
       if (!(excess <= -wall_limit)) return static_cast<int>(pa.size() + w);
     }
-    for (size_t s = 0; s < sjoint.size(); ++s) sworld[s] = oMi[sjoint[s]].R * slocal[s] + oMi[sjoint[s]].t;
+    if (!capsules)
+      for (size_t s = 0; s < sjoint.size(); ++s) sworld[s] = oMi[sjoint[s]].R * slocal[s] + oMi[sjoint[s]].t;
     for (size_t g = 0; g < gjoint.size(); ++g) cworld[g] = oMi[gjoint[g]].R * clocal[g] + oMi[gjoint[g]].t;
+    if (capsules)
+      for (size_t g = 0; g < gjoint.size(); ++g) {
+        const Pose& J = oMi[gjoint[g]];
+        k0world[g] = J.R * k0local[g] + J.t;
+        k1world[g] = J.R * k1local[g] + J.t;
+      }
     for (size_t k = 0; k < pa.size(); ++k) {
       const int a = pa[k], b = pb[k];
       if (pground[k]) {
@@ -106,8 +156,23 @@ struct Kernel {
         const double reach = pmargin[k] + crad[a] + crad[b];
         if (reach < 0.0 || (cworld[a] - cworld[b]).squaredNorm() > reach * reach) continue;
       }
-      double bound = INFINITY;
-      for (int i = psp_start[k]; i < psp_start[k + 1]; ++i) {
+      if (capsules) {
+        double d;
+        bool exact;
+        if (pground[k]) {
+          const int plane = psp_b[psp_start[k]], other = plane == a ? b : a;
+          const auto* hs = static_cast<const coal::Halfspace*>(shapes[plane].get());
+          d = std::min(hs->n.dot(k0world[other]), hs->n.dot(k1world[other])) - hs->d - krad[other];
+          exact = kexact[other];
+        } else {
+          d = std::sqrt(segment_distance2(k0world[a], k1world[a], k0world[b], k1world[b])) - krad[a] - krad[b];
+          exact = kexact[a] && kexact[b];
+        }
+        if (d > pmargin[k]) continue;
+        if (exact) return static_cast<int>(k);  // capsules / spheres: that is their distance
+      } else {
+        double bound = INFINITY;
+        for (int i = psp_start[k]; i < psp_start[k + 1]; ++i) {
         double d;
         if (pground[k]) {
           // ground pairs: psp_b holds the plane; bound = n . c - d - r
@@ -117,8 +182,9 @@ struct Kernel {
           d = (sworld[psp_a[i]] - sworld[psp_b[i]]).norm() - srad[psp_a[i]] - srad[psp_b[i]];
         }
         bound = std::min(bound, d);
+        }
+        if (bound > pmargin[k]) continue;
       }
-      if (bound > pmargin[k]) continue;
       const Pose A = oMi[gjoint[a]] * gplace[a], B = oMi[gjoint[b]] * gplace[b];
       coal::CollisionResult res;
       ++exact_queries;
@@ -128,8 +194,6 @@ struct Kernel {
     return -1;
   }
 };
-
-Eigen::Vector3d vec3(const double* p) { return Eigen::Vector3d(p[0], p[1], p[2]); }
 
 }  // namespace
 
@@ -252,6 +316,26 @@ int vk_check_motion_free(void* h, const double* a, const double* b, double step)
     }
   }
   return -1;
+}
+
+// per geometry object: the segment (end points in its joint's frame) and radius of a capsule containing it,
+// and whether the object is that capsule (capsules, spheres)
+void vk_set_capsules(void* h, const double* p0, const double* p1, const double* r, const int* exact) {
+  auto* k = static_cast<Kernel*>(h);
+  const size_t ng = k->gjoint.size();
+  k->k0local.resize(ng);
+  k->k1local.resize(ng);
+  k->k0world.resize(ng);
+  k->k1world.resize(ng);
+  k->krad.resize(ng);
+  k->kexact.resize(ng);
+  for (size_t g = 0; g < ng; ++g) {
+    k->k0local[g] = vec3(p0 + 3 * g);
+    k->k1local[g] = vec3(p1 + 3 * g);
+    k->krad[g] = r[g];
+    k->kexact[g] = static_cast<char>(exact[g] != 0);
+  }
+  k->capsules = true;
 }
 
 long long vk_exact_queries(void* h) { return static_cast<Kernel*>(h)->exact_queries; }
