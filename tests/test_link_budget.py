@@ -4,6 +4,7 @@ or evict the owner by rotating its source port."""
 import os
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -60,6 +61,9 @@ def test_a_strangers_flood_of_full_datagrams_does_not_drop_the_owners_input(tmp_
         flood = subprocess.Popen([sys.executable, "-c", FLOOD, str(e.local_address[1]), "4"],
                                  stdout=subprocess.PIPE, text=True, env=env, cwd=os.getcwd())
         time.sleep(1.0)                                   # the flood is running
+        io = [t for t in threading.enumerate() if t.name == "mavlink-io" and t.is_alive()]
+        clock = time.pthread_getcpuclockid(io[0].ident)
+        cpu0, t0 = time.clock_gettime(clock), time.monotonic()
         before, sent = e.counters.valid_inputs, 0
         t_end = time.monotonic() + 2.0
         next_hb = 0.0
@@ -70,6 +74,7 @@ def test_a_strangers_flood_of_full_datagrams_does_not_drop_the_owners_input(tmp_
             owner.manual(x=sent % 1000)
             sent += 1
             time.sleep(0.02)                              # 50 Hz, a gamepad
+        cpu_share = (time.clock_gettime(clock) - cpu0) / (time.monotonic() - t0)
         time.sleep(0.1)
         got = e.counters.valid_inputs - before
         out, _ = flood.communicate(timeout=20)
@@ -78,6 +83,8 @@ def test_a_strangers_flood_of_full_datagrams_does_not_drop_the_owners_input(tmp_
         owner.close()
         e.stop()
     assert n_flood > 2000 and size > 1400, "the flood did not run"
+    # bounded: owner 30 % + all others 10 % of a core (config), far below the 82 % an unbudgeted parse took
+    assert cpu_share < 0.45, f"the flood cost the I/O thread {cpu_share:.0%} of a core"
     assert got >= 0.9 * sent, f"owner: {got} of {sent} inputs arrived under a flood of {n_flood} datagrams"
     assert e.counters.rx_over_budget + e.counters.rx_frames_over_budget > 0   # the stranger hit its budget
     assert e.owner_sysid == 255 and e.counters.handler_errors == 0

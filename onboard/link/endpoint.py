@@ -91,7 +91,7 @@ FTP_ERR_UNKNOWN_COMMAND = 7
 FTP_ERR_FILE_NOT_FOUND = 10
 PENDING_MAX_S = 30.0     # a command the service has not answered for this long no longer blocks its retries
 DATAGRAMS_PER_TURN = 64  # datagrams read from one source before the others (and the owner again) get a turn
-DROP_PER_TURN = 256      # datagrams read and dropped unparsed from a source over its budget, per turn
+DROP_PER_TURN = 64       # datagrams read and dropped unparsed from the shared socket over budget, per turn
 MAINTAIN_S = 0.5
 # streamed messages, in the order they are sent when a serial line cannot take them all
 STREAM_PRIORITY = ("DUALARM_SAFETY_STATUS", "SYS_STATUS", "DUALARM_SYSTEM_STATUS", "DUALARM_TOOL_STATE",
@@ -105,7 +105,7 @@ class LinkCounters:
     """Every packet the endpoint refused, by reason, and some totals."""
 
     datagrams: int = 0
-    rx_over_budget: int = 0         # datagrams read and dropped unparsed: their source was over its budget
+    rx_over_budget: int = 0         # over budget: shared-socket datagrams dropped unparsed, or a peer's turn skipped
     rx_frames_over_budget: int = 0  # datagrams cut short (rest of the frames dropped) by the budget
     packets_in: int = 0
     packets_out: int = 0
@@ -569,9 +569,15 @@ class MavlinkEndpoint:
             self._on_bytes(data, src, now, budget)
 
     def _over_budget(self, fd: int, peer: object, budget: SourceBudget | None, now: float) -> None:
-        for _ in range(DROP_PER_TURN):
-            if self.transport.recv_fd(fd) is None:
-                break
+        """Leave a peer's own socket unread until its budget refills (the kernel drops the rest of its queue,
+        costing us nothing); the shared socket of unknown sources is drained a little, so that a newcomer's
+        first frame is not stuck behind a flood."""
+        if peer == SHARED:
+            for _ in range(DROP_PER_TURN):
+                if self.transport.recv_fd(fd) is None:
+                    break
+                self.counters.rx_over_budget += 1
+        else:
             self.counters.rx_over_budget += 1
         wait = budget.seconds_until_allowed() if budget is not None else self._budgets.pool.seconds_until(1e-9)
         self._blocked_until[peer] = now + min(max(wait, 0.001), 0.1)
