@@ -35,10 +35,17 @@ def test_segment_with_clear_ends_and_a_colliding_middle_is_rejected(model, prese
             found = (a, b)
             break
     assert found is not None
+    a, b = found
     check = validate_dense(validity, np.array(found), math.radians(0.5))
-    assert not check.ok
-    assert check.bad_pair is not None and check.bad_distance_m < 0.05 or check.bad_distance_m < 0.02
-    assert check.bad_segment == 0
+    assert not check.ok and check.bad_segment == 0
+    # the state it names lies strictly inside the segment, and the pair and distance it reports are the exact
+    # closest pair there (an independent evaluation), below that pair's threshold
+    s = float((check.bad_q - a) @ (b - a) / ((b - a) @ (b - a)))
+    assert 0.0 < s < 1.0 and np.allclose(check.bad_q, a + s * (b - a), atol=1e-12)
+    robot, ground = model.min_distance_all(check.bad_q)
+    exact = robot if robot.distance_m < 0.05 else ground
+    assert exact.distance_m < (0.02 if exact.body_other == "ground" else 0.05)
+    assert check.bad_pair == exact.pair and abs(check.bad_distance_m - exact.distance_m) < 1e-9
     assert "below the threshold" in check.describe()
 
 

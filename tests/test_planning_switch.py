@@ -1,8 +1,6 @@
 """The configuration switch in the control loop: planning never blocks the caller, progress and result are
 observable, and execution goes through the safety supervisor (deadman release pauses, resume completes)."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -14,9 +12,12 @@ from onboard.planning import (
     SwitchRequest,
     UnknownPresetRequestError,
 )
+from onboard.planning.random_configuration import random_safe_configuration
+from onboard.planning.validity import StateValidity
 from onboard.safety.config import SafetyConfig
 from onboard.safety.motion_request import MotionRequest
 from onboard.safety.supervisor import Supervisor
+from onboard.safety.walls import Walls
 from onboard.teleop.operator_input import OperatorInput
 
 DT_S = 0.01
@@ -32,17 +33,39 @@ def wait_until_not_planning(sw, timeout_s=5.0):
     return sw.status()
 
 
-def test_request_returns_at_once_and_the_result_is_observable(switch, presets):
+def goal_in_the_other_part(model, presets, safety):
+    """A valid goal inside the walls with the long arm's elbow bent the other way than at the presets: no path
+    inside the walls reaches it from them (docs/notes/issue-14.md), so a search for it runs its whole budget."""
+    validity = StateValidity(model, safety.threshold_m, safety.ground_threshold_m, Walls(model, safety, 0.005))
+    rng = np.random.default_rng(3)
+    elbow = model.q_index("long_arm_elbow")
+    while True:
+        q = random_safe_configuration(model, validity, rng, presets.configuration("folded", "folded"))
+        if q[elbow] < -1.0:
+            return q
+
+
+def test_request_returns_while_planning_and_the_arms_hold_until_a_path_is_ready(model, presets):
+    s = SafetyConfig()
+    sw = ConfigurationSwitch(model, presets, PlannerConfig(budget_s=20.0, retries=0, roadmap_nodes=0), s.threshold_m,
+                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
     start = presets.configuration("folded", "folded")
-    t0 = time.perf_counter()
+    sw.request(start, SwitchRequest(goal_q=goal_in_the_other_part(model, presets, s)))
+    first = sw.status()
+    assert first.state == "planning" and 0.0 <= first.progress < 1.0   # request() returned before the plan
+    assert sw.step(0.0, start, True) is None                            # and the arms hold meanwhile
+    assert sw.status().state == "planning"
+    sw.cancel("test over")
+    assert wait_until_not_planning(sw).state == "failed"
+    sw.shutdown()
+
+
+def test_a_planned_path_is_observable_and_executing(switch, presets):
+    start = presets.configuration("folded", "folded")
     switch.request(start, SwitchRequest(long_arm="extended", short_arm="extended"))
-    assert time.perf_counter() - t0 < 0.05
-    first = switch.status()
-    assert first.state in ("planning", "executing")
-    assert 0.0 <= first.progress <= 1.0
-    assert switch.step(0.0, start, True) is None or first.state == "executing"
     st = wait_until_not_planning(switch)
     assert st.state == "executing" and st.path is not None and st.path.dense.ok
+    assert switch.step(0.0, start, True) is not None
 
 
 def test_bad_request_ends_failed_with_the_named_error(switch, presets):
