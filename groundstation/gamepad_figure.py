@@ -21,6 +21,9 @@ LABEL = {
     "LSTICK": (-6.6, -2.4), "RSTICK": (3.0, -2.4),
     "LB": (-7.6, 2.2), "RB": (5.6, 2.2), "LT": (-7.6, 2.9), "RT": (5.6, 2.9),
 }
+# the preset buttons mean two things, by mode (README, "The gamepad")
+MODE_TEXT = {"X": "\n  press (Cartesian/base mode): planned switch\n  hold (joint mode): eq. 1 toward the preset",
+             "Y": "\n  press (Cartesian/base mode): planned switch\n  hold (joint mode): eq. 1 toward the preset"}
 STICK_TEXT = {"LSTICK": "left stick: x fwd/back, y right/left\n(base mode: x = forward speed)",
               "RSTICK": "right stick: z up/down, r tool yaw\n(base mode: r = turn rate)"}
 
@@ -55,6 +58,7 @@ def draw_gamepad_figure(path: str | Path) -> Path:
         text = f"{name} (bit {bit}, BTN{bit}_FN): {fn}"
         if name in STICK_TEXT:
             text = STICK_TEXT[name] + f"\nclick (bit {bit}): {fn}"
+        text += MODE_TEXT.get(name, "")
         ax.annotate(text, xy=(x, y), xytext=(lx, ly), fontsize=8.5,
                     arrowprops=dict(arrowstyle="-", color="#888", lw=0.7), va="center")
     ax.set_title("Gamepad layout (SDL game-controller order) and default button functions", fontsize=12)
