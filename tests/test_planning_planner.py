@@ -21,14 +21,21 @@ from onboard.planning import (
 from onboard.planning.dense_validation import validate_dense
 from onboard.planning.executor import ExecutorState, TrajectoryExecutor
 from onboard.planning.random_configuration import random_safe_configuration
+from onboard.planning.rrt_connect import seed_ompl
 
 HALF_DEG = math.radians(0.5)
 DT_S = 0.01
 
 
+seed_ompl(4)  # effective when no OMPL random number was drawn before in this process
+
+
 @pytest.fixture(scope="module")
 def planner(model, presets):
-    return SwitchPlanner(model, presets, PlannerConfig())
+    # the budget that counts is in validity checks (the same on a loaded machine); the 30 s only backs it up
+    pl = SwitchPlanner(model, presets, PlannerConfig(budget_s=30.0))
+    pl.max_states = 200_000
+    return pl
 
 
 def execute(planner, path) -> np.ndarray:
@@ -164,3 +171,23 @@ def test_locked_arm_with_a_goal_for_it_is_refused(planner, presets):
         planner.plan(
             presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended", lock="long_arm")
         )
+
+
+def test_a_search_budget_in_validity_checks_ends_the_search(model, presets):
+    pl = SwitchPlanner(model, presets, PlannerConfig(budget_s=30.0, retries=0))
+    pl.max_states = 20   # fewer than one straight motion between the presets needs
+    with pytest.raises(NoPathFoundError, match="1 attempt"):
+        pl.plan(presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended", short_arm="extended"))
+
+
+def test_the_pure_python_validity_plans_the_same_switches(model, presets):
+    """Where no C++ compiler built the kernel, the planner runs on the pure-Python check."""
+    from onboard.model.collision_check import PythonClearanceCheck
+    from onboard.planning.validity import StateValidity
+
+    pl = SwitchPlanner(model, presets, PlannerConfig(budget_s=60.0))
+    pl.max_states = 200_000
+    pl.validity = StateValidity(model, 0.05, 0.02, None, check=PythonClearanceCheck(model))
+    start = presets.configuration("folded", "folded")
+    path = pl.plan(start, SwitchRequest(long_arm="extended", short_arm="extended"))
+    assert_executed_path_is_safe(pl, path, presets.configuration("extended", "extended"))

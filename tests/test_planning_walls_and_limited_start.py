@@ -17,7 +17,9 @@ from onboard.safety.walls import Walls
 @pytest.fixture(scope="module")
 def planner(model, presets):
     s = SafetyConfig()
-    return SwitchPlanner(model, presets, PlannerConfig(), s.threshold_m, s.ground_threshold_m, s), s
+    pl = SwitchPlanner(model, presets, PlannerConfig(budget_s=30.0), s.threshold_m, s.ground_threshold_m, s)
+    pl.max_states = 200_000  # a budget in validity checks: the same on a loaded machine
+    return pl, s
 
 
 def _limited_start(model, presets, target_m: float) -> np.ndarray:

@@ -108,7 +108,7 @@ def plan_rrt_connect(
     ``is_valid(x)`` gets the free joints as an array (or, if it has ``buffer`` and ``raw`` attributes, OMPL
     fills ``is_valid.buffer`` and calls ``is_valid.raw()``: no array per state); ``should_stop()`` is polled
     by OMPL and ends the search early (cancellation). ``max_states``: also stop after this many validity
-    checks (a budget that does not depend on the machine's speed, for tests)."""
+    checks (a budget that does not depend on the machine's speed, for tests; the checks past it fail)."""
     objs: dict = {}
     try:
         return _plan(objs, box, start, goal, is_valid, motion_check_step_rad, range_rad, simplify_time_s,
@@ -137,17 +137,24 @@ def _plan(objs, box, start, goal, is_valid, motion_check_step_rad, range_rad, si
     space.setBounds(bounds)
     ss = objs["ss"] = og.SimpleSetup(space)
     count = [0]
+    # a budget in checks: past it every state is invalid (nothing more can be added, so no path can use an
+    # unchecked state) and the termination condition ends the search; the shortcutting afterwards is free
+    cap = [max_states if max_states is not None else -1]
     buf, raw = getattr(is_valid, "buffer", None), getattr(is_valid, "raw", None)
     rng_dim = range(dim)
     if buf is not None and raw is not None:
         def checker(s) -> bool:
             count[0] += 1
+            if 0 <= cap[0] < count[0]:
+                return False
             for i in rng_dim:
                 buf[i] = s[i]
             return raw()
     else:
         def checker(s) -> bool:
             count[0] += 1
+            if 0 <= cap[0] < count[0]:
+                return False
             return bool(is_valid(_to_array(s, dim)))
     ss.setStateValidityChecker(checker)
     si = objs["si"] = ss.getSpaceInformation()
@@ -162,14 +169,14 @@ def _plan(objs, box, start, goal, is_valid, motion_check_step_rad, range_rad, si
         s0[i] = float(start[i])
         s1[i] = float(goal[i])
     ss.setStartAndGoalStates(s0, s1)
-    cap = max_states if max_states is not None else -1
     ptc = objs["ptc"] = ob.plannerOrTerminationCondition(
-        ob.PlannerTerminationCondition(lambda: bool(should_stop()) or 0 <= cap <= count[0]),
+        ob.PlannerTerminationCondition(lambda: bool(should_stop()) or 0 <= cap[0] <= count[0]),
         ob.timedPlannerTerminationCondition(max(time_limit_s, 1e-3)),
     )
     t0 = time.perf_counter()
     status = ss.solve(ptc)
     solve_s = time.perf_counter() - t0
+    cap[0] = -1
     text = status.asString()
     if not ss.haveExactSolutionPath():
         return RrtOutcome(False, text, None, 0, solve_s, 0.0, count[0])
