@@ -57,7 +57,8 @@ def parse_rate(n: int, key: bytes | None) -> float:
 
 
 def udp_rate(duration_s: float = 2.0) -> tuple[float, float]:
-    """Offered and accepted packets/s when a sender blasts datagrams at the running endpoint."""
+    """Offered and accepted packets/s when one sender blasts datagrams at the running endpoint (accepted is
+    bounded by that source's receive budget, ``rx_peer_frames_s`` / ``rx_peer_cpu_share``, since issue 13)."""
     ep = MavlinkEndpoint(LinkConfig(url="udpin:127.0.0.1:0"), ParamStore(None))
     ep.start()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -66,8 +67,8 @@ def udp_rate(duration_s: float = 2.0) -> tuple[float, float]:
     sent = 0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < duration_s:
-        for f in frames[:64]:
-            sock.sendto(f, addr)
+        for k in range(64):          # in sequence order (a repeated sequence number is a late packet, dropped)
+            sock.sendto(frames[(sent + k) % 256], addr)
         sent += 64
         time.sleep(0.0005)           # leave the I/O thread some CPU on a 2-core machine
     dt = time.perf_counter() - t0
@@ -230,7 +231,8 @@ def main() -> dict:
     res.update(flood())
     print(f"  parse path (no socket), unsigned         {res['parse_unsigned_pkt_s']:10.0f} packets/s")
     print(f"  parse path (no socket), signed           {res['parse_signed_pkt_s']:10.0f} packets/s")
-    print(f"  UDP + I/O thread: offered / accepted     {offered:10.0f} / {accepted:.0f} packets/s")
+    print(f"  UDP + I/O thread: offered / accepted     {offered:10.0f} / {accepted:.0f} packets/s"
+          "   (one non-owner source: its budget)")
     print(f"  MANUAL_CONTROL send -> take_input()      median {res['send_to_take_input_median_us']:8.1f} us"
           f"   p99 {res['send_to_take_input_p99_us']:8.1f} us   (n={res['samples']})")
     print(f"  MANUAL_CONTROL send -> receive stamp     median {res['send_to_rx_stamp_median_us']:8.1f} us"
