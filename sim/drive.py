@@ -89,6 +89,7 @@ class DriveEmulator:
         self._phase_since_s = 0.0
         self._after_stop: State | None = None  # state entered when a ramp (+ brake) is done
         self._ramp_decel = 0.0
+        self.last_ramp: dict[str, float] = {}  # the last stopping ramp: start/end time, position, speed, decel
         self.demand_q, self.demand_v = initial_position, 0.0
         self._interp_from = self._interp_to = initial_position
         self._interp_t0 = 0.0
@@ -503,6 +504,7 @@ class DriveEmulator:
         self._ramp_decel = max(self._accel_joint(decel_user), 1e-6)
         self.demand_q = self.q if self.mode != MODE_CSP else self._interpolated(now)[0]
         self.demand_v = self.dq
+        self.last_ramp = {"t0": now, "q0": self.demand_q, "v0": self.demand_v, "decel": self._ramp_decel}
 
     def _coast(self, now: float, then: State | None = None) -> None:
         self.phase = "coast"
@@ -530,6 +532,7 @@ class DriveEmulator:
             self.demand_v = v
             self.demand_q += v * dt
             if v == 0.0:
+                self.last_ramp.update(t1=now, q1=self.demand_q)
                 self.phase = "closing" if self._after_stop is not None else "hold"
                 self._phase_since_s = now
         elif self.phase == "closing" and now - self._phase_since_s >= delay:
