@@ -173,7 +173,8 @@ def test_preset_switch_reports_progress_then_result_with_statustext(ep, gcs):
 def test_set_mode_fault_reset_bad_params_and_unknown_commands(ep, gcs):
     gcs.command(176, 1, 2)
     gcs.command(CMD_FAULT_RESET)
-    cmds = wait_for(lambda: (c := ep.take_commands()) and len(c) == 2 and c or None) or []
+    cmds = []                                                 # the two may arrive in different takes
+    wait_for(lambda: cmds.extend(ep.take_commands()) or len(cmds) >= 2)
     assert [(c.kind, c.mode) for c in cmds] == [("set_mode", 2), ("fault_reset", None)]
     gcs.command(176, 1, 7)                                    # no such custom mode
     assert gcs.wait("COMMAND_ACK", pred=lambda m: m.command == 176).result == ep_mod.DENIED
