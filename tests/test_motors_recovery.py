@@ -1,0 +1,148 @@
+"""Faults and recovery: a drive that reboots, a clean shutdown the next start resumes from, EMCY warnings vs
+errors, bus-off and error-passive error frames, SYNC from send_periodic, the txqueuelen check.
+
+Real time on python-can's virtual bus (marked serial); deadlines are generous multiples of the protocol times.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import can
+import pytest
+
+from onboard.motors.config import MotorsConfig
+from onboard.motors.errors import TxQueueTooShort
+from onboard.motors.faults import FaultReason
+from onboard.motors.master import DriveMaster
+from onboard.motors.timing import check_txqueuelen
+from sim.cia402 import State as DriveState
+from sim.protocol import NmtState as DriveNmt
+from sim.rig import SimRig
+
+pytestmark = pytest.mark.serial
+
+
+@pytest.mark.parametrize("clear", [True, False], ids=["consumer_cleared", "without_clearing"])
+def test_clean_shutdown_clears_the_heartbeat_consumers_and_the_next_start_resumes(clear):
+    """After shutdown the drives are PRE-OPERATIONAL, braked, and no longer watch the master (0x1016:1 = 0),
+    so they do not time out into EMCY 0x8130 once we are gone; a new master brings them up without a fault
+    reset or a power cycle. Without clearing (motors.clear_consumer_on_shutdown = false) every drive reports
+    the lost heartbeat after we left."""
+    cfg = dataclasses.replace(MotorsConfig(), clear_consumer_on_shutdown=clear)
+    with SimRig(cfg) as rig:
+        rig.master.bring_up()
+        rig.run(0.2)
+        rig.master.shutdown()
+        t_shutdown = time.monotonic()
+        time.sleep(0.4)
+        timed_out = [
+            j for j, d in rig.sim.drives.items()
+            if any(e == "heartbeat consumer timeout" and t > t_shutdown for t, e in d.events)
+        ]
+        for j, d in rig.sim.drives.items():
+            assert d.nmt is DriveNmt.PRE_OPERATIONAL and d.brake_applied, j
+        if not clear:
+            assert sorted(timed_out) == sorted(rig.config.joint_names)
+            return
+        assert timed_out == []
+        assert all(d.od.get(0x1016, 1) == 0 for d in rig.sim.drives.values())
+        assert all(d.state is not DriveState.FAULT for d in rig.sim.drives.values())
+        rig.master = DriveMaster(rig.config)
+        fb = rig.master.bring_up()  # no reset_faults, no power cycle
+        assert fb.enabled and not fb.faults
+
+
+def test_a_rebooted_drive_is_reconfigured_at_once_and_enabled_only_on_a_fault_reset():
+    """Supply glitch on one drive: boot-up while running -> DRIVE_REBOOTED latched, every drive quick-stops;
+    the master configures the rebooted drive again in the background (its vendor defaults are back), but it
+    stays PRE-OPERATIONAL and disabled until the operator's fault reset. (The one-line change that drops the
+    ``reconfigure_in_background`` call in monitoring.py leaves it on its vendor defaults: the last asserts
+    fail.)"""
+    joint = "short_arm_wrist2"
+    with SimRig() as rig:
+        rig.master.bring_up()
+        rig.run(0.2)
+        d = rig.sim.drives[joint]
+        configured_decel = d.od.get(0x6085)
+        rig.sim.power_cycle(joint)
+        fb = rig.run(1.0, until=lambda f: any(x.reason is FaultReason.DRIVE_REBOOTED for x in f.faults))
+        fault = next(x for x in fb.faults if x.reason is FaultReason.DRIVE_REBOOTED)
+        assert fault.joint == joint and "reconfigured" in fault.detail
+        fb = rig.run(2.0, until=lambda f: d.od.get(0x1017) == 50 and d.od.get(0x6085) == configured_decel)
+        assert d.od.get(0x6085) == configured_decel and d.od.get(0x60A9) == 0xFEB44700  # configured again
+        fb = rig.run(0.5)
+        assert not fb.enabled and d.nmt is DriveNmt.PRE_OPERATIONAL and d.state is DriveState.SWITCH_ON_DISABLED
+        rig.master.fault_reset()
+        fb = rig.run(3.0, until=lambda f: f.enabled)
+        assert fb.enabled and not fb.faults
+        assert d.nmt is DriveNmt.OPERATIONAL and d.state is DriveState.OPERATION_ENABLED
+
+
+def test_emcy_warnings_are_reported_errors_latched_for_their_drive():
+    with SimRig() as rig:
+        rig.master.bring_up()
+        rig.run(0.1)
+        rig.sim.send_emcy("long_arm_wrist3", 0x4310, enter_fault=False)  # over-temperature warning, register 0
+        fb = rig.run(0.3, until=lambda f: bool(f.warnings))
+        assert fb.enabled and not fb.faults
+        assert fb.warnings and fb.warnings[-1].joint == "long_arm_wrist3" and "0x4310" in fb.warnings[-1].detail
+        rig.sim.send_emcy("long_arm_wrist3", 0x4310)  # now an error: register bit 0, the drive faults
+        fb = rig.run(0.5, until=lambda f: any(x.reason is FaultReason.EMCY for x in f.faults))
+        emcy = [x for x in fb.faults if x.reason is FaultReason.EMCY]
+        assert [x.joint for x in emcy] == ["long_arm_wrist3"] and not fb.enabled
+
+
+def test_bus_off_is_latched_and_the_bus_reopened_error_passive_is_a_warning():
+    with SimRig() as rig:
+        rig.master.bring_up()
+        rig.run(0.1)
+        channel = rig.config.buses["arm_short_base"].channel
+        intruder = can.Bus(interface="virtual", channel=channel)
+        try:
+            passive = bytes([0, 0x20, 0, 0, 0, 0, 0, 0])  # controller problem: TX error-passive
+            intruder.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=passive))
+            fb = rig.run(0.2, until=lambda f: bool(f.warnings))
+            assert not fb.faults and "error-passive" in fb.warnings[-1].detail
+            intruder.send(can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)))
+            fb = rig.run(0.5, until=lambda f: bool(f.faults))
+            assert fb.faults[0].reason is FaultReason.BUS_OFF and fb.faults[0].bus == "arm_short_base"
+            assert rig.master.counters["arm_short_base"].reopened == 1
+        finally:
+            intruder.shutdown()
+        rig.master.fault_reset()
+        fb = rig.run(3.0, until=lambda f: f.enabled)
+        assert fb.enabled, [str(f) for f in fb.faults]
+
+
+def test_sync_from_send_periodic_drives_the_cycle():
+    """motors.sync_source = "kernel": SYNC comes from python-can's send_periodic (the SocketCAN broadcast
+    manager on a real bus; a thread on the virtual one), never from cycle(); the drives follow targets."""
+    sent = {"sync": 0}
+
+    def hook(bus, direction, msg):
+        if direction == "tx" and msg.arbitration_id == 0x080:
+            sent["sync"] += 1
+
+    cfg = dataclasses.replace(MotorsConfig(), sync_source="kernel")
+    with SimRig(cfg, frame_hook=hook) as rig:
+        fb = rig.master.bring_up()
+        q = fb.positions.copy()
+        i = rig.index("long_arm_wrist1")
+        q[i] += 0.1
+        fb = rig.run(1.0, lambda t, f: (q, None))
+        assert fb.enabled, [str(f) for f in fb.faults]
+        assert abs(rig.sim.joint_positions()["long_arm_wrist1"] - q[i]) < 0.005
+        assert sent["sync"] == 0 and rig.master.bringup_report["sync_source"]["arm_long"] == "kernel"
+        assert rig.sim.drives["long_arm_wrist1"].last_sync_s is not None
+
+
+def test_txqueuelen_shorter_than_a_cycle_burst_is_refused_naming_the_fix(tmp_path):
+    (tmp_path / "can1").mkdir()
+    (tmp_path / "can1" / "tx_queue_len").write_text("10\n")
+    with pytest.raises(TxQueueTooShort, match=r"sudo ip link set can1 txqueuelen 1000"):
+        check_txqueuelen("arm_short_base", "can1", 11, sysfs=tmp_path)
+    (tmp_path / "can1" / "tx_queue_len").write_text("1000\n")
+    assert check_txqueuelen("arm_short_base", "can1", 11, sysfs=tmp_path) == 1000
+    assert check_txqueuelen("arm_short_base", "can9", 11, sysfs=tmp_path) is None  # not a SocketCAN interface
