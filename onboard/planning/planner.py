@@ -118,13 +118,27 @@ class SwitchPlanner:
         self.roadmap: Roadmap | None = None  # set by build_roadmap (possibly from another thread)
         self.roadmap_settings = RoadmapSettings(nodes=self.config.roadmap_nodes)
         self.max_states: int | None = None  # tests: a search budget in validity checks (machine-independent)
+        self._template: np.ndarray | None = None  # the roadmap's template and seeds, when given (child build)
+        self._seeds: list[np.ndarray] | None = None
 
     # ------------------------------------------------------------------ roadmap
     def template(self) -> np.ndarray:
         """The non-planning joints the roadmap is built for: the first presets' (grippers, flippers)."""
+        if self._template is not None:
+            return self._template.copy()
         if self.presets is None:
             return self.model.neutral()
         return self.presets.configuration(self.presets.names("long_arm")[0], self.presets.names("short_arm")[0])
+
+    def roadmap_seeds(self) -> list[np.ndarray]:
+        """Nodes the roadmap starts from: every pair of presets (planning joints)."""
+        if self._seeds is not None:
+            return [x.copy() for x in self._seeds]
+        if self.presets is None:
+            return []
+        free = self.model.planning_q_indices
+        return [self.presets.configuration(a, b)[free] for a in self.presets.names("long_arm")
+                for b in self.presets.names("short_arm")]
 
     def roadmap_key(self) -> str:
         m, v, cfg = self.model, self.validity, self.config
@@ -136,15 +150,20 @@ class SwitchPlanner:
             "urdf": m.urdf_text, "disabled": sorted(sorted(p) for p in m.disabled_pairs), "walls": walls,
             "thresholds": (v.threshold_m, v.ground_threshold_m), "pad": cfg.clearance_pad_m,
             "step": cfg.motion_check_step_rad, "joint_margin": cfg.joint_margin_rad,
-            "template": self.template().tolist(), "settings": settings_dict(self.roadmap_settings),
+            "template": self.template().tolist(), "seeds": [x.tolist() for x in self.roadmap_seeds()],
+            "settings": settings_dict(self.roadmap_settings),
         })
 
     def build_roadmap(self, separate: bool = False, should_stop: Callable[[], bool] = lambda: False,
-                      use_cache: bool | None = None) -> Roadmap | None:
-        """Load the roadmap from the cache or build it (module ``roadmap.py``), then use it. ``separate``: the
-        build runs beside planning in another thread, so it uses a clearance check of its own (the compiled
-        one reads no Pinocchio data; the pure-Python one gets a RobotModel of its own, from the same URDF and
-        the default SRDF). Returns None when ``roadmap_nodes`` is 0 or the build was stopped."""
+                      use_cache: bool | None = None, in_process: bool = False) -> Roadmap | None:
+        """Load the roadmap from the cache or build it (module ``roadmap.py``), then use it.
+
+        ``in_process``: build it in a child process (``roadmap_build.py``, lower CPU priority), so that the
+        build does not hold this process's GIL (the control loop shares it); if that is not possible (the
+        model's SRDF is not the default one, the child failed), fall back to building here. ``separate``: a
+        build here runs beside planning in another thread, so it uses a clearance check of its own (the
+        compiled one reads no Pinocchio data; the pure-Python one gets a RobotModel of its own, from the
+        same URDF and the default SRDF). Returns None when ``roadmap_nodes`` is 0 or the build was stopped."""
         cfg = self.config
         if self.roadmap_settings.nodes <= 0:
             return None
@@ -152,31 +171,62 @@ class SwitchPlanner:
         key = self.roadmap_key()
         path = cache_path(key)
         rm = Roadmap.load(path, key) if use_cache and path.exists() else None
-        if rm is None:
-            m, validity = self.model, self.validity
-            if separate:
-                if not isinstance(self.validity.check, CompiledClearanceCheck):
-                    m = RobotModel(self.model.urdf_path)
-                walls = Walls(m, self.safety, 0.005) if self.safety is not None else None
-                validity = StateValidity(m, self.validity.threshold_m, self.validity.ground_threshold_m, walls)
-            free = m.planning_q_indices
-            check = validity.clear_check(cfg.clearance_pad_m, cfg.clearance_pad_m).for_free_joints(
-                self.template(), free)
-            seeds = []
-            if self.presets is not None:
-                seeds = [self.presets.configuration(a, b)[free] for a in self.presets.names("long_arm")
-                         for b in self.presets.names("short_arm")]
-            rm = Roadmap.build(check, m.lower[free] + cfg.joint_margin_rad, m.upper[free] - cfg.joint_margin_rad,
-                               seeds, self.roadmap_settings, cfg.motion_check_step_rad, should_stop, key)
-            if should_stop():
-                return None
-            if use_cache:
-                try:
-                    rm.save(path)
-                except OSError:
-                    pass  # a read-only home: the roadmap still works, it is only rebuilt next start
+        if rm is None and in_process:
+            rm = self._build_in_child(key, should_stop)
+        if rm is None and not should_stop():
+            rm = self._build_here(key, separate, should_stop)
+        if rm is None or should_stop():
+            return None
+        if use_cache and not path.exists():
+            try:
+                rm.save(path)
+            except OSError:
+                pass  # a read-only home: the roadmap still works, it is only rebuilt next start
         self.roadmap = rm
         return rm
+
+    def _build_here(self, key: str, separate: bool, should_stop: Callable[[], bool]) -> Roadmap:
+        cfg = self.config
+        m, validity = self.model, self.validity
+        if separate:
+            if not isinstance(self.validity.check, CompiledClearanceCheck):
+                m = RobotModel(self.model.urdf_path)
+            walls = Walls(m, self.safety, 0.005) if self.safety is not None else None
+            validity = StateValidity(m, self.validity.threshold_m, self.validity.ground_threshold_m, walls)
+        free = m.planning_q_indices
+        check = validity.clear_check(cfg.clearance_pad_m, cfg.clearance_pad_m).for_free_joints(self.template(), free)
+        return Roadmap.build(check, m.lower[free] + cfg.joint_margin_rad, m.upper[free] - cfg.joint_margin_rad,
+                             self.roadmap_seeds(), self.roadmap_settings, cfg.motion_check_step_rad, should_stop,
+                             key)
+
+    def _build_in_child(self, key: str, should_stop: Callable[[], bool]) -> Roadmap | None:
+        import pickle
+        import subprocess
+        import sys
+        import tempfile
+        from pathlib import Path
+
+        job = {"urdf": str(self.model.urdf_path), "config": self.config, "threshold_m": self.validity.threshold_m,
+               "ground_threshold_m": self.validity.ground_threshold_m, "safety": self.safety,
+               "template": self.template(), "seeds": self.roadmap_seeds(), "settings": self.roadmap_settings,
+               "key": key}
+        with tempfile.TemporaryDirectory(prefix="dualarm-roadmap-") as d:
+            job_path, out = Path(d) / "job.pickle", Path(d) / "roadmap.npz"
+            job_path.write_bytes(pickle.dumps(job))
+            try:
+                child = subprocess.Popen([sys.executable, "-m", "onboard.planning.roadmap_build", str(job_path),
+                                          str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            except OSError:
+                return None
+            while child.poll() is None:
+                if should_stop():
+                    child.terminate()
+                    child.wait()
+                    return None
+                time.sleep(0.1)
+            if child.returncode != 0 or not out.exists():
+                return None
+            return Roadmap.load(out, key)
 
     def _usable_roadmap(self, q_start: np.ndarray, request: SwitchRequest) -> Roadmap | None:
         rm = self.roadmap

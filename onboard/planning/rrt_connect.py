@@ -18,11 +18,13 @@ into the full configuration, where the locked and non-arm joints keep their star
 ``algorithm`` picks another OMPL planner for the same query (``PLANNERS``; ``bench/bench_planner.py``
 compares them); RRT-Connect is the paper's and the default. Every OMPL object is local to one call and
 released before it returns (``_release``), so none is alive at interpreter exit (nanobind's "leaked
-instances" report) and a cancelled search ends inside the call.
+instances" report; see also the ``gc.unfreeze`` at exit below) and a cancelled search ends inside the call.
 """
 
 from __future__ import annotations
 
+import atexit
+import gc
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -33,6 +35,12 @@ from ompl import geometric as og
 from ompl import util as ou
 
 ou.setLogLevel(ou.LogLevel.LOG_NONE)  # OMPL's console chatter; outcomes are returned, not logged
+
+# The service freezes its start-up heap (gc.freeze: fewer collections while the loop runs). Frozen objects are
+# never collected, not even at exit, so OMPL's bindings would outlive the interpreter's teardown and nanobind
+# would print its wall of "leaked instances / types / functions": unfreeze at exit, and the final collection
+# releases them (no message needs to be suppressed).
+atexit.register(gc.unfreeze)
 
 # name -> (constructor, has setRange): the single-query planners of the OMPL 2 bindings worth comparing here
 PLANNERS = {

@@ -16,10 +16,12 @@ path is ready ``step`` follows it through :class:`TrajectoryExecutor`; when the 
 States (later reported over MAVLink as COMMAND_ACK in progress / accepted / failed): idle, planning,
 executing, paused, done, failed.
 
-At construction a second daemon thread loads or builds the planner's roadmap of the walled free space
-(``roadmap.py``); requests before it is ready plan with RRT-Connect alone. At interpreter exit every live
-switch cancels its planning and roadmap threads and waits for them (``_shutdown``), so no thread is inside
-OMPL or the kernel while Python finalises (that ended in a fatal error), and no OMPL object outlives it.
+At construction a second daemon thread loads the planner's roadmap of the walled free space (``roadmap.py``)
+from the cache, or has a child process build it (``roadmap_build.py``: a build in this process would contend
+with the control loop for the GIL); requests before it is ready plan with RRT-Connect alone. At interpreter
+exit every live switch cancels its planning and roadmap threads and waits for them (``_shutdown``), so no
+thread is inside OMPL or the kernel while Python finalises (that ended in a fatal error), and no OMPL object
+outlives it.
 """
 
 from __future__ import annotations
@@ -117,7 +119,7 @@ class ConfigurationSwitch:
         except (AttributeError, OSError):
             pass
         try:
-            self.planner.build_roadmap(separate=True, should_stop=self._stop.is_set)
+            self.planner.build_roadmap(separate=True, should_stop=self._stop.is_set, in_process=True)
         except Exception:  # no roadmap: switches still plan with RRT-Connect alone
             pass
 
