@@ -169,6 +169,20 @@ def _cw(frame: dict) -> int | None:
     return None if len(data) < 2 else int.from_bytes(data[:2], "little")
 
 
+def _refusal_named(op: Operator, name: str, timeout_s: float = 1.5) -> bool:
+    """A PARAM_ERROR for ``name`` or a STATUSTEXT saying why it was refused (repeated refusals are
+    summarised by the link, so the text may be a summary)."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        for _, m in op.received[-300:]:
+            if m.get_type() == "PARAM_ERROR" and getattr(m, "param_id", "") == name:
+                return True
+            if m.get_type() == "STATUSTEXT" and (name in m.text or "refused" in m.text):
+                return True
+        time.sleep(0.05)
+    return False
+
+
 def _param_set(op: Operator, name: str, value: float, ptype: int) -> object | None:
     """PARAM_SET and the PARAM_VALUE that answers it (None if none came)."""
     start = len(op.received)
@@ -203,7 +217,7 @@ def test_every_parameter_set_over_mavlink_is_applied_or_refused_and_the_service_
             if store.get(name) == before and abs(v - before) > 1e-9:
                 # refused: the reply carries the old value and a STATUSTEXT the reason
                 assert abs(pv.param_value - before) < 1e-6
-                assert any(name in t or "refused" in t for t in op.statustexts()[-10:]), f"{name}: no reason"
+                assert _refusal_named(op, name), f"{name}: refused without PARAM_ERROR or STATUSTEXT"
             else:
                 assert abs(pv.param_value - v) < 1e-5 * max(1.0, abs(v)), f"{name}: {pv.param_value} != {v}"
                 if name in PARAMS:   # applied to the configuration every layer runs on

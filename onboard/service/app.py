@@ -3,11 +3,15 @@
 One process. The control loop (this module, one thread) owns the robot state and is the only writer of motor
 setpoints; every tick it
 1. takes the drive feedback of the last CAN cycle, the latest operator input and any commands;
-2. asks the motion source for a request: the planner's trajectory executor while a configuration switch runs,
+2. asks the motion source for a request: the planned switch while one runs (``switch_coordinator.py``),
    otherwise the teleop controller (Cartesian, joint or base mode);
 3. passes the request through the safety supervisor (the last stage for every source);
 4. sends the supervisor's setpoints to the drives (SYNC + RPDO) and reads their TPDOs;
-5. hands status, setpoints and joint states to the recorder (non-blocking) and telemetry to the link.
+5. hands status, setpoints and joint states to the recorder (non-blocking) and telemetry to the link
+   (``reporter.py``).
+The operator state (armed, owner, latches, resets) is ``onboard/safety/operator_state.py``, fed events here;
+stops are category 1 (quick stop at the drives) for e-stop, protective stops and internal errors, category 2
+(controlled, drives enabled) for a lost link and a released deadman. No exception inside a tick ends the loop.
 MAVLink I/O, the planner, the recorder and the simulator run in their own threads and never block the loop.
 """
 
@@ -29,42 +33,31 @@ from onboard.config import ConfigError
 from onboard.link.commands import Command
 from onboard.link.constants import (
     MAV_RESULT_ACCEPTED,
-    MAV_RESULT_CANCELLED,
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
-    MAV_RESULT_IN_PROGRESS,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_WARNING,
 )
 from onboard.link.endpoint import MavlinkEndpoint
-from onboard.link.modes import PRESET_RANDOM
 from onboard.link.params import ParamStore
-from onboard.link.telemetry import TelemetrySnapshot
-from onboard.model import ARMS, TRACK_JOINTS, Presets, RobotModel
+from onboard.model import TRACK_JOINTS, Presets, RobotModel
 from onboard.motors.master import DriveMaster
-from onboard.planning.request import SwitchRequest
-from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING, ConfigurationSwitch
+from onboard.planning.switch import ConfigurationSwitch
 from onboard.record import topics as T
 from onboard.record.recorder import Recorder
 from onboard.safety.motion_request import MotionRequest
-from onboard.safety.status import INTERNAL_ERROR, PROTECTIVE_STOP
+from onboard.safety.status import DRIVE_FAULT, INTERNAL_ERROR, PROTECTIVE_STOP
 from onboard.safety.supervisor import Supervisor
-from onboard.service import status_report as SR
 from onboard.service.config import ServiceConfig
+from onboard.service.reporter import Reporter, telemetry_snapshot
 from onboard.service.service_params import register_service_params
+from onboard.service.switch_coordinator import PRESET_NAMES, SwitchCoordinator
 from onboard.teleop.controller import TeleopController
 from onboard.teleop.operator_input import OperatorInput
 
 SEV_WARNING, SEV_CRITICAL = MAV_SEVERITY_WARNING, MAV_SEVERITY_CRITICAL
-PRESET_NAMES = ("folded", "extended")
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
-MODE_NUMBER = {v: k for k, v in MODE_BY_NUMBER.items()}
-TRAJECTORY_LAG_RAD = 2e-3   # the supervisor's output within this of the trajectory sample: the trajectory runs on
-TRAJECTORY_BLOCKED_S = 3.0  # held back this long: the switch is aborted with the supervisor's reason
-# statuses under which a planned trajectory pauses (it resumes when they clear)
-BLOCKING_CODES = {"DEADMAN_RELEASED", "ESTOP_LATCHED", "STALE_INPUT", "LINK_LOST", "DISARMED", "WAIT_FOR_NEUTRAL",
-                  "FAULT"}
 
 
 class StartupError(RuntimeError):
@@ -117,30 +110,33 @@ class OnboardService:
         self.tick = 0
         self.started_s = 0.0
         self.startup_s = math.nan
-        self._last_codes: frozenset[str] = frozenset()
         self._last_input_seq = -1
-        self._preset_cmd: Command | None = None
-        self._last_progress_ack_s = 0.0
-        self._last_tf_s = 0.0
         self._last_telemetry_s = 0.0
         self._fault_reported = 0
         self._last_status = None
-        self._traj_time = 0.0
-        self._traj_blocked_s = 0.0
-        self._traj_request: np.ndarray | None = None
         self._last_tick_start = 0.0
-        self._reseeded = False
-        self.sim_robot = None
-        self.master: DriveMaster | None = None
-        self.link: MavlinkEndpoint | None = None
+        # the parts, built by start() (wiring only: the logic lives in them)
+        self.model: RobotModel | None = None
+        self.presets: Presets | None = None
         self.recorder: Recorder | None = None
+        self.reporter: Reporter | None = None
+        self.sim_robot = None
+        self.sim_channels: dict[str, str] = {}
+        self._sim_buses: dict[str, can.BusABC] = {}
+        self._owned_buses: list[can.BusABC] = []
+        self.master: DriveMaster | None = None
+        self.supervisor: Supervisor | None = None
+        self.teleop: TeleopController | None = None
         self.switch: ConfigurationSwitch | None = None
-        self._switch_cmd: Command | None = None
-        self._switch_rid = 0
-        self._switch_state = ""
-        self._switch_t0 = 0.0
-        self._switch_status = None
-        self._switch_failed_s = -math.inf
+        self.coordinator: SwitchCoordinator | None = None
+        self.params: ParamStore | None = None
+        self.link: MavlinkEndpoint | None = None
+        self._master_idx = np.zeros(0, dtype=int)
+        self._csp = np.zeros(0, dtype=bool)
+        self._track_idx: list[int] = []
+        self.q_setpoint = np.zeros(0)
+        self.q_measured = np.zeros(0)
+        self.track_setpoint = np.zeros(2)
         self._stopping = ""              # why the drives were quick-stopped (e-stop, protective stop, error)
         self._reseed_when_enabled = False
         self._errors = 0                 # exceptions caught inside ticks
@@ -167,12 +163,15 @@ class OnboardService:
         except Exception as e:
             raise StartupError(f"robot model: {e}") from e
         self.recorder = Recorder(self.log_path, cfg.record).start() if cfg.record.enabled else None
-        self._record_start()
+        self.reporter = Reporter(self.recorder, self.model)
+        srdf = cfg.model.path(cfg.model.srdf)
+        self.record("/robot_description", T.robot_description(self.model.urdf_text, srdf.read_text()))
+        self.reporter.config(cfg.to_log_dict(), source="models/default.toml")
         q0 = self.presets.configuration("folded", "folded")
         q0[self.model.q_index("long_arm_gripper")] = self.presets.gripper_open_m
         q0[self.model.q_index("short_arm_gripper")] = self.presets.gripper_open_m
         buses = self._open_buses(q0)
-        self.master = DriveMaster(cfg.motors, buses=buses, frame_hook=self._can_hook)
+        self.master = DriveMaster(cfg.motors, buses=buses, frame_hook=self.reporter.can_hook)
         self._master_idx = np.array([self.model.q_index(j) if j in self.model.joint_names else -1
                                      for j in self.master.joint_names])
         self._csp = self._master_idx >= 0
@@ -192,10 +191,11 @@ class OnboardService:
         self._apply_persisted_params()
         try:
             self.link = MavlinkEndpoint(_replace_url(cfg.link, self.mavlink_url), self.params,
-                                        signing_key=self.signing_key, packet_hook=self._mavlink_hook)
+                                        signing_key=self.signing_key, packet_hook=self.reporter.mavlink_hook)
         except OSError as e:
             raise StartupError(f"MAVLink {self.mavlink_url}: {e}") from e
         self.link.start()
+        self.coordinator = SwitchCoordinator(self.switch, self.model, self.link, self.dt_s, self.event, self.record)
         self._record_params()
         # Everything allocated so far (model, URDF, dialect, numpy, pybullet bindings) moves to the permanent
         # generation: a full collection then scans only what the run itself allocates (measured: a 49 ms gen-2
@@ -211,8 +211,8 @@ class OnboardService:
         self.supervisor.seed(q_meas)
         derived = {"following_error_window": dict(zip(self.model.joint_names,
                                                       self.supervisor.following_error_bounds.tolist(), strict=True))}
-        self.record("/config", T.config_message(time.time_ns(), {**self.cfg.to_log_dict(), "derived": derived},
-                                                source="configuration + derived (onboard/safety/measured.py)"))
+        self.reporter.config({**self.cfg.to_log_dict(), "derived": derived},
+                             source="configuration + derived (onboard/safety/measured.py)")
         self.q_setpoint = q_meas.copy()
         self.q_measured = q_meas.copy()
         self.track_setpoint = np.zeros(2)
@@ -347,7 +347,8 @@ class OnboardService:
         self._after_stop(fb)
         t1 = clock()
         # motion source: the planned trajectory while a switch runs, otherwise teleop
-        request = self._planner_request(now, inp)
+        last = tuple(self._last_status.codes) if self._last_status is not None else ()
+        request = self.coordinator.motion_request(now, inp, self.q_setpoint, self.armed, last)
         if request is None:
             request = self.teleop.step(self._teleop_input(inp), self.q_setpoint)
         t2 = clock()
@@ -385,15 +386,8 @@ class OnboardService:
     def _add_service_codes(self, st, fb, now: float) -> None:
         """Reasons for holding that the service knows and the supervisor does not: drive faults, planning."""
         if fb.faults:
-            st.add("DRIVE_FAULT")
-        sw = self._switch_status
-        if sw is not None:
-            if sw.state == PLANNING:
-                st.add("PLANNING")
-            elif sw.state in (EXECUTING, PAUSED):
-                st.add("PLANNED_MOTION")
-            elif sw.state == FAILED and now - self._switch_failed_s < 5.0:
-                st.add("PLANNER_FAILED")
+            st.add(DRIVE_FAULT)
+        self.coordinator.add_codes(st, now)
 
     # ------------------------------------------------------------------ stops
     def _quick_stop(self, why: str) -> None:
@@ -401,7 +395,7 @@ class OnboardService:
         option 0x605A), after which they disable with the brakes applied; the planned switch is cancelled."""
         self._stopping = why
         self.master.quick_stop(why)
-        self.switch.cancel(why)
+        self.coordinator.cancel(why)
         self.event("WARNING", f"quick stop at the drives: {why}")
         self.link.statustext(SEV_CRITICAL, f"STOP: {why}"[:50])
 
@@ -418,7 +412,7 @@ class OnboardService:
             self._reseed_when_enabled = False
             self.supervisor.seed(self.q_measured)
             self.q_setpoint = self.supervisor.q_setpoint
-            self._reseeded = True
+            self.reporter.reseeded = True
             self.event("INFO", "drives enabled again; setpoints re-seeded from the measured positions "
                                "(motion needs neutral sticks and a fresh deadman press)")
 
@@ -502,21 +496,11 @@ class OnboardService:
             v = self._fault_reset(cmd.source_sysid, inp)
             self.link.ack(cmd, MAV_RESULT_ACCEPTED if v.ok else MAV_RESULT_TEMPORARILY_REJECTED, text=v.reason)
         elif cmd.kind == "preset":
-            self._preset_from_command(cmd)
+            self.coordinator.from_command(cmd, self.q_setpoint, self.tick)
         elif cmd.kind == "cancel":
-            self._cancel_switch(cmd)
+            self.coordinator.cancel_command(cmd)
         else:
             self.link.ack(cmd, MAV_RESULT_DENIED, text=f"command {cmd.kind} not handled")
-
-    def _cancel_switch(self, cmd: Command) -> None:
-        st = self.switch.status()
-        if st.state not in (PLANNING, EXECUTING, PAUSED):
-            self.link.ack(cmd, MAV_RESULT_FAILED, text="no configuration switch is running")
-            return
-        self.switch.cancel(f"cancelled by sysid {cmd.source_sysid}")
-        # COMMAND_CANCEL has no ACK of its own: the cancelled command is answered with CANCELLED
-        self.link.ack(cmd, MAV_RESULT_CANCELLED, text="switch cancelled")
-        self._switch_cmd = None
 
     def _handle_edges(self, inp: OperatorInput, now: float) -> None:
         p = inp.pressed
@@ -541,7 +525,7 @@ class OnboardService:
         if self.teleop.mode != "joint":   # in joint mode the preset buttons are held for eq. 1 (teleop)
             for name in PRESET_NAMES:
                 if f"preset_{name}" in p:
-                    self._start_preset(None, (self.teleop.arm,), name)
+                    self.coordinator.start(None, (self.teleop.arm,), name, self.q_setpoint)
 
     def _teleop_input(self, inp: OperatorInput | None) -> OperatorInput | None:
         """Outside joint mode a preset press starts a planned switch (paper 4.4): teleop does not see it."""
@@ -586,110 +570,9 @@ class OnboardService:
             return
         self.supervisor.operator.disarm(why)
         self.link.set_armed(False)
-        self.switch.cancel(why)
+        self.coordinator.cancel(why)
         self.event("WARNING", why)
         self.link.statustext(SEV_WARNING, why[:50])
-
-    # ------------------------------------------------------------------ configuration switches
-    def _start_preset(self, cmd: Command | None, arms: tuple[str, ...], name: str,
-                      req: SwitchRequest | None = None) -> None:
-        """Plan (OMPL RRT-Connect, both arms' joint space) and then execute a switch of ``arms`` to preset
-        ``name``; ``cmd`` is the MAVLink command to answer, None for a gamepad button."""
-        st = self.switch.status()
-        if st.state in (PLANNING, EXECUTING, PAUSED):
-            if cmd is not None:
-                self.link.ack(cmd, MAV_RESULT_TEMPORARILY_REJECTED, text="a configuration switch is already running")
-            return
-        req = req or SwitchRequest(**{a: name for a in arms})
-        rid = self.switch.request(self.q_setpoint, req)
-        self._switch_cmd, self._switch_rid, self._switch_state = cmd, rid, PLANNING
-        self._switch_t0 = time.monotonic()
-        self.record("/planner", T.planner_event(time.time_ns(), rid, "request", arms=list(arms), preset=name,
-                                                start=self.q_setpoint.tolist()))
-        self.event("INFO", f"configuration switch {rid}: {req.describe()}")
-        if cmd is not None:
-            self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=0.0, text=f"planning {'+'.join(arms)} -> {name}")
-
-    def _preset_from_command(self, cmd: Command) -> None:
-        arms = {0: ("long_arm",), 1: ("short_arm",), 2: ARMS}.get(cmd.arm if cmd.arm is not None else -1)
-        if cmd.preset == PRESET_RANDOM:
-            seed = int(cmd.params[2]) if len(cmd.params) > 2 and math.isfinite(cmd.params[2]) else self.tick
-            self._start_preset(cmd, ARMS, "random", SwitchRequest(random_seed=seed))
-            return
-        name = PRESET_NAMES[cmd.preset] if cmd.preset is not None and 0 <= cmd.preset < len(PRESET_NAMES) else None
-        if arms is None or name is None:
-            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown arm {cmd.arm} or preset {cmd.preset}")
-            return
-        self._start_preset(cmd, arms, name)
-
-    def _planner_request(self, now: float, inp: OperatorInput | None) -> MotionRequest | None:
-        """The switch as a motion source: hold while planning, the trajectory while executing; None when no
-        switch runs (teleop drives)."""
-        st = self.switch.status()
-        self._switch_status = st
-        self._report_switch(st, now)
-        if st.state == PLANNING:
-            return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
-        if st.state in (EXECUTING, PAUSED):
-            last = self._last_status.codes if self._last_status is not None else ()
-            allowed = (inp is not None and "deadman" in inp.held and self.armed
-                       and not set(last) & BLOCKING_CODES)
-            # Trajectory time is loop time (ticks x period), and it only runs while the supervisor passes the
-            # trajectory: a late tick or a supervisor that slows the motion (e.g. scaling an approach inside the
-            # threshold) slows the trajectory instead of letting it run ahead of the arms.
-            if self._traj_request is not None:
-                lag = float(np.max(np.abs(self.q_setpoint - self._traj_request)))
-                if lag <= TRAJECTORY_LAG_RAD:
-                    self._traj_time += self.dt_s
-                    self._traj_blocked_s = 0.0
-                else:
-                    self._traj_blocked_s += self.dt_s
-                    if self._traj_blocked_s > TRAJECTORY_BLOCKED_S:
-                        self.switch.abort(f"the supervisor held the planned path for {TRAJECTORY_BLOCKED_S:.0f} s "
-                                          f"({', '.join(last) or 'no code'}); switch aborted")
-                        self._traj_request = None
-                        return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
-            else:
-                self._traj_time += self.dt_s
-            q_des = self.switch.step(self._traj_time, self.q_setpoint, allowed)
-            if q_des is None:
-                self._traj_request = None
-                return MotionRequest(source="hold", q_desired=self.q_setpoint.copy())
-            self._traj_request = np.asarray(q_des, dtype=float)
-            return MotionRequest(source="trajectory", q_desired=q_des,
-                                 group=tuple(int(i) for i in self.model.planning_q_indices))
-        self._traj_request = None
-        return None
-
-    def _report_switch(self, st, now: float) -> None:
-        """Answer the preset command (IN_PROGRESS with progress, then ACCEPTED or FAILED) and log results."""
-        if st.request_id != self._switch_rid or self._switch_rid == 0:
-            return
-        cmd = self._switch_cmd
-        if st.state != self._switch_state:
-            prev, self._switch_state = self._switch_state, st.state
-            elapsed = time.monotonic() - self._switch_t0
-            fields = {"state": st.state, "reason": st.reason, "elapsed_s": elapsed}
-            if st.path is not None and prev == PLANNING:
-                fields.update(path_length_rad=float(st.path.length_rad), waypoints=st.path.waypoints,
-                              **{k: v for k, v in getattr(st.path, "timings", {}).items()})
-            self.record("/planner", T.planner_event(time.time_ns(), st.request_id, "result", **fields))
-            if st.state == FAILED:
-                self._switch_failed_s = now
-            level = "WARNING" if st.state == FAILED else "INFO"
-            self.event(level, f"configuration switch {st.request_id}: {st.state}: {st.reason}")
-            if st.state in (DONE, FAILED):
-                if cmd is not None:
-                    ok = st.state == DONE
-                    self.link.ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_FAILED,
-                                  text=("switch done" if ok else f"switch failed: {st.reason}")[:50])
-                elif st.state == FAILED:
-                    self.link.statustext(SEV_WARNING, f"switch failed: {st.reason}"[:50])
-                self._switch_rid = 0
-                return
-        if cmd is not None and now - self._last_progress_ack_s >= 0.5:
-            self._last_progress_ack_s = now
-            self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=float(st.progress))
 
     # ------------------------------------------------------------------ parameters
     def _apply_persisted_params(self) -> None:
@@ -706,8 +589,7 @@ class OnboardService:
             self.supervisor.reconfigure(new.safety)
             self.teleop.reconfigure(new.teleop)
             self.event("INFO", "persisted parameters applied at start-up")
-            self.record("/config", T.config_message(time.time_ns(), self.cfg.to_log_dict(),
-                                                    source=f"models/default.toml + {self.param_file}"))
+            self.reporter.config(self.cfg.to_log_dict(), source=f"models/default.toml + {self.param_file}")
 
     def _apply_param_changes(self) -> None:
         """Accepted PARAM_SETs, applied between two ticks to every layer at once. The store accepted them
@@ -729,118 +611,41 @@ class OnboardService:
         self.teleop.reconfigure(new.teleop)
         self.event("INFO", "parameters changed: " + ", ".join(f"{k}={v}" for k, v in changes.items()))
         self._record_params(changed=list(changes))
-        self.record("/config", T.config_message(time.time_ns(), self.cfg.to_log_dict(), source="PARAM_SET"))
+        self.reporter.config(self.cfg.to_log_dict(), source="PARAM_SET")
 
     # ------------------------------------------------------------------ reporting
     def event(self, level: str, message: str) -> None:
-        self.record("/events", T.log_event(time.time_ns(), level, message))
-        if level in ("WARNING", "ERROR", "FATAL"):
+        if self.reporter is not None:
+            self.reporter.event(level, message)
+        elif level in ("WARNING", "ERROR", "FATAL"):
             print(f"[onboard] {level}: {message}", flush=True)
 
     def record(self, topic: str, msg: dict) -> None:
-        if self.recorder is not None:
-            self.recorder.write(topic, msg)
-
-    def _record_start(self) -> None:
-        now = time.time_ns()
-        srdf = self.cfg.model.path(self.cfg.model.srdf)
-        self.record("/robot_description", T.robot_description(self.model.urdf_text, srdf.read_text()))
-        self.record("/config", T.config_message(now, self.cfg.to_log_dict(), source="models/default.toml"))
+        if self.reporter is not None:
+            self.reporter.record(topic, msg)
 
     def _record_params(self, changed: list[str] | None = None) -> None:
-        self.record("/params", T.params(time.time_ns(), self.params.values(), changed or []))
-
-    def _can_hook(self, bus: str, direction: str, msg: can.Message) -> None:
-        if self.recorder is not None:
-            self.recorder.write(T.can_topic(bus, direction), T.can_frame_from_message(time.time_ns(), bus, msg))
-
-    def _mavlink_hook(self, direction: str, msg, raw: bytes, signing: str) -> None:
-        """Every packet in and out, raw bytes and decoded fields, with the signing result in the recorder's
-        vocabulary (the link says ok/signed, off/unsigned, or why a signature failed)."""
-        if self.recorder is None:
-            return
-        result = _SIGNING_RESULT.get(signing, "invalid")
-        try:
-            msg_id, fields = msg.get_msgId(), msg.to_dict()
-        except Exception:  # BAD_DATA and other undecodable input: raw bytes only
-            msg_id, fields = -1, {}
-        self.recorder.write(f"/mavlink/{direction}", T.mavlink_packet(
-            time.time_ns(), raw, msg_id, msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(),
-            msg.get_seq(), fields, result))
+        self.reporter.params(self.params.values(), changed or [])
 
     def _report(self, stamp_ns: int, now: float, out, fb, request: MotionRequest, inp, hb_age: float) -> None:
         st = out.status
-        codes = frozenset(st.codes)
-        self.record("/supervisor/status", SR.status_message(stamp_ns, self.tick, st, mode=self.teleop.mode,
-                                                            arm=self.teleop.arm, armed=self.armed,
-                                                            source=request.source))
-        sp = T.setpoints(stamp_ns, self.tick, self.dt_s, self.model.joint_names, self.q_setpoint,
-                         TRACK_JOINTS, self.track_setpoint, source=request.source)
-        sp["group"] = [self.model.joint_names[i] for i in st.group]   # what the motion source commanded
-        if self._reseeded:
-            sp["reseeded"] = True
-            self._reseeded = False
-        if st.quick_stop:
-            sp["quick_stop"] = True  # an emergency brake of the final check: the log check applies that limit
-        self.record("/setpoints", sp)
-        self.record("/joint_states", T.joint_states(stamp_ns, fb.joint_names, fb.positions, fb.velocities))
-        if now - self._last_tf_s >= 0.05:
-            self._last_tf_s = now
-            self.record("/tf", T.frame_transforms(stamp_ns, self.model.link_poses(self.q_setpoint)))
-        if codes != self._last_codes:
-            added, removed = sorted(codes - self._last_codes), sorted(self._last_codes - codes)
-            msg = "safety: " + " ".join([f"+{c}" for c in added] + [f"-{c}" for c in removed])
-            self.event("INFO", msg)  # the link sends the operator its own rate-limited STATUSTEXT of the change
-            self._last_codes = codes
+        self.reporter.tick(stamp_ns, now, self.tick, self.dt_s, st, request.source, self.teleop.mode,
+                           self.teleop.arm, self.armed, self.q_setpoint, self.track_setpoint, fb)
         if len(fb.faults) > self._fault_reported:
             for f in fb.faults[self._fault_reported:]:
                 self.event("ERROR", f"drive fault: {f}")
                 self.link.statustext(SEV_CRITICAL, str(f)[:50])
             self._fault_reported = len(fb.faults)
-            self.switch.cancel("drive fault")
+            self.coordinator.cancel("drive fault")
         elif not fb.faults:
             self._fault_reported = 0
         if now - self._last_telemetry_s >= 1.0 / self.cfg.link.telemetry_rate_hz:
             self._last_telemetry_s = now
-            self.link.send_telemetry(self._snapshot(out, fb, inp, hb_age))
-
-    def _snapshot(self, out, fb, inp, hb_age: float) -> TelemetrySnapshot:
-        st = out.status
-        m = self.model
-        m.forward(self.q_setpoint)
-        arms = st.arms
-        counters = self.master.counters
-        loads = [bl.load for bl in self.master.bus_loads.values()]
-        sw = self.switch.status()
-        return TelemetrySnapshot(
-            joint_positions=dict(zip(fb.joint_names, map(float, fb.positions), strict=True)),
-            joint_velocities=dict(zip(fb.joint_names, map(float, fb.velocities), strict=True)),
-            long_tool_m=tuple(m.frame_position("long_arm_tool")),
-            short_tool_m=tuple(m.frame_position("short_arm_tool")),
-            selected_arm=0 if self.teleop.arm == "long_arm" else 1,
-            mode=MODE_NUMBER.get(self.teleop.mode, 0),
-            active_codes=tuple(sorted(st.codes)),
-            long_walls=frozenset(SR.wall_names(st, "long_arm")),
-            short_walls=frozenset(SR.wall_names(st, "short_arm")),
-            min_distance_m=tuple(arms[a].distance_m if a in arms else math.nan for a in ARMS),
-            min_pair="|".join(SR.closest(st)[1] or ()),
-            threshold_m=self.cfg.safety.threshold_m,
-            collision_state=tuple(arms[a].collision_state if a in arms else 0 for a in ARMS),
-            watchdog_ok=hb_age < self.cfg.safety.link_lost_s and inp is not None
-            and (time.monotonic() - inp.stamp_s) < self.cfg.safety.stale_input_s,
-            input_age_s=(time.monotonic() - inp.stamp_s) if inp is not None else math.inf,
-            estop=self.supervisor.operator.estop_latched,
-            deadman=inp is not None and "deadman" in inp.held,
-            planner_state=_PLANNER_STATE.get(sw.state, "idle"),
-            planner_progress=float(sw.progress),
-            can_state="fault" if fb.faults else ("ok" if fb.enabled else "degraded"),
-            can_bus_load=max(loads) if loads else 0.0,
-            can_error_frames=sum(c.error_frames for c in counters.values()),
-            can_emcy_count=sum(1 for f in fb.faults if "EMCY" in str(f)),
-            can_nodes_ok_mask=int(sum(1 << i for i, s in enumerate(fb.fresh) if s)),
-            can_nodes_expected=len(fb.joint_names),
-            cpu_load=min(1.0, self.stats.max_tick_s / self.dt_s),
-        )
+            self.link.send_telemetry(telemetry_snapshot(
+                self.model, self.q_setpoint, st, fb, inp, hb_age, mode=self.teleop.mode, arm=self.teleop.arm,
+                safety_cfg=self.cfg.safety, estop=self.supervisor.operator.estop_latched,
+                switch_status=self.switch.status(), master=self.master, max_tick_s=self.stats.max_tick_s,
+                dt_s=self.dt_s))
 
     # ------------------------------------------------------------------ shutdown
     def shutdown(self) -> None:
@@ -873,10 +678,6 @@ class OnboardService:
                 self.recorder = None
 
 
-_SIGNING_RESULT = {"ok": "valid", "signed": "valid", "valid": "valid", "unsigned": "unsigned", "off": "unsigned",
-                   "not_checked": "not_checked"}
-_PLANNER_STATE = {PLANNING: "planning", EXECUTING: "moving", PAUSED: "moving", DONE: "succeeded",
-                  FAILED: "failed"}
 _PRESET_EDGES = frozenset(f"preset_{n}" for n in PRESET_NAMES)
 
 
