@@ -269,7 +269,7 @@ class MavlinkEndpoint:
             self._gen = _Generation(thread, stop, wake_r, wake_w)
             thread.start()
 
-    def _stop_thread(self) -> None:
+    def _stop_thread(self, join_s: float = 2.0) -> None:
         gen, self._gen = self._gen, None
         if gen is None:
             return
@@ -279,7 +279,7 @@ class MavlinkEndpoint:
         except OSError:
             pass
         if gen.thread.is_alive() and gen.thread is not threading.current_thread():
-            gen.thread.join(timeout=2.0)
+            gen.thread.join(timeout=join_s)
         for fd in (gen.wake_r, gen.wake_w):
             try:
                 os.close(fd)
@@ -299,11 +299,12 @@ class MavlinkEndpoint:
                 and time.monotonic() - self._progress_s < self.config.stall_s)
 
     def restart(self) -> None:
-        """Stop the I/O thread (abandoning it if it does not stop: it is a daemon and its stop flag is set),
-        close and reopen the transport on the same address, start a new thread. Parameters, keys, counters,
-        the signing state and control authority are kept."""
+        """Stop the I/O thread (abandoning it after 0.1 s if it does not stop: it is a daemon and its stop flag
+        is set; the control loop calling this is not held up), close and reopen the transport on the same
+        address, start a new thread. Parameters, keys, counters, the signing state and control authority are
+        kept."""
         with self._run_lock:
-            self._stop_thread()
+            self._stop_thread(join_s=0.1)
             address = self.transport.local_address
             try:
                 self.transport.close()
