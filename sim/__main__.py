@@ -1,0 +1,86 @@
+"""The twin in its own process: ``python -m sim --can udp_multicast:239.74.163.2,239.74.163.3``.
+
+Runs the emulated drives (from their EDS vendor defaults) and the pybullet physics on cross-process buses, one
+channel per configured bus, until interrupted; then ``onboard run --can <the same spec>`` drives it as it would
+drive the robot. Prints one status line per ``--status-s`` seconds (drive states, physics steps, overruns).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+import tomllib
+
+from onboard.config import MODELS_DIR
+from onboard.motors.buses import CanSpecError, open_buses
+from onboard.motors.config import JOINT_NAMES
+
+
+def _initial(args: argparse.Namespace, joints: tuple[str, ...]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    if args.preset:
+        data = tomllib.loads((MODELS_DIR / "presets.toml").read_text())
+        for arm in ("long_arm", "short_arm"):
+            values = data.get(arm, {}).get(args.preset)
+            if values is None:
+                raise SystemExit(f"sim: no preset {args.preset!r} for {arm} in models/presets.toml")
+            arm_joints = [j for j in JOINT_NAMES if j.startswith(arm + "_") and not j.endswith("gripper")]
+            out.update(zip(arm_joints, map(float, values), strict=True))
+    for item in filter(None, (args.initial or "").split(",")):
+        name, _, value = item.partition("=")
+        out[name.strip()] = float(value)
+    return {j: q for j, q in out.items() if j in joints}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sim", description=__doc__.splitlines()[0])
+    ap.add_argument("--can", required=True, help="INTERFACE:CH1,CH2 (udp_multicast:GROUP[@PORT],...)")
+    ap.add_argument("--config", help="TOML file whose keys override models/default.toml")
+    ap.add_argument("--physics-hz", type=float, default=1000.0)
+    ap.add_argument("--preset", default="folded", help="initial arm preset from models/presets.toml ('' = zeros)")
+    ap.add_argument("--initial", help="initial joint values, e.g. long_arm_shoulder=0.5,front_flipper=0.2")
+    ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    ap.add_argument("--status-s", type=float, default=5.0)
+    args = ap.parse_args(argv)
+
+    from onboard.service.config import load_config
+    from sim.robot import SimulatedRobot
+
+    cfg = load_config(args.config).motors
+    try:
+        buses = open_buses(args.can, cfg.buses)
+    except (CanSpecError, OSError, ValueError) as e:
+        print(f"sim: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    robot = SimulatedRobot(cfg, buses=buses, realtime=True, physics_hz=args.physics_hz,
+                           initial_positions=_initial(args, cfg.joint_names))
+    robot.start()
+    print(f"sim: {len(robot.drives)} drives on {args.can} at {args.physics_hz:g} Hz physics", flush=True)
+    t0 = time.monotonic()
+    try:
+        while not stop.wait(args.status_s if args.duration is None else min(args.status_s, args.duration)):
+            states = {}
+            for d in robot.drives.values():
+                states[d.state.value] = states.get(d.state.value, 0) + 1
+            print(f"sim: t={time.monotonic() - t0:.0f} s steps={robot.steps} overruns={robot.overruns} "
+                  f"rx={robot.rx_frames} tx={robot.tx_frames} states={states}", flush=True)
+            if robot.error is not None or (args.duration is not None and time.monotonic() - t0 >= args.duration):
+                break
+    finally:
+        robot.stop()
+        for b in buses.values():
+            b.shutdown()
+    if robot.error is not None:
+        print(f"sim: the twin's loop failed: {robot.error!r}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""The twin in its own process (``python -m sim``) on python-can's udp_multicast bus, driven by a master in
+this process exactly as it would drive the robot; then the twin is killed (-9) and the master says so."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from onboard.motors.buses import open_buses, parse_can_spec
+from onboard.motors.config import MotorsConfig
+from onboard.motors.faults import FaultReason
+from onboard.motors.master import DriveMaster
+
+pytestmark = pytest.mark.serial
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_can_spec_accepts_udp_multicast_groups_with_ports():
+    assert parse_can_spec("udp_multicast:239.74.163.2@43200,239.74.163.3") == (
+        "udp_multicast", ["239.74.163.2@43200", "239.74.163.3"]
+    )
+    with pytest.raises(ValueError, match="interface must be one of socketcan, virtual, udp_multicast"):
+        parse_can_spec("pcan:1")
+
+
+def _run_master(master: DriveMaster, seconds: float, targets=None):
+    period = master.config.cycle_period_s
+    t0 = next_t = time.monotonic()
+    fb = master.feedback()
+    while time.monotonic() - t0 < seconds:
+        fb = master.cycle(*(targets(time.monotonic() - t0, fb) if targets else (None, None)))
+        next_t += period
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    return fb
+
+
+def test_the_twin_in_its_own_process_is_driven_over_udp_multicast_and_its_death_is_a_fault():
+    port = random.randint(40_000, 49_000)
+    spec = f"udp_multicast:239.74.163.2@{port},239.74.163.3@{port + 1}"
+    twin = subprocess.Popen(
+        [sys.executable, "-m", "sim", "--can", spec, "--duration", "60", "--status-s", "1", "--physics-hz", "500"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    # a functional test across processes on a shared 2-core host: generous timeouts (timing is bench_can's job)
+    base = MotorsConfig()
+    slack = {"heartbeat_timeout_s": 1.5, "master_heartbeat_timeout_s": 1.5}
+    cfg = dataclasses.replace(
+        base,
+        nodes={j: dataclasses.replace(n, **slack) for j, n in base.nodes.items()},
+        pdo_timeout_cycles=400,
+        bring_up_timeout_s=10.0,
+    )
+    buses = open_buses(spec, cfg.buses)
+    master = DriveMaster(cfg, buses=buses)
+    try:
+        lines = [twin.stdout.readline() for _ in range(2)]  # pybullet prints its build time first
+        assert any(ln.startswith("sim: 18 drives") for ln in lines), lines
+        fb = master.bring_up(timeout_s=10.0)
+        assert fb.enabled, [str(f) for f in fb.faults]
+        assert fb.position("long_arm_elbow") == pytest.approx(2.48, abs=1e-3)  # the folded preset
+        i = fb.joint_names.index("long_arm_wrist1")
+        q0 = fb.positions.copy()
+        q = q0.copy()
+        q[i] += 0.2
+
+        def ramp(t, f):  # 0.2 rad in 1 s, then hold
+            return q0 + (q - q0) * min(t, 1.0), None
+
+        fb = _run_master(master, 1.5, ramp)
+        assert fb.enabled, [str(f) for f in fb.faults]
+        assert fb.position("long_arm_wrist1") == pytest.approx(q[i], abs=0.01)
+        master.quick_stop("test")
+        fb = _run_master(master, 1.0)
+        assert all(s.value == "SWITCH_ON_DISABLED" for s in fb.states) and fb.brakes.all()
+        assert master.enable()
+        fb = _run_master(master, 1.5)
+        assert fb.enabled
+        os.kill(twin.pid, signal.SIGKILL)
+        twin.wait(timeout=10)
+        fb = _run_master(master, 2.5)
+        lost = {f.joint for f in fb.faults if f.reason is FaultReason.HEARTBEAT_LOST}
+        assert lost == set(cfg.joint_names) and not fb.enabled
+    finally:
+        if twin.poll() is None:
+            twin.kill()
+            twin.wait(timeout=10)
+        master.shutdown(timeout_s=0.2)
+        for b in buses.values():
+            b.shutdown()
