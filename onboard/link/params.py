@@ -12,8 +12,10 @@ READ / SET -> PARAM_VALUE) and the control loop picks up accepted changes *betwe
 
 Rules (what a ground station sees):
 - names are 1..16 characters of ``A-Z 0-9 _`` (the PARAM_VALUE ``param_id`` is char[16]);
-- ``ptype=int`` parameters travel as MAV_PARAM_TYPE_INT32 with C-cast float encoding (the value is exactly
-  representable below 2**24); a non-integral value for an int parameter is refused as the wrong type;
+- ``ptype=int`` parameters are whole numbers (exactly representable as float below 2**24); on the wire every
+  parameter travels as REAL32 (``onboard/link/param_protocol.py``: stock MAVSDK reads integer types bytewise,
+  MAVProxy and QGC C-cast, REAL32 means the same to all); a non-integral value for an int parameter is refused
+  as the wrong type;
 - a value outside [minimum, maximum], a NaN/inf, a failing per-parameter ``validator(value) -> reason | None``
   or a failing cross-check ``check(proposed_values) -> reason | None`` refuses the change; the old value
   stays;

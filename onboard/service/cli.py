@@ -17,7 +17,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mavlink", default=None, help="MAVLink URL (default udpin:0.0.0.0:14550)")
     ap.add_argument("--can", default=None, help="real buses, e.g. socketcan:can0,can1 (one per configured bus)")
     ap.add_argument("--log", default=None, help="MCAP file (default logs/<UTC>.mcap)")
-    ap.add_argument("--signing-key", default=None, help="32-byte MAVLink 2 signing key file")
+    ap.add_argument("--signing-key", default=None,
+                    help="MAVLink 2 signing: a 32-byte key file, or a keyring file (one 'SYSID KEY' a line, KEY 64 "
+                         "hex digits or passphrase:TEXT); must not be readable by group or others")
     ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     ap.add_argument("--params", default=None, help="file where accepted parameter changes persist")
     return ap
@@ -25,13 +27,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from onboard.link.signing import read_key_file
+    from onboard.link.signing import read_keys
     from onboard.service.app import OnboardService, StartupError
     from onboard.service.config import load_config
 
     try:
         cfg = load_config(args.config)
-        key = read_key_file(args.signing_key) if args.signing_key else None
+        key = read_keys(args.signing_key) if args.signing_key else None
     except (ConfigError, OSError, ValueError) as e:
         print(f"onboard: configuration error: {e}", file=sys.stderr)
         return 2
