@@ -42,6 +42,7 @@ from onboard.link.constants import (
 from onboard.link.endpoint import MavlinkEndpoint
 from onboard.link.params import ParamStore
 from onboard.model import TRACK_JOINTS, Presets, RobotModel
+from onboard.motors.buses import CanSpecError, open_buses
 from onboard.motors.master import DriveMaster
 from onboard.planning.switch import ConfigurationSwitch
 from onboard.record import topics as T
@@ -77,17 +78,6 @@ class LoopStats:
         lst = self.phase_s.setdefault(name, [])
         if len(lst) < 200_000:
             lst.append(dt_s)
-
-
-def parse_can_spec(spec: str) -> tuple[str, list[str]]:
-    """``socketcan:can0,can1`` -> ("socketcan", ["can0", "can1"])."""
-    if ":" not in spec:
-        raise StartupError(f"--can {spec!r}: expected INTERFACE:CH1[,CH2], e.g. socketcan:can0,can1")
-    iface, chans = spec.split(":", 1)
-    channels = [c for c in chans.split(",") if c]
-    if iface not in ("socketcan", "virtual") or not channels:
-        raise StartupError(f"--can {spec!r}: interface must be socketcan or virtual, with at least one channel")
-    return iface, channels
 
 
 class OnboardService:
@@ -241,15 +231,11 @@ class OnboardService:
             self._owned_buses = list(master_buses.values())
             return master_buses
         if self.can_spec:
-            iface, channels = parse_can_spec(self.can_spec)
-            names = list(self.cfg.motors.buses)
-            if len(channels) != len(names):
-                raise StartupError(f"--can gives {len(channels)} channel(s) for {len(names)} configured bus(es) "
-                                   f"({', '.join(names)})")
+            # socketcan on the robot, udp_multicast for the twin in its own process (python -m sim)
             try:
-                buses = {n: can.Bus(interface=iface, channel=c,
-                                    bitrate=self.cfg.motors.buses[n].bitrate) for n, c in zip(names, channels,
-                                                                                               strict=True)}
+                buses = open_buses(self.can_spec, self.cfg.motors.buses)
+            except CanSpecError as e:
+                raise StartupError(str(e)) from e
             except Exception as e:
                 raise StartupError(f"CAN: cannot open {self.can_spec}: {e}") from e
             self._owned_buses = list(buses.values())

@@ -15,7 +15,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sim", action="store_true", help="emulated drives + pybullet physics on a virtual CAN bus")
     ap.add_argument("--gui", action="store_true", help="with --sim: a pybullet view (not available yet: says so)")
     ap.add_argument("--mavlink", default=None, help="MAVLink URL (default udpin:0.0.0.0:14550)")
-    ap.add_argument("--can", default=None, help="real buses, e.g. socketcan:can0,can1 (one per configured bus)")
+    ap.add_argument("--can", default=None,
+                    help="buses, one channel per configured bus: socketcan:can0,can1 on the robot, "
+                         "udp_multicast:GROUP1,GROUP2 for the twin in its own process (python -m sim)")
     ap.add_argument("--log", default=None, help="MCAP file (default logs/<UTC>.mcap)")
     ap.add_argument("--signing-key", default=None,
                     help="MAVLink 2 signing: a 32-byte key file, or a keyring file (one 'SYSID KEY' a line, KEY 64 "
