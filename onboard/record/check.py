@@ -1,22 +1,31 @@
 """``onboard log check``: re-verify the safety invariants from the log alone, independently of the supervisor.
 
-Invariants (limits from :mod:`onboard.record.log_config`, geometry from :mod:`onboard.record.replay_model`):
+Limits come from :mod:`onboard.record.log_config` and the logged ``/config``; geometry from the independent
+oracle :mod:`onboard.record.oracle` (exhaustive distances on the URDF's own collision geometry, no capsules, no
+SRDF pruning), never from ``onboard.model``, so a bug in the supervisor's geometry cannot hide itself here.
 
 1. Joint positions within the URDF limits, on ``/joint_states`` and ``/setpoints`` (tolerance
-``position_tol``).
-2. Each tool frame inside its wall box in its arm base frame (paper eq. 2-4), from ``/joint_states`` via FK
-   (tolerance ``wall_tol_m``: the supervisor clears the outward increment *at* the wall, so the tool may
-   overshoot by one tick's step).
-3. Minimum distance from each arm to the rest of the robot, recomputed with the model from ``/joint_states``,
-   never below ``d0`` (paper 4.3; tolerance ``distance_tol_m``), and no arm link below the ground
-   (distance < 0).
-4. Joint velocity and acceleration within limits, by finite differences of ``/setpoints`` (the supervisor's
+   ``position_tol``).
+2. Walls (paper eq. 2-4): each walled point (tool frames, plus ``safety.wall_extra_frames``) inside its arm's
+   box in the arm base frame, on the setpoints (tolerance ``safety.wall_tolerance_m``, default 0.5 mm, the
+   supervisor's own) and on the measured states (``safety.measured_wall_tolerance_m``, default 5 mm).
+3. Distances (paper 4.3): every arm pair >= ``safety.d0_m`` and every arm body >= ``safety.ground_d0_m`` above
+   the ground (0 if not logged: nothing below the ground), on the setpoints (tolerance 2e-6 m, the product's
+   GJK tolerance: the capsule cover makes the supervisor's distances smaller than the oracle's, never larger)
+   and on the measured states (tolerance ``safety.measured_distance_tolerance_m``, default 5 mm). A setpoint
+   pair already below d0 (e.g. after d0 was raised) passes while it does not get closer.
+4. Unselected joints: a ``/setpoints`` message carries ``group`` (the joints the motion source commanded that
+   tick); every other joint keeps its previous setpoint exactly, or, if it was still moving, only brakes (same
+   direction, a step smaller by at least ``BRAKING_MIN_STEP``; coasting counts as motion). Logs without ``group`` skip this check and say so.
+5. Joint velocity and acceleration within limits, by finite differences of ``/setpoints`` (the supervisor's
    output; ``/joint_states`` if there are no setpoints): ``v_k = (q_k - q_{k-1}) / dt_k``,
    ``a_k = (v_k - v_{k-1}) / dt_k`` with ``dt_k = (tick_k - tick_{k-1}) * period_s`` when the message carries
    ``tick`` and ``period_s`` (so loop jitter does not create false accelerations), else the timestamp
    difference. A value passes if ``|v| <= v_max * (1 + rel_tol) + abs_tol`` (same for a).
    Track velocity setpoints against the URDF track velocity limit.
 
+Every setpoint and every joint state is evaluated (``stride`` > 1: every n-th, plus every sample within 2 cm of
+a distance or wall limit); the report says how many samples each check saw.
 Consecutive samples violating the same limit form one :class:`Violation` (start, end, worst value, count).
 """
 
@@ -30,23 +39,29 @@ from onboard.record.log_config import SafetyLimits, safety_limits
 from onboard.record.reader import LogFile
 from onboard.record.topics import stamp_to_ns
 
+SETPOINT_DISTANCE_TOL_M = 2e-6   # the product's GJK tolerance (tests/test_model_oracle.py)
+# a joint outside the group that is still moving must slow down by at least this much per tick (the supervisor
+# brakes it at its acceleration limit, >= 2.5e-5 per tick at 200 Hz); coasting at constant speed is motion
+BRAKING_MIN_STEP = 1e-9
+NEAR_M = 0.02                    # with stride > 1, samples this close to a limit are evaluated anyway
+
 
 @dataclass(frozen=True)
 class CheckTolerances:
     position_tol: float = 1e-3  # rad or m beyond the URDF limit
-    wall_tol_m: float = 0.005
-    distance_tol_m: float = 0.001
+    wall_tol_m: float | None = None       # measured states; None: safety.measured_wall_tolerance_m (5 mm)
+    distance_tol_m: float | None = None   # measured states; None: safety.measured_distance_tolerance_m (5 mm)
     vel_rel_tol: float = 0.02
     vel_abs_tol: float = 1e-3  # rad/s
     acc_rel_tol: float = 0.05
     acc_abs_tol: float = 0.05  # rad/s^2
-    stride: int = 1  # check every n-th joint state for walls and distance (FK cost)
+    stride: int = 1  # evaluate every n-th sample for walls and distance (plus every sample near a limit)
 
 
 @dataclass
 class Violation:
-    kind: str  # position, wall, distance, ground, velocity, acceleration, track_velocity
-    subject: str  # joint, arm:axis:side, arm (pair)
+    kind: str  # position, wall, distance, ground, group, velocity, acceleration, track_velocity
+    subject: str  # joint (topic), frame:axis:side (topic), arm (topic)
     start_ns: int
     end_ns: int
     worst: float  # the worst value seen
@@ -170,73 +185,155 @@ def check_log(log: LogFile, tol: CheckTolerances | None = None, model: Any = Non
                 )
     rep.checked["position"] = n
 
-    # 2 + 3. walls and distance from joint states, via the model
-    need_model = bool(lim.walls) or lim.d0_m is not None
-    if need_model and states:
-        if model is None:
-            from onboard.record.replay_model import ReplayModel
+    # 2 + 3. walls and distances, with the independent oracle, on the setpoints and on the measured states
+    safety = _safety_section(cfg_msg)
+    if (lim.walls or lim.d0_m is not None) and (states or sps):
+        _check_geometry(urdf, safety, lim, tol, ep, rep, sps, states)
+    elif lim.walls or lim.d0_m is not None:
+        rep.notes.append("no /setpoints or /joint_states in the log: walls and distance not checked")
 
-            model = ReplayModel(urdf, desc.get("srdf") if desc else None)
-        nw = nd = 0
-        for t_log, msg in states[:: max(1, tol.stride)]:
-            t = _msg_time(t_log, msg)
-            q = model.q(*_joint_state_arrays(msg))
-            if lim.walls:
-                tools = model.tool_positions(q)
-                for arm, (lo, hi) in lim.walls.items():
-                    p = tools.get(arm)
-                    if p is None:
-                        continue
-                    nw += 1
-                    for k, axis in enumerate("xyz"):
-                        ep.sample(
-                            "wall",
-                            f"{arm}:{axis}:min",
-                            t,
-                            p[k] < lo[k] - tol.wall_tol_m,
-                            float(p[k]),
-                            lo[k],
-                            _lt,
-                        )
-                        ep.sample(
-                            "wall",
-                            f"{arm}:{axis}:max",
-                            t,
-                            p[k] > hi[k] + tol.wall_tol_m,
-                            float(p[k]),
-                            hi[k],
-                            _gt,
-                        )
-            if lim.d0_m is not None:
-                for arm, d in model.distances(q).items():
-                    nd += 1
-                    ep.sample(
-                        "distance",
-                        arm,
-                        t,
-                        d.distance_m < lim.d0_m - tol.distance_tol_m,
-                        d.distance_m,
-                        lim.d0_m,
-                        _lt,
-                        detail=f"{d.pair[0]} - {d.pair[1]}",
-                    )
-                    ep.sample(
-                        "ground",
-                        arm,
-                        t,
-                        d.ground_distance_m < -tol.distance_tol_m,
-                        d.ground_distance_m,
-                        0.0,
-                        _lt,
-                    )
-        rep.checked["wall"], rep.checked["distance"] = nw, nd
-    elif need_model:
-        rep.notes.append("no /joint_states in the log: walls and distance not checked")
+    # 4. joints outside the tick's group did not move
+    _check_group(sps, ep, rep)
 
-    # 4. velocity and acceleration by finite differences
+    # 5. velocity and acceleration by finite differences
     _check_derivatives(sps if sps else states, "/setpoints" if sps else "/joint_states", lim, tol, ep, rep)
     rep.violations = ep.close()
     return rep
+
+
+def _safety_section(cfg_msg: dict[str, Any] | None) -> dict[str, Any]:
+    config = cfg_msg.get("config") if cfg_msg else None
+    safety = config.get("safety") if isinstance(config, dict) else None
+    return safety if isinstance(safety, dict) else {}
+
+
+def _number(safety: dict[str, Any], key: str, default: float | None) -> float | None:
+    v = safety.get(key)
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else default
+
+
+def _check_geometry(
+    urdf: str | None,
+    safety: dict[str, Any],
+    lim: SafetyLimits,
+    tol: CheckTolerances,
+    ep: _Episodes,
+    rep: CheckReport,
+    sps: list[tuple[int, dict[str, Any]]],
+    states: list[tuple[int, dict[str, Any]]],
+) -> None:
+    from onboard.record.oracle import GeometryOracle
+
+    oracle = GeometryOracle(urdf)
+    if urdf is None:
+        rep.notes.append("no /robot_description in the log: geometry from models/dualarm.urdf")
+    d0 = lim.d0_m
+    ground_d0 = _number(safety, "ground_d0_m", None)
+    if d0 is not None and ground_d0 is None:
+        ground_d0 = 0.0
+        rep.notes.append("no safety.ground_d0_m in the logged /config: ground checked at 0 (nothing below it)")
+    extra = [f for f in safety.get("wall_extra_frames", []) or [] if isinstance(f, str) and f in oracle.frame_id]
+    measured_dist_tol = (tol.distance_tol_m if tol.distance_tol_m is not None
+                         else _number(safety, "measured_distance_tolerance_m", 0.005))
+    measured_wall_tol = (tol.wall_tol_m if tol.wall_tol_m is not None
+                         else _number(safety, "measured_wall_tolerance_m", 0.005))
+    sp_wall_tol = _number(safety, "wall_tolerance_m", 0.0005) + 1e-6
+    stride = max(1, tol.stride)
+    for topic, rows, dist_tol, wall_tol in (
+        ("/setpoints", sps, SETPOINT_DISTANCE_TOL_M, sp_wall_tol),
+        ("/joint_states", states, measured_dist_tol, measured_wall_tol),
+    ):
+        nw = nd = 0
+        near = True   # the previous evaluated sample was close to a limit
+        prev_pairs: list[float] | None = None    # every pair, when the previous sample had one below d0
+        for k, (t_log, msg) in enumerate(rows):
+            if stride > 1 and not near and k % stride:
+                continue
+            if msg.get("reseeded"):
+                prev_pairs = None
+            t = _msg_time(t_log, msg)
+            names, pos = (_joint_state_arrays(msg) if topic == "/joint_states"
+                          else (msg.get("joint_names", []), msg.get("positions", [])))
+            q = oracle.q(names=names, positions=pos)
+            margin = math.inf
+            if lim.walls:
+                pts = oracle.walled_points(q, extra)
+                for frame, p in pts.items():
+                    arm = oracle.arm_of_link[frame]
+                    box = lim.walls.get(arm)
+                    if box is None:
+                        continue
+                    lo, hi = box
+                    nw += 1
+                    for i, axis in enumerate("xyz"):
+                        margin = min(margin, p[i] - lo[i], hi[i] - p[i])
+                        ep.sample("wall", f"{frame}:{axis}:min ({topic})", t, p[i] < lo[i] - wall_tol,
+                                  float(p[i]), lo[i], _lt)
+                        ep.sample("wall", f"{frame}:{axis}:max ({topic})", t, p[i] > hi[i] + wall_tol,
+                                  float(p[i]), hi[i], _gt)
+            if d0 is not None:
+                d_min, _ = oracle.closest_pair(q)
+                per_arm = {a: (math.inf, ("", "")) for a in oracle.arms}
+                pairs = None
+                if not d_min >= d0 - dist_tol:   # read every pair only when one is below the limit
+                    pairs = oracle.distance_array().tolist()
+                    for kk, d in enumerate(pairs):
+                        li, lj = oracle.pair_links(kk)
+                        if topic == "/setpoints" and prev_pairs is not None and d >= prev_pairs[kk] - dist_tol:
+                            continue   # already below before, not closer now
+                        for a in oracle.pair_arms[kk]:
+                            if not d >= per_arm[a][0]:
+                                per_arm[a] = (d, (li, lj) if oracle.arm_of_link.get(li) == a else (lj, li))
+                ground = oracle.ground_distances(None)
+                margin = min(margin, d_min - d0, min(g.distance_m for g in ground.values()) - (ground_d0 or 0.0))
+                for a in oracle.arms:
+                    nd += 1
+                    d, pair = per_arm[a]
+                    ep.sample("distance", f"{a} ({topic})", t, not d >= d0 - dist_tol, d, d0, _lt,
+                              detail=f"{pair[0]} - {pair[1]}")
+                    g = ground[a]
+                    ep.sample("ground", f"{a} ({topic})", t, not g.distance_m >= ground_d0 - dist_tol,
+                              g.distance_m, ground_d0, _lt, detail=g.pair[0])
+                prev_pairs = pairs
+            near = margin < NEAR_M
+        rep.checked[f"wall {topic}"], rep.checked[f"distance {topic}"] = nw, nd
+    rep.notes.append(
+        f"geometry by the independent oracle ({len(oracle.pairs)} pairs, URDF geometry): setpoints within "
+        f"{SETPOINT_DISTANCE_TOL_M:g} m of d0 and {sp_wall_tol:g} m of the walls, measured states within "
+        f"{measured_dist_tol:g} m / {measured_wall_tol:g} m"
+        + (f"; every {stride}-th sample plus those within {NEAR_M:g} m of a limit" if stride > 1 else
+           "; every sample"))
+
+
+def _check_group(sps: list[tuple[int, dict[str, Any]]], ep: _Episodes, rep: CheckReport) -> None:
+    """Joints outside ``group`` keep their setpoint exactly, or brake (same sign, a smaller step)."""
+    n = 0
+    prev_q: dict[str, float] = {}
+    prev_step: dict[str, float] = {}
+    have = False
+    for t_log, msg in sps:
+        t = _msg_time(t_log, msg)
+        q = {nm: p for nm, p in zip(msg.get("joint_names", []), msg.get("positions", []), strict=False)
+             if p is not None}
+        if msg.get("reseeded"):
+            prev_q, prev_step = {}, {}
+        group = msg.get("group")
+        step = {nm: p - prev_q[nm] for nm, p in q.items() if nm in prev_q}
+        if isinstance(group, list):
+            have = True
+            inside = set(group)
+            for nm, dq in step.items():
+                if nm in inside:
+                    continue
+                n += 1
+                last = prev_step.get(nm, 0.0)
+                braking = dq * last >= 0.0 and abs(dq) <= abs(last) - BRAKING_MIN_STEP
+                ep.sample("group", nm, t, dq != 0.0 and not braking, dq, 0.0, lambda a, b: abs(a) > abs(b),
+                          detail=f"moved outside the group {sorted(inside)} (source {msg.get('source', '')})")
+        prev_q, prev_step = q, step
+    rep.checked["group"] = n
+    if sps and not have:
+        rep.notes.append("no group in /setpoints (logged before issue 11): unselected-joint check skipped")
 
 
 def _check_derivatives(

@@ -182,6 +182,35 @@ class GeometryOracle:
         root = [k for k in range(n) if self.obj_joint[k] == 0]
         self.ground_z = (min(_lowest_point_z(objs[k].geometry, self.gdata.oMg[k]) for k in root)
                          if root else 0.0)
+        self._build_ground_tables()
+
+    def _build_ground_tables(self) -> None:
+        """Per arm object: parent joint, placement in it, and the shape's support numbers, so that the lowest
+        point of every arm object is one vectorised expression (the same closed forms as _lowest_point_z)."""
+        objs = self.geom.geometryObjects
+        ks = [k for a in self.arms for k in self.arm_objs[a]]
+        self._g_k = np.array(ks, dtype=int)
+        self._g_arm = np.array([self.arm_of_link[self.obj_link[k]] for k in ks])
+        self._g_joint = np.array([self.obj_joint[k] for k in ks], dtype=int)
+        self._g_joints = sorted(set(self._g_joint.tolist()))
+        self._g_R = np.array([np.asarray(objs[k].placement.rotation) for k in ks])
+        self._g_t = np.array([np.asarray(objs[k].placement.translation) for k in ks])
+        # lowest z = c_z - |R[2]| . box_half  - |a_z| h - r sqrt(1 - a_z^2) (cylinder) - r (sphere, capsule)
+        box, h, r_side, r_all = [], [], [], []
+        for k in ks:
+            g = objs[k].geometry
+            if isinstance(g, coal.Box):
+                box.append(np.asarray(g.halfSide, dtype=float)), h.append(0.0), r_side.append(0.0), r_all.append(0.0)
+            elif isinstance(g, coal.Cylinder):
+                box.append(np.zeros(3)), h.append(g.halfLength), r_side.append(g.radius), r_all.append(0.0)
+            elif isinstance(g, coal.Capsule):
+                box.append(np.zeros(3)), h.append(g.halfLength), r_side.append(0.0), r_all.append(g.radius)
+            elif isinstance(g, coal.Sphere):
+                box.append(np.zeros(3)), h.append(0.0), r_side.append(0.0), r_all.append(g.radius)
+            else:
+                raise ValueError(f"oracle: no lowest point for collision shape {type(g).__name__}")
+        self._g_box, self._g_h = np.array(box), np.array(h)
+        self._g_rside, self._g_rall = np.array(r_side), np.array(r_all)
 
     def _exclusion(self, i: int, j: int) -> str:
         ji, jj = self.obj_joint[i], self.obj_joint[j]
@@ -236,19 +265,45 @@ class GeometryOracle:
                     best[a] = PairDistance(d, pair)
         return best
 
-    def ground_distances(self, q: np.ndarray) -> dict[str, PairDistance]:
+    def object_heights(self, q: np.ndarray | None = None) -> np.ndarray:
+        """Height above the ground of every arm object's lowest point (order: ``self._g_k``), vectorised.
+        ``q=None``: at the joint placements of the last FK (e.g. :meth:`closest_pair`)."""
+        if q is not None:
+            pin.forwardKinematics(self.model, self.data, q)
+        Rj = {j: np.asarray(self.data.oMi[j].rotation) for j in self._g_joints}
+        tj = {j: np.asarray(self.data.oMi[j].translation) for j in self._g_joints}
+        R_par = np.array([Rj[j] for j in self._g_joint])
+        t_par = np.array([tj[j] for j in self._g_joint])
+        R = np.einsum("nij,njk->nik", R_par, self._g_R)
+        c = t_par + np.einsum("nij,nj->ni", R_par, self._g_t)
+        az = np.abs(R[:, 2, 2])
+        low = (c[:, 2] - np.einsum("nk,nk->n", np.abs(R[:, 2, :]), self._g_box) - az * self._g_h
+               - self._g_rside * np.sqrt(np.maximum(0.0, 1.0 - az * az)) - self._g_rall)
+        return low - self.ground_z
+
+    def ground_distances(self, q: np.ndarray | None = None) -> dict[str, PairDistance]:
         """Per arm: the height of its lowest collision object above the ground plane, and that link."""
-        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata, q)
-        objs = self.geom.geometryObjects
+        z = self.object_heights(q)
         out = {}
         for a in self.arms:
-            best = PairDistance(math.inf, ("", GROUND))
-            for k in self.arm_objs[a]:
-                z = _lowest_point_z(objs[k].geometry, self.gdata.oMg[k]) - self.ground_z
-                if z < best.distance_m or math.isnan(z):
-                    best = PairDistance(z, (self.obj_link[k], GROUND))
-            out[a] = best
+            sel = np.flatnonzero(self._g_arm == a)
+            i = sel[int(np.argmin(z[sel]))] if not np.any(np.isnan(z[sel])) else sel[int(np.argmax(np.isnan(z[sel])))]
+            out[a] = PairDistance(float(z[i]), (self.obj_link[int(self._g_k[i])], GROUND))
         return out
+
+    def closest_pair(self, q: np.ndarray) -> tuple[float, int]:
+        """(distance, pair index) of the closest pair over every arm pair: one exhaustive computeDistances
+        (whose result is the argmin), one result read. The joint placements of ``q`` stay in ``self.data``."""
+        k = int(pin.computeDistances(self.model, self.data, self.geom, self.gdata, q))
+        return float(self.gdata.distanceResults[k].min_distance), k
+
+    def distance_array(self) -> np.ndarray:
+        """Every pair's distance from the last :meth:`closest_pair` / :meth:`pair_distances` call."""
+        return np.array([r.min_distance for r in self.gdata.distanceResults])
+
+    def pair_links(self, k: int) -> tuple[str, str]:
+        i, j = self.pairs[k]
+        return self.obj_link[i], self.obj_link[j]
 
     # ------------------------------------------------------------------ frames
     def frame_in(self, q: np.ndarray, frame: str, base: str) -> np.ndarray:
