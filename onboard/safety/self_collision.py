@@ -35,6 +35,7 @@ from onboard.safety.config import SafetyConfig
 from onboard.safety.status import DECELERATE_FOR_COLLISION, HALT_FOR_COLLISION, ArmDistance, SupervisorStatus
 
 BUFFER_M = 1e-3  # first-order limits aim this far above d0 (see SelfCollision.constraints)
+RESTORE_BELOW_D0_M = 2e-5  # per tick, the separation a requested motion must add to a pair already below d0
 _UP = np.array([0.0, 0.0, 1.0])
 
 
@@ -169,7 +170,10 @@ class SelfCollision:
             brake = math.sqrt(2.0 * c.collision_brake_accel_m_s2 * gap) * dt
             allowed = min(s * max(approach, 0.0), brake, gap)
             if gap_signed < 0.0 and restore:
-                allowed = max(gap_signed, -BUFFER_M)
+                # inside the buffer: give the lost margin back; below d0 already (a seeded state, a d0 raised by
+                # a parameter): separate slowly, RESTORE_BELOW_D0_M a tick, enough to cover the second-order
+                # loss of motion along the obstacle, so the arm can still slide and back away
+                allowed = max(gap_signed, -BUFFER_M) if r.distance_m >= d0 else -RESTORE_BELOW_D0_M
             rows.append(-g)
             bounds.append(allowed)
             if approach > 0.0 and r.distance_m <= thr:
