@@ -7,7 +7,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 from onboard.record.tools import main as log_main
@@ -48,9 +47,13 @@ def make_run(tmp_path):
 
 
 def _moving(r: ServiceRun, s: float = 0.3) -> bool:
-    q0 = r.svc.q_setpoint.copy()
+    """Whether the *twin's* arm joints (the simulated drives' measured positions) moved during ``s``: the
+    robot, not the service's own setpoints."""
+    names = [r.svc.model.joint_names[i] for a in ("long_arm", "short_arm") for i in r.svc.model.arm_q_indices[a]]
+    q0 = r.svc.sim_robot.joint_positions()
     time.sleep(s)
-    return not np.allclose(r.svc.q_setpoint, q0, atol=1e-6)
+    q1 = r.svc.sim_robot.joint_positions()
+    return any(abs(q1[n] - q0[n]) > 1e-5 for n in names)
 
 
 def test_link_loss_holds_at_once_then_stops_and_disarms(make_run):
@@ -97,6 +100,14 @@ def test_a_drive_that_stops_its_heartbeat_is_a_latched_fault_stop_reported_to_th
     assert r.svc.master.faults, "fault cleared without a command"
     assert op.command(31011)[-1].result == 0
     r.wait_for(lambda: not r.svc.master.faults, 2.0, "faults cleared after the reset command")
+    # a reset never restarts: the deadman held through it does not count, a fresh press does
+    op.stick(z=1.0)
+    assert not _moving(r, 0.5), "the arm moved after a fault reset without a fresh deadman press"
+    op.release("LB")
+    time.sleep(0.15)
+    op.hold("LB")
+    assert _moving(r, 0.5), "a fresh deadman press after the fault reset did not move the arm"
+    op.neutral()
 
 
 def test_following_error_is_a_fault_stop(make_run):
