@@ -90,6 +90,7 @@ struct Kernel {
   std::vector<int> gjoint;
   std::vector<Pose> gplace;
   std::vector<std::shared_ptr<coal::CollisionGeometry>> shapes;
+  std::vector<int> shapes_kind;
   std::vector<int> sjoint;
   std::vector<Eigen::Vector3d> slocal, sworld, cworld;
   std::vector<double> srad;
@@ -124,6 +125,24 @@ struct Kernel {
         x.t = v * jaxis[j];
       oMi[j] = oMi[jparent[j]] * jplace[j] * x;
     }
+  }
+
+  // lower bound of the distance between box ``box`` and the capsule containing ``other``: the largest, over
+  // the box's six faces, of the capsule segment's lowest height above the face's plane, minus its radius;
+  // -inf when ``box`` is not a box
+  double box_bound(int box, int other) const {
+    if (shapes_kind[box] != BOX) return -INFINITY;
+    const Pose B = oMi[gjoint[box]] * gplace[box];
+    const Eigen::Vector3d a = B.R.transpose() * (k0world[other] - B.t);
+    const Eigen::Vector3d c = B.R.transpose() * (k1world[other] - B.t);
+    const auto* bx = static_cast<const coal::Box*>(shapes[box].get());
+    double best = -INFINITY;
+    for (int i = 0; i < 3; ++i) {
+      const double h = bx->halfSide[i];
+      best = std::max(best, std::min(a[i], c[i]) - h);     // + face
+      best = std::max(best, std::min(-a[i], -c[i]) - h);   // - face
+    }
+    return best - krad[other];
   }
 
   int check(const double* qv) {
@@ -170,6 +189,9 @@ struct Kernel {
         }
         if (d > pmargin[k]) continue;
         if (exact) return static_cast<int>(k);  // capsules / spheres: that is their distance
+        // a box: the other object's capsule against each face's supporting plane (a lower bound too; tight
+        // where a capsule, e.g. an upper arm, sits above a flat box, e.g. the chassis)
+        if (!pground[k] && (box_bound(a, b) > pmargin[k] || box_bound(b, a) > pmargin[k])) continue;
       } else {
         double bound = INFINITY;
         for (int i = psp_start[k]; i < psp_start[k + 1]; ++i) {
@@ -230,6 +252,7 @@ void* vk_new(int nj, const int* jparent, const int* jtype, const double* jaxis, 
     }
     s->computeLocalAABB();
     k->shapes.push_back(s);
+    k->shapes_kind.push_back(gshape[g]);
     k->clocal.push_back(vec3(clocal + 3 * g));
     k->crad.push_back(crad[g]);
   }
