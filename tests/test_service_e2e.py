@@ -14,7 +14,7 @@ from onboard.record.reader import read_log
 from onboard.record.tools import main as log_main
 from tests.service_harness import Operator, ServiceRun
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.serial]   # real time: run alone (./run test)
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import pytest
 from onboard.record.tools import main as log_main
 from tests.service_harness import Operator, ServiceRun
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.serial]   # real time: run alone (./run test)
 
 FLOOD = """
 import os, socket, sys, time
@@ -100,7 +100,10 @@ def test_a_drive_that_stops_its_heartbeat_is_a_latched_fault_stop_reported_to_th
     assert r.svc.master.faults, "fault cleared without a command"
     assert op.command(31011)[-1].result == 0
     r.wait_for(lambda: not r.svc.master.faults, 2.0, "faults cleared after the reset command")
-    # a reset never restarts: the deadman held through it does not count, a fresh press does
+    # a reset never restarts: the deadman held through it does not count, a fresh press does (once the drives
+    # are enabled again and the setpoints restarted from the measurement)
+    r.wait_for(lambda: r.svc.master.feedback().enabled, 3.0, "drives enabled after the reset")
+    time.sleep(0.2)
     op.stick(z=1.0)
     assert not _moving(r, 0.5), "the arm moved after a fault reset without a fresh deadman press"
     op.release("LB")
