@@ -23,7 +23,8 @@ What the twin does that a master must configure (every default comes from the dr
   EMCY 0x8611, fault.
 - Heartbeat consumer 0x1016 with abort connection option 0x6007 (0 nothing, 1 fault, 2 disable voltage,
   3 quick stop); TPDO COB-IDs refuse a write that clears bit 30 (the drive does not support RTR).
-- Referencing: 0x2010 = 1 with a multi-turn absolute encoder, else 0 until homed.
+- Referencing: 0x2010 = 1 with a multi-turn absolute encoder, else 0 until homed (mode 6, methods 35/37: the
+  current position becomes 0x607C; statusword bit 12 "homing attained").
 
 No I/O here: frames come in through ``handle_*``, frames to send are collected in ``outbox`` as
 ``(cob_id, bytes)``; ``sim/robot.py`` moves them and the motor commands to pybullet.
@@ -80,7 +81,9 @@ class DriveEmulator:
         self.state = State.NOT_READY_TO_SWITCH_ON
         self.prev_controlword = 0
         self.q, self.dq, self.tau = initial_position, 0.0, 0.0
-        self.referenced = hw.absolute
+        self.raw_offset = 0.0
+        self._power_up_encoder()
+        self._homing: str | None = None  # None, "running", "attained"
         # power stage: "off" (no torque), "follow" (mode of operation), "ramp" (stopping), "hold" (torque on,
         # standing still), "closing" (torque on, brake closing), "coast" (no torque, brake closing)
         self.phase = "off"
@@ -134,7 +137,8 @@ class DriveEmulator:
     def power_cycle(self, now: float) -> None:
         """Supply interruption: every object back to its default, state machine restarts, boot-up sent."""
         self.od.reset_application()
-        self.referenced = self.hw.absolute
+        self._power_up_encoder()
+        self._homing = None
         self.state = State.NOT_READY_TO_SWITCH_ON
         self._power_off(now, brake_now=True)
         self._set_state(State.SWITCH_ON_DISABLED, now)
@@ -152,19 +156,26 @@ class DriveEmulator:
         feed = od.get(0x6092, 1) / od.get(0x6092, 2)
         return feed / (res * gear)
 
-    def _increments(self, q: float) -> float:
+    def _inc_per_joint(self) -> float:
         hw = self.hw
         res = self.od.get(0x608F, 1) / self.od.get(0x608F, 2)
-        return hw.direction * q * hw.joint_rev_per_unit * hw.gear_ratio * res + hw.zero_offset_counts
+        return hw.direction * hw.joint_rev_per_unit * hw.gear_ratio * res
+
+    def _increments(self, q: float) -> float:
+        return self._inc_per_joint() * q + self.raw_offset
 
     def position_user(self, q: float) -> float:
         return self._increments(q) * self._user_per_increment()
 
     def position_joint(self, user: float) -> float:
-        hw = self.hw
-        res = self.od.get(0x608F, 1) / self.od.get(0x608F, 2)
         inc = user / self._user_per_increment()
-        return (inc - hw.zero_offset_counts) / (hw.direction * hw.joint_rev_per_unit * hw.gear_ratio * res)
+        return (inc - self.raw_offset) / self._inc_per_joint()
+
+    def _power_up_encoder(self) -> None:
+        """Multi-turn absolute: the raw reading at the joint's zero is fixed. Incremental: counts from 0 where
+        the joint is at power-up, unreferenced until homed."""
+        self.referenced = self.hw.absolute
+        self.raw_offset = float(self.hw.zero_offset_counts) if self.hw.absolute else -self._inc_per_joint() * self.q
 
     def _velocity_user_per_joint(self) -> float:
         """Velocity units per joint unit/s: motor revolutions per minute (or second) / 10^prefix."""
@@ -573,8 +584,27 @@ class DriveEmulator:
         self.limit_active = abs(v) > vmax
         self.velocity_target = min(max(v, -vmax), vmax) if self.phase == "follow" else 0.0
 
+    def _homing_edge(self, cw: int, prev: int, now: float) -> None:
+        """Homing mode (6): a rising bit 4 while OPERATION ENABLED runs 0x6098. Methods 35 and 37 (CiA 402-2
+        6.7.2: homing on the current position): the current position becomes 0x607C, the joint is referenced."""
+        if self.mode != MODE_HOMING or self.state is not State.OPERATION_ENABLED:
+            return
+        if not (cw & cia402.CW_HOMING_START and not prev & cia402.CW_HOMING_START):
+            return
+        method = self.od.get(0x6098)
+        if method not in (35, 37):
+            self.events.append((now, f"homing method {method} not supported"))
+            self._homing = "error"
+            return
+        want_inc = self.od.get(0x607C) / self._user_per_increment()
+        self.raw_offset = want_inc - self._inc_per_joint() * self.q
+        self.referenced = True
+        self._homing = "attained"
+        self.events.append((now, f"homing attained (method {method})"))
+
     def _apply_controlword(self, cw: int, now: float) -> None:
         prev, self.prev_controlword = self.prev_controlword, cw
+        self._homing_edge(cw, prev, now)
         new, transition = cia402.next_state(self.state, cw, prev, self.od.get(0x605A))
         if self.refuse_enable and self.state is State.SWITCH_ON_DISABLED:
             return  # e.g. the safe torque off input is open
@@ -666,8 +696,12 @@ class DriveEmulator:
             sw |= cia402.SW_INTERNAL_LIMIT
         if self.following_error:
             sw |= cia402.SW_OP_SPECIFIC_13
-        if self.phase == "follow":
+        if self.phase == "follow" and self.mode != MODE_HOMING:
             sw |= cia402.SW_OP_SPECIFIC_12
+        elif self.mode == MODE_HOMING and self._homing == "attained":
+            sw |= cia402.SW_OP_SPECIFIC_12 | cia402.SW_TARGET_REACHED
+        elif self.mode == MODE_HOMING and self._homing == "error":
+            sw |= cia402.SW_OP_SPECIFIC_13
         if self.phase in ("off", "hold", "follow") and abs(self.dq) < 1e-3:
             sw |= cia402.SW_TARGET_REACHED
         od.set(0x6041, 0, sw)
@@ -790,6 +824,10 @@ class DriveEmulator:
             self._consumers.pop(sub, None)
         elif index == 0x6060:
             self.od.set(0x6061, 0, self.od.get(0x6060))
+            self._homing = None
+            self.demand_q, self.demand_v = self.q, 0.0  # a new mode starts from where the joint is
+            self._interp_from = self._interp_to = self.q
+            self._interp_t0 = now
         if _pdo_comm(index) is not None or _pdo_mapping(index) is not None:
             self._compile_pdos()
 

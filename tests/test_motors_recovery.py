@@ -146,3 +146,23 @@ def test_txqueuelen_shorter_than_a_cycle_burst_is_refused_naming_the_fix(tmp_pat
     (tmp_path / "can1" / "tx_queue_len").write_text("1000\n")
     assert check_txqueuelen("arm_short_base", "can1", 11, sysfs=tmp_path) == 1000
     assert check_txqueuelen("arm_short_base", "can9", 11, sysfs=tmp_path) is None  # not a SocketCAN interface
+
+
+def test_an_unreferenced_joint_is_homed_on_request_and_then_reported_in_si():
+    """Flipper with an incremental encoder (referencing = "homing", method 37 on the current position, the
+    joint held in a fixture at home_position): NOT_REFERENCED at bring-up, every drive stopped; home() runs
+    mode 6 on it while the loop cycles, then the flipper reports the twin's position and the robot enables."""
+    base = MotorsConfig()
+    nodes = dict(base.nodes)
+    nodes["front_flipper"] = dataclasses.replace(nodes["front_flipper"], referencing="homing", home_position=0.3)
+    with SimRig(dataclasses.replace(base, nodes=nodes), initial_positions={"front_flipper": 0.3}) as rig:
+        with pytest.raises(Exception, match="NOT_REFERENCED"):
+            rig.master.bring_up()
+        fb = rig.run(0.2)
+        assert not fb.enabled and fb.referenced[rig.index("front_flipper")] is False
+        assert rig.master.home() is True
+        fb = rig.run(5.0, until=lambda f: f.enabled and all(f.referenced))
+        assert fb.enabled and all(fb.referenced), [str(f) for f in fb.faults]
+        assert fb.position("front_flipper") == pytest.approx(rig.sim.joint_positions()["front_flipper"], abs=1e-3)
+        assert rig.sim.drives["front_flipper"].mode == 8 and rig.sim.drives["front_flipper"].referenced
+        assert rig.master.home() is False  # nothing left to home

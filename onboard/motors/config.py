@@ -67,7 +67,8 @@ class NodeConfig:
     motor encoder's increments per revolution (checked against the drive's 0x608F), ``direction`` +1 when
     motor and joint turn the same way, ``zero_offset_counts`` the multi-turn absolute encoder's raw reading
     with the joint at its zero. ``referencing``: "absolute" (the drive reports 0x2010 = 1 at power-up),
-    "homing" (``homing_method`` 0x6098 run on request), "none" (velocity-only joints such as tracks).
+    "homing" (``homing_method`` 0x6098 run on request by ``DriveMaster.home``, with the joint at
+    ``home_position``), "none" (velocity-only joints such as tracks).
 
     Stops and windows, in SI: ``quick_stop_decel`` (rad/s^2, m/s^2) -> 0x6085, ``following_error_window``
     (rad, m) and ``following_error_time_s`` -> 0x6065/0x6066 (CSP only; a CSV drive gets 0xFFFFFFFF = off).
@@ -83,7 +84,8 @@ class NodeConfig:
     direction: int = field(default=1, metadata=rng(-1, 1))
     zero_offset_counts: int = field(default=0, metadata=rng(-(2**31), 2**31 - 1))
     referencing: str = field(default="absolute", metadata=choice("absolute", "homing", "none"))
-    homing_method: int = field(default=0, metadata=rng(-128, 127))
+    homing_method: int = field(default=37, metadata=rng(-128, 127))  # 0x6098; 37: on the current position
+    home_position: float = 0.0  # rad (m): where the joint is (a reference fixture) when homing runs
     serial_number: int = field(default=0, metadata=rng(0, 2**32 - 1))  # 0: not checked
     quick_stop_decel: float = field(default=4.0, metadata=rng(1e-3, 1e4))
     following_error_window: float = field(default=0.1, metadata=rng(1e-6, 100.0))

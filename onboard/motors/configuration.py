@@ -178,6 +178,9 @@ def plan(
     else:
         w(0x6065, 0, FE_OFF, "following error monitoring off (velocity mode)")
     w(0x6066, 0, round(node.following_error_time_s * 1000), "following error time out (ms)")
+    if node.referencing == "homing":
+        w(0x6098, 0, node.homing_method, "homing method (run on request)")
+        w(0x607C, 0, units.position_user(node.home_position), f"home offset = home position {node.home_position:g}")
     # heartbeats
     w(0x1017, 0, round(node.heartbeat_producer_s * 1000), "producer heartbeat (ms)")
     consumer = (motors.master_node_id << 16) | round(node.master_heartbeat_timeout_s * 1000)

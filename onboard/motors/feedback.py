@@ -57,6 +57,7 @@ class Feedback:
     brakes: np.ndarray | None = None  # bool per drive: holding brake applied (statusword bit of the drive type)
     warnings: tuple[MotorWarning, ...] = field(default=())  # the most recent ones (at most 32), not latched
     quick_stop_commanded: bool = False  # quick_stop() latched; enable() or fault_reset() clears it
+    referenced: tuple[bool, ...] = ()  # per drive: position referenced (absolute encoder, or homed)
 
     def position(self, joint: str) -> float:
         return float(self.positions[self.joint_names.index(joint)])

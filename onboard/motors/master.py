@@ -65,6 +65,7 @@ FrameHook = Callable[[str, Literal["rx", "tx"], can.Message], None]
 Targets = Mapping[str, float] | Sequence[float] | np.ndarray | None
 
 _S = Cia402State
+CW_HOMING_START = 0x0010  # controlword bit 4 in homing mode
 
 
 class DriveImage:
@@ -103,6 +104,15 @@ class DriveImage:
         self.reconfig: threading.Thread | None = None
         self.reconfig_error: BaseException | None = None
         self.needs_start = False
+        # homing on request: None, "mode" (0x6060 = 6 being set), "start" (send bit 4 once enabled),
+        # "running", "attained", then back to None once the mode is restored and 0x2010 reads 1
+        self.homing: str | None = None
+        self.homing_thread: threading.Thread | None = None
+        self.homing_cycle = 0
+
+    @property
+    def referenced(self) -> bool:
+        return self.cfg.referencing == "none" or self.report is None or self.report.referenced is not False
 
     @property
     def name(self) -> str:
@@ -399,6 +409,68 @@ class DriveMaster:
                         now,
                     )
 
+    def home(self, joints: Sequence[str] | None = None, timeout_s: float = 10.0) -> bool:
+        """Operator request: run the configured homing method (0x6098, mode 6) on the unreferenced joints with
+        ``referencing = "homing"`` (or on the named ones), each at its ``home_position``. Clears their
+        NOT_REFERENCED faults and walks every drive back to OPERATION ENABLED, as a fault reset does; the homed
+        joint holds where it is once referenced. Non-blocking: the SDO steps run in a worker while the loop keeps
+        cycling; a homing that fails latches NOT_REFERENCED again, naming why. Returns False (nothing done)
+        while a fault other than NOT_REFERENCED is latched, or when no joint needs homing."""
+        if any(f.reason is not FaultReason.NOT_REFERENCED for f in self._faults):
+            return False
+        names = set(joints) if joints is not None else None
+        unknown = sorted((names or set()) - set(self.joint_names))
+        if unknown:
+            raise UnknownJoint(f"home(): no drive configured for {', '.join(unknown)}")
+        todo = [
+            n for n in self._nodes
+            if n.cfg.referencing == "homing" and n.homing is None
+            and ((names is None and not n.referenced) or (names is not None and n.joint in names))
+        ]
+        if not todo:
+            return False
+        now = self._clock()
+        self._faults = [f for f in self._faults if f.joint not in {n.joint for n in todo}]
+        self._fault_keys = {(f.reason, f.joint or f.bus) for f in self._faults}
+        if not self._faults:
+            self._cmd_pos[:] = np.nan
+            self._cmd_vel[:] = np.nan
+            self._want_enabled = True
+            for n in self._nodes:
+                n.recovering_since_s = now
+        for n in todo:
+            n.homing = "mode"
+            n.homing_thread = threading.Thread(
+                target=self._home_one, args=(n, timeout_s), name=f"homing-{n.joint}", daemon=True
+            )
+            n.homing_thread.start()
+        return True
+
+    def _home_one(self, node: DriveImage, timeout_s: float) -> None:
+        assert node.sdo is not None
+        why = ""
+        try:
+            node.sdo.write(0x6060, 0, 6)
+            node.homing = "start"
+            deadline = time.monotonic() + timeout_s
+            while node.homing in ("start", "running") and time.monotonic() < deadline:
+                time.sleep(0.005)
+            if node.homing != "attained":
+                why = f"homing (method {node.cfg.homing_method}) did not complete within {timeout_s:g} s"
+            node.sdo.write(0x6060, 0, pdo.MODE_CODES[node.cfg.mode])
+            if int(node.sdo.read(0x6061, 0)) != pdo.MODE_CODES[node.cfg.mode]:
+                why = why or "the drive did not return to its mode of operation after homing"
+            if not why and int(node.sdo.read(0x2010, 0)) != 1:
+                why = "the drive reports no reference (0x2010 = 0) after homing"
+        except SdoFailed as e:
+            why = str(e)
+        if why:
+            self._latch(FaultReason.NOT_REFERENCED, node, f"{why}; check the homing method and the fixture",
+                        self._clock())
+        elif node.report is not None:
+            node.report.referenced = True
+        node.homing = None
+
     def disable(self) -> None:
         """Power stages off (controlword shutdown, CiA 402 transition 8 -> READY TO SWITCH ON) from the next
         cycle; not a fault. With 0x605B = 1 each drive ramps down on 0x6084, closes its brake, then cuts the
@@ -638,11 +710,18 @@ class DriveMaster:
                     cw = controlword_toward_enabled(node.state)
                 else:
                     cw = CMD_SHUTDOWN if node.state is not _S.UNKNOWN else CMD_DISABLE_VOLTAGE
+                if node.homing == "start" and node.state is _S.OPERATION_ENABLED and not latched:
+                    cw |= CW_HOMING_START  # mode 6: the rising edge of bit 4 starts the homing method
+                    node.homing = "running"
+                    node.homing_cycle = self._cycle
+                elif node.homing == "running" and not latched:
+                    cw |= CW_HOMING_START
                 commanded = (
                     not latched
                     and self._want_enabled
                     and node.state is _S.OPERATION_ENABLED
                     and node.recovering_since_s is None
+                    and node.homing is None
                 )
                 u = node.units
                 if node.csp:
@@ -763,4 +842,5 @@ class DriveMaster:
             brakes=self._brakes.copy(),
             warnings=tuple(self._warnings),
             quick_stop_commanded=any(f.reason is FaultReason.QUICK_STOP_COMMANDED for f in self._faults),
+            referenced=tuple(n.referenced for n in self._nodes),
         )

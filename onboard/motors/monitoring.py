@@ -235,7 +235,15 @@ class Monitor:
             node.sample_sync_s = sync_s
             if node.statusword & SW_WARNING and not was_warning:
                 m._warn(node, f"statusword 0x{node.statusword:04X} has the warning bit set", now)
-            if node.csp and node.statusword & SW_FOLLOWING_ERROR and node.state is not _S.SWITCH_ON_DISABLED:
+            # bit 12 in mode 6: homing attained (a few cycles after the start: older TPDOs were sampled in CSP)
+            if node.homing == "running" and node.statusword & 0x1000 and m._cycle - node.homing_cycle >= 3:
+                node.homing = "attained"
+            if (
+                node.csp
+                and node.homing is None
+                and node.statusword & SW_FOLLOWING_ERROR
+                and node.state is not _S.SWITCH_ON_DISABLED
+            ):
                 window = m._fe_window.get(node.joint, cfg.following_error_window)
                 unit = "m" if cfg.prismatic else "rad"
                 m._latch(

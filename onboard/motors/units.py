@@ -88,6 +88,8 @@ class DriveUnits:
             pos, offset = k * f * node.gear_ratio / g_d, node.zero_offset_counts * f / (res * g_d)
         else:
             pos, offset = k * node.gear_ratio * res, float(node.zero_offset_counts)
+        if node.referencing == "homing":
+            offset = 0.0  # homing sets the position to 0x607C = position_per_si * home_position
         vel = k * node.gear_ratio * velocity_unit_scale(si_unit_velocity)
         motor_per_joint = node.gear_ratio * 2.0 * math.pi * joint_rev_per_unit(node)  # N m at motor per joint
         torque = 1e6 / (motor_per_joint * rated_torque_mnm) if rated_torque_mnm else 0.0
