@@ -261,3 +261,39 @@ def test_a_threshold_set_over_mavlink_moves_where_the_arm_stops(tmp_path):
     finally:
         op.close()
         assert r.stop() == 0
+
+
+def test_an_exception_inside_a_tick_stops_the_robot_reports_and_the_service_stays_up(run):
+    op = run.op
+    assert op.arm() == 0
+    fresh_deadman(op)
+    op.stick(z=1.0)
+    time.sleep(0.5)
+    real_step = run.svc.teleop.step
+    calls = {"n": 0}
+
+    def broken(inp, q):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise ZeroDivisionError("injected by the test")
+        return real_step(inp, q)
+
+    run.svc.teleop.step = broken
+    run.wait_for(lambda: "INTERNAL_ERROR" in run.codes(), 3.0, "INTERNAL_ERROR latched")
+    assert run.thread.is_alive(), "an exception in a tick ended the service"
+    assert run.svc.master.faults, "the drives were not quick-stopped"
+    time.sleep(1.0)
+    before = twin(run)
+    time.sleep(0.5)
+    assert not moved(before, twin(run), 1e-5), "the arm kept moving after the internal error"
+    run.wait_for(lambda: any("internal error" in t for t in op.statustexts()), 3.0, "the operator told why")
+    op.neutral()
+    time.sleep(0.2)                                      # a neutral input has arrived
+    assert op.command(31011)[-1].result == 0, op.statustexts()[-3:]   # fault reset
+    run.wait_for(lambda: "INTERNAL_ERROR" not in run.codes(), 3.0, "cleared by the fault reset")
+    run.wait_for(lambda: run.svc.master.feedback().enabled, 3.0, "drives enabled again")
+    time.sleep(0.2)
+    fresh_deadman(op)
+    op.stick(z=-1.0)
+    time.sleep(0.8)
+    assert moved(before, twin(run), 0.01), f"no motion after the reset and a fresh deadman press: {run.codes()}"

@@ -23,7 +23,9 @@ geometry beyond it, an upper bound over all configurations), so per arm
 and the drives' own following-error window (CiA 402 0x6065), the backup, is the error that would use the whole
 tolerance by one joint alone: ``e_j = tol / L_j`` (flippers alike; prismatic grippers ``tol``).
 
-After a protective stop the setpoints are re-seeded from the measurement; from a state already beyond a limit
+After a (re-)seed the following-error check waits ``SETTLE_TICKS`` (drives just enabled settle onto their
+hold position); the distance and wall checks do not wait. After a protective stop the setpoints are re-seeded
+from the measurement; from a state already beyond a limit
 only getting worse trips the guard again (the floors follow the measurement back up to the limits), so the
 operator can back away.
 """
@@ -41,6 +43,8 @@ from onboard.safety.status import FOLLOWING_ERROR, MEASURED_OUTSIDE_WALL, MEASUR
 LAG_TICKS = 20      # setpoints a measurement may lag behind: drive interpolation, feedback transport and late
                     # ticks of a loaded loop (0.1 s at 5 ms); a lag along the path is not a divergence from it
 SLACK_M = 1e-3      # a protective stop from a state already beyond a limit needs it to get this much worse
+SETTLE_TICKS = 50   # after a (re-)seed the following-error check waits this long (0.25 s at 5 ms): drives just
+                    # enabled settle onto their hold position (brake released, position loop taking the load)
 
 
 def lever_arms(model: RobotModel) -> np.ndarray:
@@ -89,6 +93,7 @@ class MeasuredGuard:
         self._chains = [np.concatenate([model.arm_q_indices[a], [model.q_index(GRIPPER_JOINTS[a])]]) for a in ARMS]
         self._chains += [np.array([model.q_index(f)]) for f in FLIPPER_JOINTS]
         self._history: list[np.ndarray] = []
+        self._settle = SETTLE_TICKS
         self._robot_floor = cfg.d0_m - cfg.measured_distance_tolerance_m
         self._ground_floor = cfg.ground_d0_m - cfg.measured_distance_tolerance_m
         self._wall_ceiling = cfg.measured_wall_tolerance_m
@@ -102,6 +107,7 @@ class MeasuredGuard:
         """After a seed: start the lag history at ``q_setpoint`` and the floors where the robot is."""
         robot, ground, wall = self.limits()
         self._history = [np.array(q_setpoint, dtype=float)]
+        self._settle = SETTLE_TICKS
         self._robot_floor = min(robot, min_robot_m - SLACK_M)
         self._ground_floor = min(ground, min_ground_m - SLACK_M)
         self._wall_ceiling = max(wall, max_excess_m + SLACK_M)
@@ -131,7 +137,9 @@ class MeasuredGuard:
         if max_excess_m > self._wall_ceiling:
             status.add(MEASURED_OUTSIDE_WALL)
             why.append(f"measured {wall_frame} {max_excess_m * 1e3:.1f} mm outside its wall")
-        if self._history:
+        if self._settle > 0:
+            self._settle -= 1
+        elif self._history:
             h = np.array(self._history)
             lo, hi = h.min(axis=0), h.max(axis=0)
             err = np.maximum(np.maximum(lo - q_measured, q_measured - hi), 0.0)

@@ -48,7 +48,7 @@ from onboard.planning.switch import ConfigurationSwitch
 from onboard.record import topics as T
 from onboard.record.recorder import Recorder
 from onboard.safety.motion_request import MotionRequest
-from onboard.safety.status import DRIVE_FAULT, INTERNAL_ERROR, PROTECTIVE_STOP
+from onboard.safety.status import DRIVE_FAULT, INTERNAL_ERROR, PROTECTIVE_STOP, SupervisorStatus
 from onboard.safety.supervisor import Supervisor
 from onboard.service.config import ServiceConfig
 from onboard.service.reporter import Reporter, telemetry_snapshot
@@ -328,8 +328,8 @@ class OnboardService:
             self._handle_edges(inp, now)
         self._apply_param_changes()
         op = self.supervisor.operator
-        if fb.faults and not op.fault:
-            op.report_drive_fault(str(fb.faults[0]))
+        if self.master.faults and not op.fault:   # the master's faults now (a reset this tick cleared them)
+            op.report_drive_fault(str(self.master.faults[0]))
         self._after_stop(fb)
         t1 = clock()
         # motion source: the planned trajectory while a switch runs, otherwise teleop
@@ -429,8 +429,20 @@ class OnboardService:
         try:
             if not self._stopping:
                 self._quick_stop(f"{INTERNAL_ERROR}: {type(e).__name__}: {e}")
-            hold = np.where(self._csp, self.q_measured[np.maximum(self._master_idx, 0)], np.nan)
-            self.master.cycle(hold, np.where(self._csp, np.nan, 0.0))   # keep SYNC and the heartbeat going
+            # the drives ramp down on their own (quick stop); the setpoints restart from where they are, logged
+            # as a new segment, and the tracks stop
+            self.q_setpoint = self.q_measured.copy()
+            self.track_setpoint = np.zeros(2)
+            self.supervisor.seed(self.q_measured)
+            self.reporter.reseeded = True
+            hold = np.where(self._csp, self.q_setpoint[np.maximum(self._master_idx, 0)], np.nan)
+            vel = np.where(self._csp, np.nan, 0.0)
+            fb = self.master.cycle(hold, vel)   # keep SYNC and the heartbeat going
+            st = SupervisorStatus(source="hold")
+            st.add(INTERNAL_ERROR)
+            st.detail = f"{type(e).__name__}: {e}"
+            self.reporter.tick(time.time_ns(), now, self.tick, self.dt_s, st, "hold", self.teleop.mode,
+                               self.teleop.arm, self.armed, self.q_setpoint, self.track_setpoint, fb)
         except Exception as e2:
             self.event("ERROR", f"internal error while stopping: {type(e2).__name__}: {e2}")
 
