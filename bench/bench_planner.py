@@ -19,7 +19,7 @@ Blocks:
 
 Printed per block: success rate within the budget, median / p95 of the search and of the whole request
 (checks + search + dense re-validation + timing), path length, and the number of returned paths that fail
-an independent exact dense re-check at 0.5 deg (must be 0).
+an independent exact dense re-check at 0.5 deg or do not start at the start and end at the goal (must be 0).
 
     python -m bench.bench_planner            # 500 + 300 queries, about 10 minutes on 2 cores
     python -m bench.bench_planner 40 40 10   # quick: thresholds, walls, planner comparison
@@ -169,7 +169,9 @@ def run_block(planner: SwitchPlanner, items: list[tuple[str, np.ndarray, dict]])
         methods[path.method] += 1
         oracle = StateValidity(m, path.threshold_m, path.ground_threshold_m, planner.validity.walls,
                                check=planner.validity.check)
-        if not validate_dense(oracle, path.waypoints, math.radians(0.5)).ok:   # exact distances
+        joins = np.allclose(path.waypoints[0], start, atol=1e-9) and np.allclose(path.waypoints[-1], path.goal,
+                                                                                  atol=1e-9)
+        if not joins or not validate_dense(oracle, path.waypoints, math.radians(0.5)).ok:   # exact distances
             recheck_failures += 1
     n = len(items)
     return {

@@ -21,7 +21,7 @@ from onboard.planning import (
 from onboard.planning.dense_validation import validate_dense
 from onboard.planning.executor import ExecutorState, TrajectoryExecutor
 from onboard.planning.random_configuration import random_safe_configuration
-from onboard.planning.rrt_connect import seed_ompl
+from onboard.planning.rrt_connect import PLANNERS, seed_ompl
 
 HALF_DEG = math.radians(0.5)
 DT_S = 0.01
@@ -191,3 +191,20 @@ def test_the_pure_python_validity_plans_the_same_switches(model, presets):
     start = presets.configuration("folded", "folded")
     path = pl.plan(start, SwitchRequest(long_arm="extended", short_arm="extended"))
     assert_executed_path_is_safe(pl, path, presets.configuration("extended", "extended"))
+
+
+@pytest.mark.parametrize("algorithm", sorted(PLANNERS))
+def test_every_offered_planner_returns_a_path_from_the_start_to_the_goal_or_none(model, presets, algorithm):
+    """(AORRTC reported "Invalid goal" with a one-state "solution" at the goal: it must not become a path.)"""
+    pl = SwitchPlanner(model, presets, PlannerConfig(algorithm=algorithm, budget_s=30.0))
+    pl.max_states = 50_000
+    rng = np.random.default_rng(20261212)
+    start = presets.configuration("folded", "folded")
+    for _ in range(3):
+        goal = random_safe_configuration(model, pl.validity, rng, start)
+        try:
+            path = pl.plan(start, SwitchRequest(goal_q=goal))
+        except NoPathFoundError:
+            continue
+        assert np.array_equal(path.waypoints[0], start) and np.allclose(path.waypoints[-1], goal, atol=1e-12)
+        assert validate_dense(pl.validity, path.waypoints, HALF_DEG).ok

@@ -406,6 +406,7 @@ class SwitchPlanner:
                     raise PlanningCancelledError(f"switch ({request.describe()}) cancelled before a path was found")
                 break
             waypoints = full(out.waypoints)
+            waypoints[0] = q_start   # exactly the start (rrt_connect.py checked that the path joins both ends)
             tv = time.perf_counter()
             dense = validate_dense(dense_validity, waypoints, cfg.dense_step_rad, fast=True)
             validate_s += time.perf_counter() - tv

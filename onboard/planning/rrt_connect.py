@@ -190,6 +190,11 @@ def _plan(objs, box, start, goal, is_valid, motion_check_step_rad, range_rad, si
         return RrtOutcome(False, text, None, 0, solve_s, 0.0, count[0])
     path = objs["path"] = ss.getSolutionPath()
     n_raw = path.getStateCount()
+    states = path.getStates()
+    ends = (_to_array(states[0], dim), _to_array(states[-1], dim)) if n_raw else None
+    if ends is None or not (np.allclose(ends[0], start, atol=1e-9) and np.allclose(ends[1], goal, atol=1e-9)):
+        # seen with AORRTC after "Invalid goal": a "solution" that does not join start and goal
+        return RrtOutcome(False, f"{text} (its path does not join start and goal)", None, 0, solve_s, 0.0, count[0])
     t1 = time.perf_counter()
     if simplify_time_s > 0.0 and n_raw > 2:
         simplifier = objs["simplifier"] = og.PathSimplifier(si)
