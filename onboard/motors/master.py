@@ -1,6 +1,8 @@
-"""CiA 402 master over python-can: lifecycle (bring-up, enable, quick stop, fault reset, shutdown) and the
-synchronous cycle. Configuration is generated in ``configuration.py`` and run per drive by ``bringup.py``;
-receive and monitoring live in ``monitoring.py``; units in ``units.py``.
+"""CiA 402 master over python-can: the lifecycle (bring-up, enable, disable, quick stop, fault reset, homing,
+shutdown) of the drives, each step guarded by what the drives report. The parts, as ros2_canopen splits
+master, driver and lifecycle: configuration is generated in ``configuration.py`` (from the EDS + joint
+configuration, no bus) and run per drive by ``bringup.py``; the cyclic exchange is ``cyclic.py``; receive and
+monitoring ``monitoring.py``; homing ``homing.py``; units ``units.py``; the drive and bus images ``images.py``.
 
 Cycle (called by the control loop at ``cycle_hz``; CiA 301 7.2.5 SYNC, 7.2.2 PDO)::
 
@@ -21,7 +23,6 @@ commanded quick stop only) are the caller's decisions.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -33,19 +34,13 @@ import canopen
 import numpy as np
 
 from onboard.config import MODELS_DIR
-from onboard.motors import cia301, pdo
-from onboard.motors.bringup import DriveBringUp, DriveReport
+from onboard.motors import cia301
+from onboard.motors.bringup import DriveBringUp
 from onboard.motors.bus_load import BusLoad, check_bus_load
 from onboard.motors.cia301 import NmtCommand, NmtState
-from onboard.motors.cia402 import (
-    CMD_DISABLE_VOLTAGE,
-    CMD_FAULT_RESET,
-    CMD_QUICK_STOP,
-    CMD_SHUTDOWN,
-    Cia402State,
-    controlword_toward_enabled,
-)
-from onboard.motors.config import MotorsConfig, NodeConfig
+from onboard.motors.cia402 import Cia402State
+from onboard.motors.config import MotorsConfig
+from onboard.motors.cyclic import Targets, heartbeat, send_cycle, take_targets
 from onboard.motors.errors import (
     BringUpError,
     DriveDidNotEnable,
@@ -55,6 +50,8 @@ from onboard.motors.errors import (
 )
 from onboard.motors.faults import Fault, FaultReason, MotorWarning
 from onboard.motors.feedback import Feedback, FrameCounters
+from onboard.motors.homing import start_homing
+from onboard.motors.images import BusImage, DriveImage
 from onboard.motors.monitoring import Monitor
 from onboard.motors.sdo_client import DriveSdo, SdoFailed
 from onboard.motors.timing import PeriodicSync, check_txqueuelen, resolve_sync_source
@@ -62,77 +59,8 @@ from onboard.motors.units import DriveUnits
 from onboard.motors.urdf_limits import DEFAULT_URDF, UrdfLimit, urdf_limits
 
 FrameHook = Callable[[str, Literal["rx", "tx"], can.Message], None]
-Targets = Mapping[str, float] | Sequence[float] | np.ndarray | None
 
 _S = Cia402State
-CW_HOMING_START = 0x0010  # controlword bit 4 in homing mode
-
-
-class DriveImage:
-    """Master-side image of one drive."""
-
-    def __init__(self, joint: str, index: int, cfg: NodeConfig, od: canopen.ObjectDictionary, brake_bit: int):
-        self.joint, self.index, self.bus, self.cfg, self.od = joint, index, cfg.bus, cfg, od
-        self.node_id = cfg.node_id
-        self.layout = pdo.LAYOUTS[cfg.mode]
-        self.csp = cfg.mode == "csp"
-        self.brake_mask = (1 << brake_bit) if brake_bit >= 0 else 0
-        self.units: DriveUnits | None = None
-        self.report: DriveReport | None = None
-        self.sdo: DriveSdo | None = None
-        self.rpdo = can.Message(
-            arbitration_id=cia301.RPDO_BASE[0] + cfg.node_id,
-            is_extended_id=False,
-            data=bytearray(self.layout.rpdo_struct.size),
-        )
-        self.state = _S.UNKNOWN
-        self.statusword = 0
-        self.nmt = NmtState.UNKNOWN
-        self.last_heartbeat_s: float | None = None
-        self.tpdo_count = 0
-        self.missed_cycles = 0
-        self.value_raw = 0  # position (csp) or velocity (csv) actual, drive units
-        self.torque_permille = 0
-        self.sample_sync_s: float | None = None
-        self.hold_raw = 0
-        self.target_raw = 0
-        self.reset_edge = False
-        self.recovering_since_s: float | None = None
-        self.last_emcy: Any = None
-        self.booted = False
-        # recovery of a rebooted drive: reconfigured in a worker thread, started on fault_reset()
-        self.reconfig: threading.Thread | None = None
-        self.reconfig_error: BaseException | None = None
-        self.needs_start = False
-        # homing on request: None, "mode" (0x6060 = 6 being set), "start" (send bit 4 once enabled),
-        # "running", "attained", then back to None once the mode is restored and 0x2010 reads 1
-        self.homing: str | None = None
-        self.homing_thread: threading.Thread | None = None
-        self.homing_cycle = 0
-
-    @property
-    def referenced(self) -> bool:
-        return self.cfg.referencing == "none" or self.report is None or self.report.referenced is not False
-
-    @property
-    def name(self) -> str:
-        return f"CAN node {self.node_id} ({self.joint}) on bus {self.bus}"
-
-
-class BusImage:
-    def __init__(self, name: str, bus: can.BusABC, owned: bool, interface: str, channel: str, bitrate: int):
-        self.name, self.bus, self.owned = name, bus, owned
-        self.interface, self.channel, self.bitrate = interface, channel, bitrate
-        self.nodes: list[DriveImage] = []
-        self.dispatch: dict[int, tuple[int, DriveImage]] = {}
-        self.sync = can.Message(arbitration_id=cia301.SYNC_COB_ID, is_extended_id=False, data=b"")
-        self.counters = FrameCounters()
-        self.last_sync_s: float | None = None
-        self.tx_failed_cycles = 0
-        self.tx_failed_now = False
-        self.sync_source = "loop"
-        self.periodic: PeriodicSync | None = None
-        self.send_lock = threading.Lock()
 
 
 class DriveMaster:
@@ -410,66 +338,8 @@ class DriveMaster:
                     )
 
     def home(self, joints: Sequence[str] | None = None, timeout_s: float = 10.0) -> bool:
-        """Operator request: run the configured homing method (0x6098, mode 6) on the unreferenced joints with
-        ``referencing = "homing"`` (or on the named ones), each at its ``home_position``. Clears their
-        NOT_REFERENCED faults and walks every drive back to OPERATION ENABLED, as a fault reset does; the homed
-        joint holds where it is once referenced. Non-blocking: the SDO steps run in a worker while the loop keeps
-        cycling; a homing that fails latches NOT_REFERENCED again, naming why. Returns False (nothing done)
-        while a fault other than NOT_REFERENCED is latched, or when no joint needs homing."""
-        if any(f.reason is not FaultReason.NOT_REFERENCED for f in self._faults):
-            return False
-        names = set(joints) if joints is not None else None
-        unknown = sorted((names or set()) - set(self.joint_names))
-        if unknown:
-            raise UnknownJoint(f"home(): no drive configured for {', '.join(unknown)}")
-        todo = [
-            n for n in self._nodes
-            if n.cfg.referencing == "homing" and n.homing is None
-            and ((names is None and not n.referenced) or (names is not None and n.joint in names))
-        ]
-        if not todo:
-            return False
-        now = self._clock()
-        self._faults = [f for f in self._faults if f.joint not in {n.joint for n in todo}]
-        self._fault_keys = {(f.reason, f.joint or f.bus) for f in self._faults}
-        if not self._faults:
-            self._cmd_pos[:] = np.nan
-            self._cmd_vel[:] = np.nan
-            self._want_enabled = True
-            for n in self._nodes:
-                n.recovering_since_s = now
-        for n in todo:
-            n.homing = "mode"
-            n.homing_thread = threading.Thread(
-                target=self._home_one, args=(n, timeout_s), name=f"homing-{n.joint}", daemon=True
-            )
-            n.homing_thread.start()
-        return True
-
-    def _home_one(self, node: DriveImage, timeout_s: float) -> None:
-        assert node.sdo is not None
-        why = ""
-        try:
-            node.sdo.write(0x6060, 0, 6)
-            node.homing = "start"
-            deadline = time.monotonic() + timeout_s
-            while node.homing in ("start", "running") and time.monotonic() < deadline:
-                time.sleep(0.005)
-            if node.homing != "attained":
-                why = f"homing (method {node.cfg.homing_method}) did not complete within {timeout_s:g} s"
-            node.sdo.write(0x6060, 0, pdo.MODE_CODES[node.cfg.mode])
-            if int(node.sdo.read(0x6061, 0)) != pdo.MODE_CODES[node.cfg.mode]:
-                why = why or "the drive did not return to its mode of operation after homing"
-            if not why and int(node.sdo.read(0x2010, 0)) != 1:
-                why = "the drive reports no reference (0x2010 = 0) after homing"
-        except SdoFailed as e:
-            why = str(e)
-        if why:
-            self._latch(FaultReason.NOT_REFERENCED, node, f"{why}; check the homing method and the fixture",
-                        self._clock())
-        elif node.report is not None:
-            node.report.referenced = True
-        node.homing = None
+        """Operator request: homing on the unreferenced ``referencing = "homing"`` joints (``homing.py``)."""
+        return start_homing(self, joints, timeout_s)
 
     def disable(self) -> None:
         """Power stages off (controlword shutdown, CiA 402 transition 8 -> READY TO SWITCH ON) from the next
@@ -661,103 +531,13 @@ class DriveMaster:
     # ------------------------------------------------------------------ transmit
 
     def _take_targets(self, dest: np.ndarray, targets: Targets, csv: bool) -> None:
-        if targets is None:
-            return
-        if isinstance(targets, Mapping):
-            for joint, value in targets.items():
-                node = self._by_joint.get(joint)
-                if node is None:
-                    raise UnknownJoint(
-                        f"no drive configured for joint {joint!r}; configured: {', '.join(self.joint_names)}"
-                    )
-                if node.csp == csv:
-                    continue
-                try:
-                    v = float(value)
-                except (TypeError, ValueError):
-                    v = math.nan
-                if math.isfinite(v):
-                    dest[node.index] = v
-                else:
-                    self._buses[node.bus].counters.rejected_targets += 1
-            return
-        arr = np.asarray(targets, dtype=float)
-        if arr.shape != dest.shape:
-            raise ValueError(
-                f"targets must have shape {dest.shape} (one per joint in joint_names), got {arr.shape}"
-            )
-        mask = self._csv_mask if csv else ~self._csv_mask
-        ok = mask & np.isfinite(arr)
-        bad = mask & ~np.isfinite(arr)
-        if bad.any():
-            for i in np.flatnonzero(bad):
-                self._buses[self._nodes[i].bus].counters.rejected_targets += 1
-        dest[ok] = arr[ok]
+        take_targets(self, dest, targets, csv)
 
     def _send_cycle(self, now: float) -> None:
-        latched = bool(self._faults)
-        for b in self._buses.values():
-            b.tx_failed_now = False
-            for node in b.nodes:
-                if node.units is None or node.needs_start:
-                    continue  # not configured (yet): nothing to say in drive units
-                if latched:
-                    cw = CMD_QUICK_STOP
-                elif node.reset_edge:
-                    cw = CMD_FAULT_RESET
-                    node.reset_edge = False
-                elif self._want_enabled:
-                    cw = controlword_toward_enabled(node.state)
-                else:
-                    cw = CMD_SHUTDOWN if node.state is not _S.UNKNOWN else CMD_DISABLE_VOLTAGE
-                if node.homing == "start" and node.state is _S.OPERATION_ENABLED and not latched:
-                    cw |= CW_HOMING_START  # mode 6: the rising edge of bit 4 starts the homing method
-                    node.homing = "running"
-                    node.homing_cycle = self._cycle
-                elif node.homing == "running" and not latched:
-                    cw |= CW_HOMING_START
-                commanded = (
-                    not latched
-                    and self._want_enabled
-                    and node.state is _S.OPERATION_ENABLED
-                    and node.recovering_since_s is None
-                    and node.homing is None
-                )
-                u = node.units
-                if node.csp:
-                    if not commanded:
-                        node.hold_raw = node.value_raw
-                    cmd = self._cmd_pos[node.index]
-                    convert = u.position_user
-                else:
-                    node.hold_raw = 0
-                    cmd = self._cmd_vel[node.index]
-                    convert = u.velocity_user
-                if commanded and not math.isnan(cmd):
-                    target = convert(cmd)
-                    if not pdo.INT32_MIN <= target <= pdo.INT32_MAX:
-                        b.counters.rejected_targets += 1
-                        target = min(max(target, pdo.INT32_MIN), pdo.INT32_MAX)
-                else:
-                    target = node.hold_raw
-                node.target_raw = target
-                node.layout.rpdo_struct.pack_into(node.rpdo.data, 0, cw, target)
-                self._send(b, node.rpdo)
-            if b.nodes and self._armed and b.sync_source == "loop":
-                self._send(b, b.sync)
-                b.last_sync_s = now
-            elif b.periodic is not None:
-                b.last_sync_s = now
-            b.tx_failed_cycles = b.tx_failed_cycles + 1 if b.tx_failed_now else 0
+        send_cycle(self, now)
 
     def _heartbeat(self, now: float) -> None:
-        if (
-            self._last_hb_sent_s is None
-            or now - self._last_hb_sent_s >= self.config.master_heartbeat_s - 1e-4
-        ):
-            self._last_hb_sent_s = now
-            for b in self._buses.values():
-                self._send(b, self._hb_msg)
+        heartbeat(self, now)
 
     def _sender(self, b: BusImage) -> Callable[[int, bytes], None]:
         def send(cob_id: int, data: bytes) -> None:
