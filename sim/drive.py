@@ -75,6 +75,7 @@ class DriveEmulator:
         self.hw, self.limits = hw, limits
         self.joint, self.node_id = hw.joint, hw.node_id
         self.od = ObjectDictionary(hw.eds, hw.node_id)
+        self._cache: tuple | None = None  # see _params()
         self._commission()
         self.outbox: list[tuple[int, bytes]] = []
         self.nmt = p.NmtState.BOOT_UP
@@ -118,7 +119,6 @@ class DriveEmulator:
         self.dt_s = 0.001  # the physics step (set by the robot)
         self.last_master_heartbeat_s: float | None = None
         self.quirks: dict[tuple[int, int], int] = {}  # (index, sub) -> value kept whatever is written
-        self._cache: tuple | None = None
         self._last_sync_stamp: float | None = None
         self._event_tpdos: list[_Pdo] = []
         self._set_state(State.SWITCH_ON_DISABLED, 0.0)  # transition 1
@@ -147,7 +147,7 @@ class DriveEmulator:
 
     # ------------------------------------------------------------------ units (CiA 402-2 6.4, own code)
 
-    def _user_per_increment(self) -> float:
+    def _compute_user_per_increment(self) -> float:
         od = self.od
         if not od.has(0x6092):
             return 1.0
@@ -156,7 +156,7 @@ class DriveEmulator:
         feed = od.get(0x6092, 1) / od.get(0x6092, 2)
         return feed / (res * gear)
 
-    def _inc_per_joint(self) -> float:
+    def _compute_inc_per_joint(self) -> float:
         hw = self.hw
         res = self.od.get(0x608F, 1) / self.od.get(0x608F, 2)
         return hw.direction * hw.joint_rev_per_unit * hw.gear_ratio * res
@@ -174,10 +174,11 @@ class DriveEmulator:
     def _power_up_encoder(self) -> None:
         """Multi-turn absolute: the raw reading at the joint's zero is fixed. Incremental: counts from 0 where
         the joint is at power-up, unreferenced until homed."""
+        self._cache = None
         self.referenced = self.hw.absolute
         self.raw_offset = float(self.hw.zero_offset_counts) if self.hw.absolute else -self._inc_per_joint() * self.q
 
-    def _velocity_user_per_joint(self) -> float:
+    def _compute_velocity_user_per_joint(self) -> float:
         """Velocity units per joint unit/s: motor revolutions per minute (or second) / 10^prefix."""
         si = self.od.get(0x60A9)
         prefix = struct.unpack("b", bytes([si >> 24]))[0]
@@ -198,7 +199,7 @@ class DriveEmulator:
         motor_nm = self.od.get(0x6072) / 1000.0 * self.od.get(0x6076) / 1000.0
         return motor_nm * self.hw.gear_ratio * 2.0 * math.pi * self.hw.joint_rev_per_unit
 
-    def _interpolation_period_s(self) -> float:
+    def _compute_interpolation_period_s(self) -> float:
         return self.od.get(0x60C2, 1) * 10.0 ** self.od.get(0x60C2, 2)
 
     # ------------------------------------------------------------------ frames in
@@ -226,6 +227,7 @@ class DriveEmulator:
         elif cmd == p.NmtCommand.RESET_NODE:
             self._abort_connection(now, "NMT reset node")
             self.od.reset_application()
+            self._cache = None
             self.state = State.NOT_READY_TO_SWITCH_ON
             self._power_off(now, brake_now=False)
             self._set_state(State.SWITCH_ON_DISABLED, now)
@@ -383,7 +385,8 @@ class DriveEmulator:
     # ------------------------------------------------------------------ time
 
     def _params(self) -> tuple:
-        """Per-tick parameters from the OD, recomputed only after an SDO write or a reset."""
+        """Per-step parameters from the OD, recomputed only after an SDO write or a reset: heartbeat period,
+        consumer times, SYNC period, brake delay, peak force, and the unit scales."""
         if self._cache is None:
             od = self.od
             consumers = {s: (od.get(0x1016, s) & 0xFFFF) / 1000.0 for s in range(1, od.get(0x1016, 0) + 1)}
@@ -393,11 +396,27 @@ class DriveEmulator:
                 od.get(0x1006) * 1e-6,
                 od.get(0x2011) / 1000.0 if od.has(0x2011) else 0.0,
                 self.peak_force(),
+                self._compute_user_per_increment(),
+                self._compute_inc_per_joint(),
+                self._compute_velocity_user_per_joint(),
+                self._compute_interpolation_period_s(),
             )
         return self._cache
 
+    def _user_per_increment(self) -> float:
+        return self._params()[5]
+
+    def _inc_per_joint(self) -> float:
+        return self._params()[6]
+
+    def _velocity_user_per_joint(self) -> float:
+        return self._params()[7]
+
+    def _interpolation_period_s(self) -> float:
+        return self._params()[8]
+
     def tick(self, now: float) -> None:
-        hb_s, consumers, cycle_s, _, _ = self._params()
+        hb_s, consumers, cycle_s = self._params()[:3]
         if hb_s and not self.heartbeat_stopped and self.nmt is not p.NmtState.BOOT_UP:
             if self._hb_last_s is None or now - self._hb_last_s >= hb_s:
                 self._hb_last_s = now

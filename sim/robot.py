@@ -83,7 +83,8 @@ class SimulatedRobot:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
-        self._snapshot = dict(zip(self.joint_names, map(float, self.physics.q), strict=True))
+        self._snapshot_q: list[float] = self.physics.q.tolist()
+        self._drive_list = list(self.drives.values())
         self.steps = 0
         self.overruns = 0
         self.rx_frames = 0
@@ -120,7 +121,7 @@ class SimulatedRobot:
 
     def joint_positions(self) -> dict[str, float]:
         with self._lock:
-            return dict(self._snapshot)
+            return dict(zip(self.joint_names, self._snapshot_q, strict=True))
 
     def drive_state(self, joint: str) -> State:
         return self.drives[joint].state
@@ -196,7 +197,7 @@ class SimulatedRobot:
         for name, bus in self.buses.items():
             self._drain(name, bus, now)
         ph = self.physics
-        for k, d in enumerate(self.drives.values()):
+        for k, d in enumerate(self._drive_list):
             d.tick(now)
             cmd = d.motor_command(now)
             kind = cmd[0]
@@ -209,12 +210,11 @@ class SimulatedRobot:
             else:
                 ph.command_free(k)
         ph.step()
-        for k, d in enumerate(self.drives.values()):
-            d.update_actual(float(ph.q[k]), float(ph.dq[k]), float(ph.tau[k]))
+        q, dq, tau = ph.q.tolist(), ph.dq.tolist(), ph.tau.tolist()
+        for d, qk, dqk, tk in zip(self._drive_list, q, dq, tau, strict=True):
+            d.update_actual(qk, dqk, tk)
         self.steps += 1
-        with self._lock:
-            for k, j in enumerate(self.joint_names):
-                self._snapshot[j] = float(ph.q[k])
+        self._snapshot_q = q  # one reference swap: readers take the whole list
         for name, bus in self.buses.items():
             for _, d in self._on_bus[name]:
                 if d.outbox:
