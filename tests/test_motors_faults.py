@@ -17,6 +17,8 @@ from onboard.motors.faults import FaultReason
 from sim.cia402 import State as DriveState
 from sim.rig import SimRig
 
+pytestmark = pytest.mark.serial  # real time on a shared host: ./run test runs these alone
+
 STOPPED = (DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCH_ON_DISABLED)
 MARGIN_S = 0.1
 

@@ -19,6 +19,8 @@ from sim.cia402 import State as DriveState
 from sim.protocol import NmtState as DriveNmt
 from sim.rig import SimRig
 
+pytestmark = pytest.mark.serial  # real time on a shared host: ./run test runs these alone
+
 OE = Cia402State.OPERATION_ENABLED
 
 
