@@ -8,8 +8,9 @@ What the twin does that a master must configure (every default comes from the dr
   prefix byte selects 0.1 / 0.01 rpm), accelerations in velocity units per second. 0x608F holds the motor
   encoder's resolution (commissioned; read-only over CAN).
 - Interpolation (0x60C2): a CSP target is approached linearly over the interpolation period; the drive
-  compares the median of 32 SYNC intervals with that period and faults (EMCY 0xFF01) when they differ by more
-  than 4x (a loaded host's loop may run at half its rate; a wrong 0x60C2 is off by far more).
+  compares the median and the mean of 32 SYNC intervals with that period and faults (EMCY 0xFF01) when both
+  differ by more than 4x (a loaded host's loop may run at half its rate or catch up in bursts; a wrong 0x60C2 is
+  off by far more).
 - SYNC monitoring (0x1006): with a cycle period set, no SYNC for 40 periods while enabled is a fault (0xFF02).
 - Stopping: quick stop 0x605A (0 coast, 1 slow-down ramp 0x6084, 2/3 quick-stop ramp 0x6085, each then SWITCH
   ON DISABLED; 5/6/7/8 the same ramps and stay in QUICK STOP ACTIVE, from where transition 16 re-enables),
@@ -505,9 +506,15 @@ class DriveEmulator:
         if self.mode != MODE_CSP or len(self._sync_intervals) < _SYNC_WINDOW:
             return
         median = sorted(self._sync_intervals)[_SYNC_WINDOW // 2]
+        mean = sum(self._sync_intervals) / len(self._sync_intervals)
         t_ip = self._interpolation_period_s()
-        if not t_ip / 4.0 <= median <= 4.0 * t_ip:
-            self.events.append((now, f"SYNC interval {1000 * median:.2f} ms vs 0x60C2 {1000 * t_ip:.2f} ms"))
+        lo, hi = t_ip / 4.0, 4.0 * t_ip
+        # both out of range: a late master's catch-up burst moves only the median, a stall only the mean
+        if not (lo <= median <= hi or lo <= mean <= hi):
+            self.events.append(
+                (now, f"SYNC interval median {1000 * median:.2f} ms, mean {1000 * mean:.2f} ms vs 0x60C2 "
+                      f"{1000 * t_ip:.2f} ms")
+            )
             self._fault(EMCY_SYNC_PERIOD, now)
 
     def _check_following_error(self, now: float) -> None:
