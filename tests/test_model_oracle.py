@@ -11,9 +11,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from onboard.model.robot_model import ARMS
+from onboard.record.oracle import DEFAULT_URDF
 from onboard.safety.config import SafetyConfig
 from tests.oracle import Oracle
 
@@ -117,3 +119,57 @@ def test_walled_points_and_limits_match_the_urdf(model, presets, oracle):
         lim = oracle.limits[name]
         assert (lim.lower, lim.upper) == (model.lower[i], model.upper[i])
         assert math.isclose(lim.velocity, model.velocity_limit[i])
+
+
+def test_oracle_agrees_with_pybullet_closest_points_on_the_same_urdf(model, presets, oracle):
+    """A second engine (Bullet, its own URDF loader and GJK/EPA) on the same file: per link pair, at 200 seeded
+    configurations, every pair the oracle puts within 0.3 m is within 3 mm of pybullet's getClosestPoints
+    (Bullet inflates its convex shapes by a collision margin: cylinder pairs come out 2.0 mm closer, boxes up to
+    1.3 mm farther). A wrong placement, axis or size in either would be centimetres."""
+    import pybullet as pb
+
+    cid = pb.connect(pb.DIRECT)
+    try:
+        rid = pb.loadURDF(str(DEFAULT_URDF), useFixedBase=True, physicsClientId=cid)
+        index = {pb.getBodyInfo(rid, physicsClientId=cid)[0].decode(): -1}
+        joint = {}
+        for i in range(pb.getNumJoints(rid, physicsClientId=cid)):
+            info = pb.getJointInfo(rid, i, physicsClientId=cid)
+            index[info[12].decode()], joint[info[1].decode()] = i, i
+        rng = np.random.default_rng(17)
+        worst, n = 0.0, 0
+        for k in range(200):
+            q = presets.configuration(("folded", "extended")[k % 2], ("folded", "extended")[(k // 2) % 2])
+            q = np.minimum(np.maximum(q + rng.normal(0.0, 0.3, model.nq), model.lower), model.upper)
+            for name, v in zip(model.joint_names, q, strict=True):
+                pb.resetJointState(rid, joint[name], float(v), physicsClientId=cid)
+            per_link: dict[frozenset, float] = {}
+            for d, li, lj, _ in oracle.pair_distances(oracle.full_q(q)):
+                key = frozenset((li, lj))
+                per_link[key] = min(per_link.get(key, math.inf), d)
+            for key, d in per_link.items():
+                if not 0.0 <= d <= 0.3:
+                    continue
+                li, lj = tuple(key)
+                pts = pb.getClosestPoints(rid, rid, 0.5, index[li], index[lj], physicsClientId=cid)
+                assert pts, f"pybullet finds nothing within 0.5 m for {li} - {lj} (oracle {d:.4f} m)"
+                err = min(c[8] for c in pts) - d
+                assert abs(err) <= 0.003, f"{li} - {lj}: pybullet {d + err:.4f} m, oracle {d:.4f} m at q={q}"
+                worst, n = max(worst, abs(err)), n + 1
+        print(f"\npybullet vs oracle: {n} link pairs, largest difference {1e3 * worst:.2f} mm")
+    finally:
+        pb.disconnect(cid)
+
+
+def test_vectorised_ground_heights_match_the_closed_form_per_object(model, oracle):
+    from onboard.record.oracle import _lowest_point_z
+
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        fq = oracle.full_q(model.random_q(rng))
+        z = oracle.object_heights(fq)
+        pin.updateGeometryPlacements(oracle.model, oracle.data, oracle.geom, oracle.gdata, fq)
+        objs = oracle.geom.geometryObjects
+        ref = [_lowest_point_z(objs[int(k)].geometry, oracle.gdata.oMg[int(k)]) - oracle.ground_z
+               for k in oracle._g_k]
+        assert np.allclose(z, ref, atol=1e-12)
