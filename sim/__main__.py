@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim", description=__doc__.splitlines()[0])
     ap.add_argument("--can", required=True, help="INTERFACE:CH1,CH2 (udp_multicast:GROUP[@PORT],...)")
     ap.add_argument("--config", help="TOML file whose keys override models/default.toml")
-    ap.add_argument("--physics-hz", type=float, default=1000.0)
+    ap.add_argument("--physics-hz", type=float, default=None, help="default: loop.sim_physics_hz, as --sim")
     ap.add_argument("--preset", default="folded", help="initial arm preset from models/presets.toml ('' = zeros)")
     ap.add_argument("--initial", help="initial joint values, e.g. long_arm_shoulder=0.5,front_flipper=0.2")
     ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
@@ -49,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     from onboard.service.config import load_config
     from sim.robot import SimulatedRobot
 
-    cfg = load_config(args.config).motors
+    full = load_config(args.config)
+    cfg = full.motors
+    physics_hz = args.physics_hz or full.loop.sim_physics_hz
     try:
         buses = open_buses(args.can, cfg.buses)
     except (CanSpecError, OSError, ValueError) as e:
@@ -58,10 +60,10 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    robot = SimulatedRobot(cfg, buses=buses, realtime=True, physics_hz=args.physics_hz,
+    robot = SimulatedRobot(cfg, buses=buses, realtime=True, physics_hz=physics_hz,
                            initial_positions=_initial(args, cfg.joint_names))
     robot.start()
-    print(f"sim: {len(robot.drives)} drives on {args.can} at {args.physics_hz:g} Hz physics", flush=True)
+    print(f"sim: {len(robot.drives)} drives on {args.can} at {physics_hz:g} Hz physics", flush=True)
     t0 = time.monotonic()
     try:
         while not stop.wait(args.status_s if args.duration is None else min(args.status_s, args.duration)):
