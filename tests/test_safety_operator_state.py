@@ -139,3 +139,13 @@ def test_quiet_names_what_must_be_released():
     assert "neutral" in quiet(c.inp(x=0.2), 0.05)
     assert "gripper_close" in quiet(c.inp("gripper_close"), 0.05)
     assert quiet(c.inp("deadman"), 0.05) == ""
+
+
+def test_a_quiet_input_while_the_link_is_lost_does_not_clear_the_restart_guard():
+    # found by the property campaign: the guard was cleared on the very tick the link was lost (the input was
+    # fresh and quiet), so the first input after the link returned moved at once, sticks pushed
+    op, c = armed()
+    for _ in range(5):
+        step(op, c, c.inp(), hb_age=5.0)                  # lost link, quiet input, deadman up
+    ok, codes = step(op, c, c.inp("deadman", "gripper_open", x=1.0))   # link back, pushed and held
+    assert not ok and "WAIT_FOR_NEUTRAL" in codes

@@ -703,10 +703,7 @@ KNOWN_FAILING: dict[int, dict[str, str]] = {
     1: {"f": "at a wall contact near a singularity (WALL_CONTACT + DECELERATE_FOR_SINGULARITY, long arm pushed "
              "left) the reversed stick is HALT_FOR_SINGULARITY: the Cartesian step away raises the condition "
              "number, so backing out moves nothing"},
-    2: {"d": _DEAD_STOP,
-        "e": "operator_state.step clears need_neutral and need_deadman_release from the input of the tick on "
-             "which the link is lost (it excludes a stale input, not a lost link), so the first input after the "
-             "link returns moves at once, sticks pushed and deadman held"},
+    2: {"d": _DEAD_STOP},
 }
 
 

@@ -212,7 +212,9 @@ class OperatorState:
         if not deadman:
             status.add(DEADMAN_RELEASED)
             ok = False
-        if not stale and self.need_neutral and self.armed and not self.estop_latched and not self.fault:
+        # a quiet input counts only from a live link: while the input is stale or the owner's heartbeat is lost,
+        # nothing the link hands over may clear the restart guard
+        if not (stale or lost) and self.need_neutral and self.armed and not self.estop_latched and not self.fault:
             if not quiet(inp, self.neutral_tolerance):
                 self.need_neutral = False
         if self.need_neutral:
