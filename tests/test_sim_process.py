@@ -30,11 +30,11 @@ def test_can_spec_accepts_udp_multicast_groups_with_ports():
         parse_can_spec("pcan:1")
 
 
-def _run_master(master: DriveMaster, seconds: float, targets=None):
+def _run_master(master: DriveMaster, seconds: float, targets=None, until=None):
     period = master.config.cycle_period_s
     t0 = next_t = time.monotonic()
     fb = master.feedback()
-    while time.monotonic() - t0 < seconds:
+    while time.monotonic() - t0 < seconds and not (until and until(fb)):
         fb = master.cycle(*(targets(time.monotonic() - t0, fb) if targets else (None, None)))
         next_t += period
         time.sleep(max(0.0, next_t - time.monotonic()))
@@ -58,7 +58,9 @@ def test_the_twin_in_its_own_process_is_driven_over_udp_multicast_and_its_death_
         bring_up_timeout_s=10.0,
     )
     buses = open_buses(spec, cfg.buses)
-    master = DriveMaster(cfg, buses=buses)
+    # the twin's physics falls behind real time when the host is loaded: wide following-error windows
+    master = DriveMaster(cfg, buses=buses, following_error_window_rad=dict.fromkeys(
+        [j for j, n in cfg.nodes.items() if n.mode == "csp" and not n.prismatic], 0.5))
     try:
         lines = [twin.stdout.readline() for _ in range(2)]  # pybullet prints its build time first
         assert any(ln.startswith("sim: 18 drives") for ln in lines), lines
@@ -73,14 +75,20 @@ def test_the_twin_in_its_own_process_is_driven_over_udp_multicast_and_its_death_
         def ramp(t, f):  # 0.2 rad in 1 s, then hold
             return q0 + (q - q0) * min(t, 1.0), None
 
-        fb = _run_master(master, 1.5, ramp)
+        hold = (q, None)
+
+        fb = _run_master(master, 1.0, ramp)
+        # then hold the target until the joint is there (a loaded host slows the twin's physics, not its logic)
+        there = lambda f: abs(f.position("long_arm_wrist1") - q[i]) < 0.01  # noqa: E731
+        fb = _run_master(master, 6.0, lambda t, f: hold, until=there)
         assert fb.enabled, [str(f) for f in fb.faults]
         assert fb.position("long_arm_wrist1") == pytest.approx(q[i], abs=0.01)
         master.quick_stop("test")
-        fb = _run_master(master, 1.0)
+        stopped = lambda f: all(s.value == "SWITCH_ON_DISABLED" for s in f.states) and f.brakes.all()  # noqa: E731
+        fb = _run_master(master, 5.0, until=stopped)
         assert all(s.value == "SWITCH_ON_DISABLED" for s in fb.states) and fb.brakes.all()
         assert master.enable()
-        fb = _run_master(master, 1.5)
+        fb = _run_master(master, 5.0, until=lambda f: f.enabled)
         assert fb.enabled
         os.kill(twin.pid, signal.SIGKILL)
         twin.wait(timeout=10)
