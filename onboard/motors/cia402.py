@@ -4,7 +4,9 @@ transitions.
 Section 6.3 of CiA 402-2 v4.1 ("Finite state automaton"): the drive's power-state machine is driven by the
 controlword 0x6040 and reported in the statusword 0x6041. This module holds both sides:
 - :func:`state_from_statusword` (table 30, state coding) for the master,
-- :func:`statusword_for` and :func:`next_state` (table 27/28, transitions 2..16) for the drive emulator,
+- :func:`statusword_for` and :func:`next_state` (table 27/28, transitions 2..15): the device side as this master
+  expects it, used by its own tests as a reference model (the twin in ``sim/`` has its own state machine,
+  ``sim/cia402.py``, with transition 16 and the quick-stop options, so that the two cannot share a bug),
 - :func:`controlword_toward_enabled` the master's walk SWITCH ON DISABLED -> ... -> OPERATION ENABLED.
 """
 
