@@ -62,3 +62,18 @@ def test_is_clear_matches_the_unpruned_collision_query(model):
         if min(abs(robot.distance_m - 0.05), abs(ground.distance_m - 0.02)) < 1e-6:
             continue
         assert model.is_clear(q, 0.05, 0.02) == expected
+
+
+def test_near_pairs_pruned_finds_exactly_the_pairs_and_distances_of_the_exhaustive_query(model):
+    """The supervisor's watched pairs (sphere bounds, then exact distances) = every pair within the horizon by
+    the collision query with the horizon as security margin."""
+    rng = np.random.default_rng(21)
+    for _ in range(300):
+        q = model.random_q(rng)
+        for arm in ("long_arm", "short_arm"):
+            for h in (0.05, 0.1, 0.25):
+                a = {r.pair_index: r.distance_m for r in model.near_pairs(q, arm, h)}
+                b = {r.pair_index: r.distance_m for r in model.near_pairs_pruned(q, arm, h)}
+                assert set(a) == set(b), (arm, h, set(a) ^ set(b))
+                for k in a:
+                    assert abs(a[k] - b[k]) < 1e-6

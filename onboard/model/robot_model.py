@@ -487,6 +487,30 @@ class RobotModel:
         out.sort(key=lambda r: r.distance_m)
         return out
 
+    def near_pairs_pruned(self, q: np.ndarray, arm: str, horizon_m: float,
+                          ground: bool = False) -> list[DistanceResult]:
+        """The same pairs and distances as :meth:`near_pairs`, closest first, for a fraction of its cost: the
+        sphere bounds (one numpy product) rule out every pair whose lower bound is beyond the horizon, and only
+        the rest get an exact coal distance (``near_pairs`` reads every pair's collision result from Python).
+        Added for the supervisor (issue 11: every pair within ``collision_watch_m`` is constrained)."""
+        gd = self._data_ground[arm] if ground else self._data_robot[arm]
+        pairs = self._subset_pairs[(arm, ground)]
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, gd, q)
+        lb = self.pair_lower_bounds(q).take(pairs)
+        with np.errstate(invalid="ignore"):
+            cand = pairs[~(lb >= horizon_m + BOUND_SLACK_M)]   # NaN (non-finite q) counts as near
+        out = []
+        done: set[int] = set()
+        for k in cand.tolist():
+            pin.computeDistance(self.geom, gd, k)
+            done.add(k)
+            r = self._result(arm, gd, k)
+            if r.distance_m < horizon_m:
+                out.append(r)
+        self._evaluated[id(gd)] = done
+        out.sort(key=lambda r: r.distance_m)
+        return out
+
     def is_ground_pair(self, pair_index: int) -> bool:
         return bool(self._is_ground_pair[pair_index])
 

@@ -17,8 +17,9 @@ normal (d > threshold), 1 limited (d <= threshold), 2 operator input while limit
 pair within the threshold).
 
 Pairs: *every* pair within ``collision_watch_m`` gets its row, not only each arm's closest, so sliding along
-one obstacle into a corner with a second is limited on both (found per arm by one collision query with the
-watch distance as security margin, ``RobotModel.near_pairs``; a pair shared by both arms is constrained once).
+one obstacle into a corner with a second is limited on both (found per arm within the
+watch distance, ``RobotModel.near_pairs_pruned``: sphere bounds first, exact distances for the rest; a pair
+shared by both arms is constrained once).
 The supervisor's final exact check of the candidate compares every such pair (:meth:`is_safe`).
 """
 
@@ -74,7 +75,7 @@ class SelfCollision:
         m, w = self.model, self.cfg.collision_watch_m
         robot, ground, near = {}, {}, {}
         for arm in ARMS:
-            close = m.near_pairs(q, arm, w)
+            close = m.near_pairs_pruned(q, arm, w)
             robot[arm] = close[0] if close else m.min_distance(q, arm)
             for r in close:
                 near.setdefault(r.pair_index, r)
