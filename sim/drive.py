@@ -401,6 +401,9 @@ class DriveEmulator:
                 self._compute_inc_per_joint(),
                 self._compute_velocity_user_per_joint(),
                 self._compute_interpolation_period_s(),
+                od.get(0x6065),
+                od.get(0x6066) / 1000.0,
+                od.get(0x6060),
             )
         return self._cache
 
@@ -417,19 +420,22 @@ class DriveEmulator:
         return self._params()[8]
 
     def tick(self, now: float) -> None:
-        hb_s, consumers, cycle_s = self._params()[:3]
+        prm = self._cache or self._params()
+        hb_s, consumers, cycle_s = prm[0], prm[1], prm[2]
         if hb_s and not self.heartbeat_stopped and self.nmt is not p.NmtState.BOOT_UP:
             if self._hb_last_s is None or now - self._hb_last_s >= hb_s:
                 self._hb_last_s = now
                 self.outbox.append((p.HEARTBEAT + self.node_id, bytes([self.nmt])))
         if self._consumers:
-            for sub, last in list(self._consumers.items()):
-                timeout_s = consumers.get(sub, 0.0)
-                if last is not None and timeout_s > 0 and now - last > timeout_s:
-                    self._consumers[sub] = None
-                    self.events.append((now, "heartbeat consumer timeout"))
-                    self._emcy(EMCY_HEARTBEAT, now)
-                    self._abort_connection(now, "heartbeat consumer timeout")
+            expired = [
+                s for s, last in self._consumers.items()
+                if last is not None and consumers.get(s, 0.0) > 0 and now - last > consumers[s]
+            ]
+            for sub in expired:
+                self._consumers[sub] = None
+                self.events.append((now, "heartbeat consumer timeout"))
+                self._emcy(EMCY_HEARTBEAT, now)
+                self._abort_connection(now, "heartbeat consumer timeout")
         if (
             cycle_s
             and self.state is State.OPERATION_ENABLED
@@ -483,7 +489,7 @@ class DriveEmulator:
 
     @property
     def mode(self) -> int:
-        return self.od.get(0x6060)
+        return self._params()[11]
 
     def _interpolated(self, now: float) -> tuple[float, float]:
         period = max(self._interpolation_period_s(), 1e-4)
@@ -518,11 +524,12 @@ class DriveEmulator:
             self._fault(EMCY_SYNC_PERIOD, now)
 
     def _check_following_error(self, now: float) -> None:
-        window = self.od.get(0x6065)
-        if self.phase != "follow" or self.mode != MODE_CSP or window == 0xFFFFFFFF:
+        prm = self._params()
+        window = prm[9]
+        if self.phase != "follow" or prm[11] != MODE_CSP or window == 0xFFFFFFFF:
             self._fe_since_s = None
             return
-        err = abs(self.position_user(self.demand_q) - self.position_user(self.q))
+        err = abs((self.demand_q - self.q) * prm[5] * prm[6])  # position units between demand and actual
         if err <= window:
             self._fe_since_s = None
             self.following_error = False
@@ -530,7 +537,7 @@ class DriveEmulator:
         if self._fe_since_s is None:
             self._fe_since_s = now
             self.events.append((now, f"following error {err:.0f} > window {window}"))
-        if now - self._fe_since_s > self.od.get(0x6066) / 1000.0:
+        if now - self._fe_since_s > prm[10]:
             self.following_error = True
             self._fault(EMCY_FOLLOWING_ERROR, now)
 
@@ -559,7 +566,7 @@ class DriveEmulator:
         dt = self.dt_s
         delay = self._params()[3]
         if self.phase == "follow":
-            if self.mode == MODE_CSP:
+            if self._params()[11] == MODE_CSP:
                 self.demand_q, self.demand_v = self._interpolated(now)
             self._check_following_error(now)
         elif self.phase == "ramp":
@@ -599,6 +606,8 @@ class DriveEmulator:
                 target_pos = v
             elif key == (0x60FF, 0):
                 self._new_velocity_target(v)
+            else:
+                self._cache = None  # another mapped object (e.g. 0x6060): parameters may change
         if cw is not None:
             self._apply_controlword(cw, now)
         if target_pos is not None and self.phase == "follow" and self.mode == MODE_CSP:
