@@ -96,7 +96,7 @@ def evaluate(log_path: Path) -> dict:
         out[f"{key}_samples"] = n
     c = SafetyConfig()
     out["d0_m"], out["limit_m"] = c.d0_m, c.d0_m - c.measured_distance_tolerance_m
-    codes = [set(m.get("codes", [])) for _, m in log.topic("/supervisor/status")]
+    codes = [set(m.get("active_codes", [])) for _, m in log.topic("/supervisor/status")]
     out["ticks_following_error"] = sum("FOLLOWING_ERROR" in s for s in codes)
     out["ticks_measured_too_close"] = sum("MEASURED_TOO_CLOSE" in s for s in codes)
     out["ticks_halt_for_collision"] = sum("HALT_FOR_COLLISION" in s for s in codes)
