@@ -243,11 +243,13 @@ class SwitchPlanner:
             # paper 5.3: a random configuration that is safe (thresholds + pad), inside the walls and, with a
             # roadmap, in the part of the free space the start can reach
             rng = np.random.default_rng(request.random_seed)
+            start_validity = self.start_validity(q_start)
             goal_q = random_reachable_configuration(
                 m, self.validity, rng, q_start, self._usable_roadmap(q_start, request),
                 self.config.motion_check_step_rad, self.roadmap_settings.connect_tries,
                 pad_m=self.config.clearance_pad_m, margin_rad=self.config.joint_margin_rad,
-                start_validity=self.start_validity(q_start))
+                start_validity=start_validity, start_pads=self.pads(start_validity, q_start),
+                join_search_s=JOIN_SEARCH_S)
             request = replace(request, goal_q=goal_q, random_seed=None)
         goal = resolve_goal(m, self.presets, q_start, request)
         err = joint_limit_error(m, q_start, "start configuration", StartOutsideLimitsError)
@@ -289,6 +291,20 @@ class SwitchPlanner:
             return self.validity
         return StateValidity(self.model, thr, gthr, self.validity.walls, check=self.validity.check)
 
+    def pads(self, validity: StateValidity, *qs: np.ndarray) -> tuple[float, float]:
+        """(clearance pad, wall pad) of a search whose end points are ``qs``: at most ``clearance_pad_m`` and at
+        most half of each end point's own margin, so both stay strictly valid; a start at a wall (within its
+        tolerance) is valid, so the wall pad may go down to minus that tolerance."""
+        cfg = self.config
+        pad = max(0.0, min(cfg.clearance_pad_m, *(0.5 * x for q in qs for x in validity.margins_m(q))))
+
+        def wall_room(e: float) -> float:  # inside (e < 0): half the room; at/over the wall: just its excess
+            return -0.5 * e if e < 0 else -e - 1e-4
+
+        wall_pad = max(-WALL_TOLERANCE_M - 1e-4,
+                       min(cfg.clearance_pad_m, *(wall_room(validity.wall_excess(q)[0]) for q in qs)))
+        return pad, wall_pad
+
     def _threshold_for(self, r) -> float:
         return self.validity.ground_threshold_m if r.body_other == "ground" else self.validity.threshold_m
 
@@ -320,14 +336,7 @@ class SwitchPlanner:
         validity = self.start_validity(q_start)
         thr, gthr = validity.threshold_m, validity.ground_threshold_m
         # the pad is at most half the start's and goal's own margins, so both stay strictly valid
-        pad = max(0.0, min(cfg.clearance_pad_m, *(0.5 * x for x in (*validity.margins_m(q_start),
-                                                                    *validity.margins_m(goal)))))
-        # a start at a wall (within its tolerance) is valid: the pad may go down to minus that tolerance
-        def wall_room(e: float) -> float:  # inside (e < 0): half the room; at/over the wall: just its excess
-            return -0.5 * e if e < 0 else -e - 1e-4
-
-        wall_pad = max(-WALL_TOLERANCE_M - 1e-4, min(cfg.clearance_pad_m, wall_room(validity.wall_excess(q_start)[0]),
-                                                     wall_room(validity.wall_excess(goal)[0])))
+        pad, wall_pad = self.pads(validity, q_start, goal)
         template = q_start.copy()
         check = validity.clear_check(pad, wall_pad).for_free_joints(template, free)
         dense_validity = validity
@@ -362,7 +371,7 @@ class SwitchPlanner:
         if rm is not None:
             ts = time.perf_counter()
             answer = roadmap_path(rm, q_start[free], goal[free], check, cfg.motion_check_step_rad,
-                                  self.roadmap_settings.connect_tries)
+                                  self.roadmap_settings.connect_tries, box)
             search_s += time.perf_counter() - ts
             if answer.path is not None:
                 attempts += 1
@@ -472,23 +481,27 @@ def _greedy(waypoints: list[np.ndarray], motion_ok: Callable[[np.ndarray, np.nda
     return out
 
 
+JOIN_SEARCH_S = 0.15  # RRT-Connect time for a start (or goal) that joins no roadmap node in a straight line
 SHORTCUT_TRIES = 40  # random shortcuts of a roadmap path (its graph path zigzags between sparse nodes)
 MAJOR_COMPONENT = 0.05  # a component with at least this fraction of the nodes counts when saying "not connected"
 
 
 def roadmap_path(rm: Roadmap, x_start: np.ndarray, x_goal: np.ndarray, check, step_rad: float,
-                 tries: int) -> RoadmapAnswer:
-    """Step 2 of the module docstring, in the free joints."""
+                 tries: int, box: JointBox | None = None) -> RoadmapAnswer:
+    """Step 2 of the module docstring, in the free joints. With ``box``, a start or goal that joins no node
+    in a straight line gets a short search to its nearest nodes (``Roadmap.join``)."""
     if check.motion_ok(x_start, x_goal, step_rad):
         return RoadmapAnswer(np.array([x_start, x_goal]), [], [], False)
-    s_nodes = rm.connect(x_start, check, step_rad, tries)
-    g_nodes = rm.connect(x_goal, check, step_rad, tries)
+    s_nodes, s_pre = rm.join(x_start, check, step_rad, tries, box, JOIN_SEARCH_S)
+    g_nodes, g_pre = rm.join(x_goal, check, step_rad, tries, box, JOIN_SEARCH_S)
     common = rm.components(s_nodes) & rm.components(g_nodes)
     if s_nodes and g_nodes and common:
         nodes = rm.shortest_path([j for j in s_nodes if rm.component[j] in common],
                                  [j for j in g_nodes if rm.component[j] in common])
         if nodes is not None:
-            pts = [x_start, *rm.nodes[nodes], x_goal]
+            head = [x_start] if s_pre is None else list(s_pre[:-1])   # s_pre ends at nodes[0]
+            tail = [x_goal] if g_pre is None else list(g_pre[::-1][1:])   # g_pre runs goal -> nodes[-1]
+            pts = [*head, *rm.nodes[nodes], *tail]
             pts = shortcut(pts, lambda a, b: check.motion_ok(a, b, step_rad), np.random.default_rng(len(pts)),
                            SHORTCUT_TRIES)
             return RoadmapAnswer(np.array(pts), s_nodes, g_nodes, False)

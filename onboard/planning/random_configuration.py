@@ -15,6 +15,7 @@ import numpy as np
 from onboard.model.robot_model import RobotModel
 from onboard.planning.dense_validation import WALL_TOLERANCE_M
 from onboard.planning.errors import PlanningError
+from onboard.planning.rrt_connect import JointBox
 from onboard.planning.validity import StateValidity
 
 
@@ -56,18 +57,27 @@ def random_reachable_configuration(
     margin_rad: float = 0.02,
     max_candidates: int = 200,
     start_validity: StateValidity | None = None,
+    start_pads: tuple[float, float] = (0.0, -WALL_TOLERANCE_M),
+    join_search_s: float = 0.0,
 ) -> np.ndarray:
     """A random safe configuration (as :func:`random_safe_configuration`, other joints from ``start``) that
     the start can reach: joined to one of the start's roadmap components. Without a roadmap (not built
     yet, or the start's other joints differ from its template) any safe one; the plan then validates it.
     ``start_validity``: what a motion from the start must keep (a start in the limited zone keeps its own
-    clearance, ``SwitchPlanner.start_validity``); the start may touch a wall within its tolerance."""
+    clearance, ``SwitchPlanner.start_validity``), with ``start_pads`` (clearance, walls) no looser than the
+    plan's own (``SwitchPlanner.pads``), so that a start joined here is joined by the plan too; a start that
+    joins no node in a straight line gets ``join_search_s`` of RRT-Connect to its nearest nodes
+    (``Roadmap.join``)."""
     if roadmap is None:
         return random_safe_configuration(model, validity, rng, start, pad_m, margin_rad)
     free = roadmap.free
     check = validity.clear_check(pad_m, pad_m).for_free_joints(start, free)
-    start_check = (start_validity or validity).clear_check(0.0, -WALL_TOLERANCE_M).for_free_joints(start, free)
-    reach = roadmap.components(roadmap.connect(np.asarray(start)[free], start_check, step_rad, tries))
+    start_check = (start_validity or validity).clear_check(*start_pads).for_free_joints(start, free)
+    x0 = np.asarray(start, dtype=float)[free]
+    lo = np.minimum(model.lower[free] + margin_rad, x0)
+    hi = np.maximum(model.upper[free] - margin_rad, x0)
+    box = JointBox(free, lo, hi)
+    reach = roadmap.components(roadmap.join(x0, start_check, step_rad, tries, box, join_search_s)[0])
     if not reach:
         return random_safe_configuration(model, validity, rng, start, pad_m, margin_rad)
     for _ in range(max_candidates):

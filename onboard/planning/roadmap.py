@@ -173,6 +173,24 @@ class Roadmap:
                 seen.add(c)
         return out
 
+    def join(self, x: np.ndarray, check: FreeJointCheck, step_rad: float, tries: int, box=None,
+             search_s: float = 0.0, nearest: int = 3) -> tuple[list[int], np.ndarray | None]:
+        """(nodes, path): the nodes ``x`` reaches in a straight line (:meth:`connect`; path None), else, with a
+        search box and time, the first of its ``nearest`` nodes RRT-Connect reaches from ``x`` within
+        ``search_s`` in all ([node], waypoints from ``x`` to it): a start hemmed in near d0 or a wall joins
+        the roadmap through a short search."""
+        nodes = self.connect(x, check, step_rad, tries)
+        if nodes or box is None or search_s <= 0.0 or not len(self.nodes):
+            return nodes, None
+        from onboard.planning.rrt_connect import plan_rrt_connect
+
+        order = np.argsort(np.linalg.norm(self.nodes - x, axis=1))[:nearest].tolist()
+        for j in order:
+            out = plan_rrt_connect(box, x, self.nodes[j], check, step_rad, 1.0, 0.05, search_s / len(order))
+            if out.solved:
+                return [j], out.waypoints
+        return [], None
+
     def components(self, nodes: list[int]) -> set[int]:
         return {int(self.component[j]) for j in nodes}
 
