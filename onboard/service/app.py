@@ -386,11 +386,11 @@ class OnboardService:
         self.link.statustext(SEV_CRITICAL, f"STOP: {why}"[:50])
 
     def _after_stop(self, fb) -> None:
-        """While stopped, the setpoints follow the measurement (the drives stopped where their ramp ended);
-        once the operator has reset and the drives are enabled again, the supervisor restarts from there."""
+        """While stopped (category 1) the drives run their own quick-stop ramp and ignore targets; the
+        supervisor holds. Once the operator has reset and the drives are enabled again, the supervisor restarts
+        from the measured positions (where the ramp ended), logged as a new segment of setpoints."""
         op = self.supervisor.operator
         if self._stopping:
-            self.q_setpoint = self.q_measured.copy()
             if not (op.estop_latched or op.fault):   # reset by the operator: bring the drives back
                 self._stopping = ""
                 self._reenable()
