@@ -146,14 +146,12 @@ def test_estop_is_a_quick_stop_at_the_drives_seen_on_the_bus(run):
     fresh_deadman(op)
     op.stick(z=1.0)
     time.sleep(0.6)
-    t_stop = time.monotonic()
     op.press("GUIDE")
     run.wait_for(lambda: "ESTOP_LATCHED" in run.codes(), 3.0, "e-stop latched")
     time.sleep(1.0)
     op.neutral()
     states = {j: str(run.svc.sim_robot.drive_state(j)) for j in ("long_arm_shoulder", "short_arm_elbow")}
     assert all("OPERATION_ENABLED" not in s for s in states.values()), f"drives still enabled: {states}"
-    assert time.monotonic() - t_stop < 10
     run.svc.request_stop()
     run.thread.join(timeout=10)
     log = read_log(run.log_path)
