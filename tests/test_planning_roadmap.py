@@ -139,3 +139,58 @@ def test_build_settings_are_a_budget_in_nodes(model, presets):
     a = pl.build_roadmap()
     b = pl.build_roadmap()
     assert len(a.nodes) == 60 and np.array_equal(a.nodes, b.nodes) and np.array_equal(a.edges, b.edges)
+
+
+def limited_start(model, presets, target_m):
+    """Folded, the long arm's shoulder tipped forward until the closest pair is at about ``target_m``."""
+    q = presets.configuration("folded", "folded")
+    k = model.q_index("long_arm_shoulder")
+    for a in np.linspace(q[k], q[k] + 1.2, 1200):
+        q2 = q.copy()
+        q2[k] = a
+        if model.min_distance(q2, "long_arm").distance_m <= target_m:
+            return q2
+    raise AssertionError("no limited-zone start found")
+
+
+def test_a_start_just_above_d0_gets_reachable_random_goals_and_paths(walled, model, presets):
+    pl, rm, s = walled
+    q0 = limited_start(model, presets, s.d0_m + 2e-4)
+    d = model.min_distance_all(q0)[0].distance_m
+    assert s.d0_m < d < s.d0_m + 5e-4
+    for seed in range(4):
+        path = pl.plan(q0, SwitchRequest(random_seed=seed))
+        assert np.array_equal(path.waypoints[0], q0)
+        assert_safe_inside_walls(pl, path)
+
+
+# reached by a teleop session of bench/bench_planner.py (start 145 of 300): the long arm's upper arm 0.0401 m
+# from the short arm's yaw link, just above d0, no roadmap node in a straight line from it
+HEMMED_IN = [0.0, 0.323475513757, 1.636682101651, 0.088563238373, -0.449701108868, 1.461166584378, 0.24672024833,
+             0.0, 0.0, 0.049227019632, 1.124180365066, 0.318558427467, -0.521576226459, 0.950967664558,
+             0.091912690034, 0.0]
+
+
+def test_a_start_hemmed_in_at_d0_joins_the_roadmap_through_a_short_search(walled, model, presets):
+    pl, rm, s = walled
+    q0 = np.array(HEMMED_IN)
+    assert s.d0_m < model.min_distance_all(q0)[0].distance_m < s.d0_m + 2e-4
+    path = pl.plan(q0, SwitchRequest(random_seed=20261357))
+    assert path.method == "roadmap" and np.array_equal(path.waypoints[0], q0)
+    assert_safe_inside_walls(pl, path)
+
+
+def test_join_searches_to_the_nearest_nodes_when_no_straight_motion_reaches_one(walled, model, presets):
+    pl, rm, s = walled
+    from onboard.planning.rrt_connect import JointBox
+
+    q0 = presets.configuration("extended", "extended")
+    free = rm.free
+    check = pl.validity.clear_check(0.005, 0.005).for_free_joints(q0, free)
+    box = JointBox(free, model.lower[free], model.upper[free])
+    x0 = q0[free] + 1e-3   # not a node itself
+    assert rm.join(x0, check, 0.02, 0)[0] == []   # no straight motion tried
+    nodes, path = rm.join(x0, check, 0.02, 0, box, search_s=10.0)
+    assert len(nodes) == 1 and np.allclose(path[0], x0) and np.allclose(path[-1], rm.nodes[nodes[0]])
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        assert check.motion_ok(a, b, 0.02)
