@@ -49,7 +49,7 @@ def test_gs402_joint_gets_its_factor_group_velocity_unit_and_every_stop_object()
     # 4 rad/s^2 at the joint = 4 * 160 / (2 pi) motor rev/s^2 = x 60 rpm/s = x 100 in 0.01 rpm/s
     assert w[(0x6085, 0)] == round(4.0 * 160 / (2 * math.pi) * 60 * 100)
     # URDF elbow limits +-2.6 rad in urad-ish units, plus the encoder offset scaled into them
-    offset = 533_020 * 6_283_185 / (131072 * 160)
+    offset = round(533_020 * 6_283_185 / (131072 * 160))
     assert w[(0x607D, 2)] == round(2.6 * 6_283_185 / (2 * math.pi) + offset)
     assert w[(0x607D, 1)] == round(-2.6 * 6_283_185 / (2 * math.pi) + offset)
     # URDF effort 120 N m through gear 160 on a 1.27 N m rated motor: 590.6 per mille

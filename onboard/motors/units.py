@@ -85,7 +85,8 @@ class DriveUnits:
         res = resolution[0] / resolution[1]
         if feed is not None and gear_drive is not None:
             f, g_d = feed[0] / feed[1], gear_drive[0] / gear_drive[1]
-            pos, offset = k * f * node.gear_ratio / g_d, node.zero_offset_counts * f / (res * g_d)
+            # the drive reports whole position units: the zero reads as the rounded offset
+            pos, offset = k * f * node.gear_ratio / g_d, float(round(node.zero_offset_counts * f / (res * g_d)))
         else:
             pos, offset = k * node.gear_ratio * res, float(node.zero_offset_counts)
         if node.referencing == "homing":
