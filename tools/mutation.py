@@ -32,8 +32,7 @@ SAFETY_TESTS = ["tests/test_safety_stages.py", "tests/test_safety_operator_state
                 "tests/test_safety_properties_mutation.py"]
 # module -> the fast tests run against its mutants (no real-time, no end-to-end, no property campaigns)
 TARGETS: dict[str, list[str]] = {
-    "onboard/safety/operator_state.py": ["tests/test_safety_operator_state.py",
-                                         "tests/test_safety_properties_mutation.py"],
+    "onboard/safety/operator_state.py": SAFETY_TESTS,
     "onboard/teleop/operator_input.py": ["tests/test_safety_operator_state.py", "tests/test_groundstation_input.py",
                                          "tests/test_safety_properties_mutation.py"],
     "onboard/motors/cia402.py": ["tests/test_motors_cia402.py", "tests/test_safety_properties_mutation.py"],
@@ -66,6 +65,7 @@ def _configure(root: Path, module: str, tests: list[str]) -> list[str]:
     text = (root / "pyproject.toml").read_text()
     text += ("\n[tool.mutmut]\n"
              'source_paths = ["onboard/"]\n'
+             'also_copy = ["models/", "sim/", "groundstation/", "tools/"]\n'
              f'only_mutate = ["{module}"]\n'
              f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
              'pytest_add_cli_args = ["-p", "no:cacheprovider", "-p", "no:xdist", "-x", "-q"]\n')
@@ -81,11 +81,14 @@ def run_module(module: str, limit_s: float, mutmut: str) -> dict:
         t0 = time.monotonic()
         env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
         timed_out = False
+        log = root / "mutmut-run.log"
         try:
-            subprocess.run([mutmut, "run", "--max-children", "1"], cwd=root, env=env, timeout=limit_s,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, check=False)
+            with log.open("w") as f:
+                subprocess.run([mutmut, "run", "--max-children", "1"], cwd=root, env=env, timeout=limit_s,
+                               stdout=f, stderr=subprocess.STDOUT, check=False)
         except subprocess.TimeoutExpired:
             timed_out = True
+        run_log = log.read_text(errors="replace")
         seconds = time.monotonic() - t0
         res = subprocess.run([mutmut, "results", "--all", "true"], cwd=root, env=env, capture_output=True,
                              text=True, check=False).stdout
@@ -108,6 +111,8 @@ def run_module(module: str, limit_s: float, mutmut: str) -> dict:
         out = dict(counts, total=len(status), seconds=round(seconds, 1), tests=tests,
                    killed_fraction=round((counts["killed"] + counts["timeout"]) / checked, 4) if checked else None,
                    time_limit_reached=timed_out, survivors=survivors)
+        if checked == 0:   # mutmut stopped before testing (clean tests failing, nothing to mutate): say why
+            out["error"] = run_log[-3000:]
         return {"result": out, "diffs": diffs}
 
 
@@ -115,7 +120,7 @@ def merge_results(updates: dict[str, dict]) -> None:
     data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     mut = data.setdefault("mutation", {})
     for key, res in updates.items():
-        mut[key] = {k: v for k, v in res.items() if k != "survivors"} | {"survivors": res["survivors"]}
+        mut[key] = {k: v for k, v in res.items() if k != "error"}
     RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
@@ -144,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{res['survived']}, no tests {res['no_tests']}, not run {res['not_run']}: killed fraction "
               f"{'n/a' if frac is None else f'{frac:.3f}'} in {res['seconds']:.0f} s"
               + (" (time limit reached)" if res["time_limit_reached"] else ""), flush=True)
+        if "error" in res:
+            print("  mutmut did not test any mutant; the end of its output:\n" + res["error"], flush=True)
         for name, diff in r["diffs"].items():
             print(f"  survived: {name}\n" + "\n".join("    " + line for line in diff.splitlines()), flush=True)
         if not a.no_write:
