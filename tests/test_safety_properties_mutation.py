@@ -113,3 +113,188 @@ def test_a_nan_stick_is_not_neutral(axis):
 
 def test_a_nan_first_stick_is_not_neutral():
     assert not OperatorInput(stamp_s=0.0, x=math.nan).sticks_neutral()
+
+
+# ---------------------------------------------------------------------------------------------- operator state
+# The operator state machine's contract, field by field: the verdict, its reason (shown to the operator, so it
+# must say what to do), the events it logs, the owner and who latched the e-stop, and per tick the status flags
+# and codes. Expected values are the documented behaviour (module docstring of operator_state.py, issue 11).
+from onboard.safety.operator_state import OperatorState, quiet  # noqa: E402
+from onboard.safety.status import SupervisorStatus  # noqa: E402
+
+OWNER, OTHER = 255, 200
+
+
+def _inp(seq: int, *held: str, x: float = 0.0, r: float = 0.0, pressed: tuple[str, ...] = (), stamp: float = 0.0,
+         sysid: int = OWNER) -> OperatorInput:
+    return OperatorInput(stamp_s=stamp, source_sysid=sysid, x=x, r=r, held=frozenset(held),
+                         pressed=frozenset(pressed), seq=seq)
+
+
+def _v(verdict) -> tuple[bool, str]:
+    return verdict.ok, verdict.reason
+
+
+def _tick(op: OperatorState, inp: OperatorInput | None, now: float = 0.0, hb: float = 0.1):
+    st = SupervisorStatus()
+    ok = op.step(inp, now, hb, st)
+    return ok, st
+
+
+def test_operator_state_starts_disarmed_unlatched_and_guarded():
+    op = OperatorState(0.3, 3.0, 0.05)
+    assert (op.stale_input_s, op.link_lost_s, op.neutral_tolerance) == (0.3, 3.0, 0.05)
+    assert (op.armed, op.owner, op.estop_latched, op.estop_by, op.fault, op.fault_detail) == \
+        (False, None, False, None, "", "")
+    assert op.need_neutral is True and op.need_deadman_release is True
+    assert op.events == [] and op.take_events() == []
+    ok, st = _tick(op, _inp(1))
+    assert not ok and list(st.codes) == ["DISARMED", "DEADMAN_RELEASED"]
+
+
+def test_quiet_says_why_an_input_does_not_allow_a_start():
+    assert quiet(None, 0.05) == "no operator input"
+    assert quiet(_inp(1, x=0.2), 0.05) == "sticks must be neutral"
+    assert quiet(_inp(1, r=-0.2), 0.05) == "sticks must be neutral"
+    assert quiet(_inp(1, "track_left", "gripper_open", "deadman"), 0.05) == "release gripper_open, track_left"
+    assert quiet(_inp(1, "deadman", x=0.04), 0.05) == ""
+
+
+def test_arm_verdicts_reasons_owner_and_events():
+    op = OperatorState(0.3, 3.0, 0.05)
+    assert _v(op.arm(OWNER, _inp(1, x=0.5))) == (False, "cannot arm: sticks must be neutral")
+    assert op.arm(OWNER, _inp(1, "flipper_front_up")).reason == "cannot arm: release flipper_front_up"
+    assert _v(op.arm(OWNER, _inp(1), heartbeat_ok=False)) == (False, f"cannot arm: no HEARTBEAT from sysid {OWNER}")
+    assert _v(op.arm(OWNER, _inp(1), drive_fault=True)) == (False, "cannot arm: DRIVE_FAULT latched ()")
+    assert not op.armed and op.owner is None and op.take_events() == []
+    op.need_neutral = op.need_deadman_release = False
+    v = op.arm(OWNER, _inp(1))
+    assert (v.ok, v.reason, bool(v)) == (True, "armed", True)
+    assert op.armed and op.owner == OWNER and op.need_neutral and op.need_deadman_release
+    assert op.take_events() == [f"armed by sysid {OWNER}"] and op.events == []
+    assert _v(op.arm(OWNER, _inp(2, x=1.0))) == (True, "already armed")
+    assert _v(op.arm(OTHER, _inp(2))) == (False, f"robot is owned by sysid {OWNER}")
+    assert op.take_events() == []
+    op2 = OperatorState(0.3, 3.0, 0.05)
+    assert _v(op2.arm(OTHER, None)) == (True, "armed") and op2.owner == OTHER    # no input yet may arm
+
+
+def test_arm_is_refused_while_a_latch_is_set_and_names_it():
+    op = OperatorState(0.3, 3.0, 0.05)
+    op.trigger_estop(OTHER)
+    assert _v(op.arm(OWNER, _inp(1))) == (False, "cannot arm: E-STOP latched (reset it first)")
+    op = OperatorState(0.3, 3.0, 0.05)
+    op.report_drive_fault("node 12 overcurrent")
+    assert _v(op.arm(OWNER, _inp(1))) == (False, "cannot arm: DRIVE_FAULT latched (node 12 overcurrent)")
+    op.report_fault("PROTECTIVE_STOP", "second")
+    assert (op.fault, op.fault_detail) == ("DRIVE_FAULT", "node 12 overcurrent")     # the first latch stays
+    assert op.take_events() == ["DRIVE_FAULT: node 12 overcurrent"]
+    assert not op.armed
+
+
+def test_disarm_logs_only_when_armed_and_guards_the_restart():
+    op = OperatorState(0.3, 3.0, 0.05)
+    op.disarm("nothing")
+    assert op.take_events() == []
+    op.arm(OWNER, _inp(1))
+    op.take_events()
+    op.need_neutral = op.need_deadman_release = False
+    op.disarm("link lost")
+    assert (op.armed, op.owner, op.need_neutral, op.need_deadman_release) == (False, None, True, True)
+    assert op.take_events() == ["disarmed: link lost"]
+    op.arm(OWNER, _inp(2))
+    op.take_events()
+    op.disarm()
+    assert op.take_events() == ["disarmed"]
+
+
+def test_estop_trigger_and_reset_verdicts_and_events():
+    op = OperatorState(0.3, 3.0, 0.05)
+    assert _v(op.reset_estop(OWNER, _inp(1))) == (True, "E-STOP not latched")
+    op.arm(OWNER, _inp(1))
+    op.take_events()
+    op.need_neutral = op.need_deadman_release = False
+    op.trigger_estop(OTHER)
+    assert (op.estop_latched, op.estop_by, op.need_neutral, op.need_deadman_release) == (True, OTHER, True, True)
+    op.trigger_estop(OTHER)
+    assert op.take_events() == [f"E-STOP by sysid {OTHER}"]                       # once
+    assert _v(op.reset_estop(OTHER, _inp(2))) == (False, f"E-STOP reset refused: robot is owned by sysid {OWNER}")
+    assert _v(op.reset_estop(OWNER, _inp(2, x=0.3))) == (False, "E-STOP reset refused: sticks must be neutral")
+    assert _v(op.reset_estop(OWNER, _inp(2, "gripper_close"))) == (False, "E-STOP reset refused: release gripper_close")
+    assert _v(op.reset_estop(OWNER, None)) == (False, "E-STOP reset refused: no operator input")
+    assert op.estop_latched and op.take_events() == []
+    op.need_neutral = op.need_deadman_release = False
+    assert _v(op.reset_estop(OWNER, _inp(3))) == (True, "E-STOP reset")
+    assert (op.estop_latched, op.estop_by, op.need_neutral, op.need_deadman_release) == (False, None, True, True)
+    assert op.take_events() == [f"E-STOP reset by sysid {OWNER}"]
+    dis = OperatorState(0.3, 3.0, 0.05)                          # disarmed: anyone may reset
+    dis.trigger_estop(None)
+    assert _v(dis.reset_estop(OTHER, _inp(1))) == (True, "E-STOP reset")
+
+
+def test_fault_reset_verdicts_and_events():
+    op = OperatorState(0.3, 3.0, 0.05)
+    op.arm(OWNER, _inp(1))
+    op.report_drive_fault("node 3 following error")
+    op.take_events()
+    assert _v(op.reset_fault(OTHER, _inp(2))) == (False, f"fault reset refused: robot is owned by sysid {OWNER}")
+    assert _v(op.reset_fault(OWNER, _inp(2, x=-0.3))) == (False, "fault reset refused: sticks must be neutral")
+    assert op.fault == "DRIVE_FAULT" and op.take_events() == []
+    op.need_neutral = op.need_deadman_release = False
+    assert _v(op.reset_fault(OWNER, _inp(3))) == (True, "fault reset")
+    assert (op.fault, op.fault_detail, op.need_neutral, op.need_deadman_release) == ("", "", True, True)
+    assert op.take_events() == [f"fault reset by sysid {OWNER} (DRIVE_FAULT)"]
+    assert _v(op.reset_fault(OWNER, _inp(4))) == (True, "fault reset")
+    assert op.take_events() == [f"fault reset by sysid {OWNER}"]
+
+
+def test_step_flags_codes_and_boundaries():
+    op = OperatorState(0.3, 3.0, 0.05)
+    op.arm(OWNER, _inp(1))
+    ok, st = _tick(op, _inp(2), now=0.3, hb=3.0)             # age exactly at the limits: not stale, not lost
+    assert not ok and list(st.codes) == ["DEADMAN_RELEASED"]
+    assert (st.watchdog_stale, st.link_lost, st.estop_latched, st.deadman_held) == (False, False, False, False)
+    assert not op.need_neutral and not op.need_deadman_release     # quiet and released on a live link
+    ok, st = _tick(op, _inp(3, "deadman"), now=0.3, hb=3.0)
+    assert ok and list(st.codes) == [] and st.deadman_held
+    ok, st = _tick(op, _inp(4, "deadman"), now=0.30001 + 0.3, hb=0.1)   # stale by 10 us
+    assert not ok and list(st.codes) == ["STALE_INPUT"] and st.watchdog_stale and op.need_neutral
+    ok, st = _tick(op, _inp(5, "deadman", stamp=1.0), now=1.0, hb=3.00001)
+    assert not ok and list(st.codes) == ["LINK_LOST"] and st.link_lost and not st.watchdog_stale
+    ok, st = _tick(op, _inp(6, "deadman", stamp=math.nan), now=1.0, hb=math.nan)
+    assert not ok and list(st.codes) == ["STALE_INPUT", "LINK_LOST"]
+    ok, st = _tick(op, None, now=1.0)
+    assert not ok and list(st.codes) == ["STALE_INPUT", "DEADMAN_RELEASED"] and not st.deadman_held
+    ok, st = _tick(op, _inp(7, "deadman", x=0.5, stamp=1.0), now=1.0)
+    assert not ok and list(st.codes) == ["WAIT_FOR_NEUTRAL"]
+    ok, st = _tick(op, _inp(8, "deadman", stamp=1.0), now=1.0)
+    assert not ok and list(st.codes) == ["WAIT_FOR_DEADMAN"] and not op.need_neutral
+    ok, st = _tick(op, _inp(9, stamp=1.0), now=1.0)
+    assert not ok and list(st.codes) == ["DEADMAN_RELEASED"] and not op.need_deadman_release
+    ok, st = _tick(op, _inp(10, "deadman", stamp=1.0), now=1.0)
+    assert ok
+
+
+def test_step_takes_each_inputs_edges_once_and_reports_every_latch():
+    op = OperatorState(0.3, 3.0, 0.05)
+    op.arm(OWNER, _inp(1))
+    stop = _inp(2, pressed=("estop",), sysid=OTHER)
+    ok, st = _tick(op, stop)
+    assert op.estop_latched and op.estop_by == OTHER and st.estop_latched
+    assert list(st.codes) == ["ESTOP_LATCHED", "DEADMAN_RELEASED", "WAIT_FOR_NEUTRAL"]
+    assert op.reset_estop(OWNER, _inp(3)).ok
+    _tick(op, stop)                                     # the same input again: its edge was taken
+    assert not op.estop_latched
+    ok, st = _tick(op, _inp(4, pressed=("estop_reset",)))
+    assert not op.estop_latched                         # a reset edge with nothing latched does nothing
+    _tick(op, _inp(5, pressed=("estop",)))
+    _tick(op, _inp(6, x=0.4, pressed=("estop_reset",)))
+    assert op.estop_latched                             # refused: stick pushed
+    _tick(op, _inp(7, pressed=("estop_reset",)))
+    assert not op.estop_latched
+    op.report_fault("PROTECTIVE_STOP", "measured distance below d0 - 5 mm")
+    ok, st = _tick(op, _inp(8, "deadman"))
+    assert not ok and "PROTECTIVE_STOP" in list(st.codes)
+    op.disarm()
+    ok, st = _tick(op, _inp(9, "deadman"))
+    assert list(st.codes) == ["DISARMED", "PROTECTIVE_STOP"]      # no WAIT_FOR_NEUTRAL while disarmed
