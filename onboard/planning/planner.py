@@ -8,9 +8,10 @@ thread (``switch.py``) runs it off the control loop. Steps:
    A random safe goal (paper 5.3) is drawn from the part of the free space the start can reach: a seeded
    valid sample inside the walls that joins the start's roadmap component (``random_configuration.py``).
 2. The roadmap of the walled free space (``roadmap.py``; both arms, when the request's other joints match
-   its template): start and goal joined to the same component give a path at once (graph path, then
-   straight shortcuts). Joined to different components: RRT-Connect still gets ``disconnected_search_s``,
-   then :class:`GoalNotConnectedError` says which arm and what blocks it (``reasons.py``).
+   its template): start and goal joined (by a straight motion, or, hemmed in, a short search to the nearest
+   nodes) to the same component give a path at once (graph path, then straight shortcuts). Joined to
+   different components: RRT-Connect still gets ``disconnected_search_s``, then
+   :class:`GoalNotConnectedError` says which arm and what blocks it (``reasons.py``).
 3. Otherwise ``algorithm`` (RRT-Connect) over the free joints (both arms: 12; one arm locked: 6) with
    validity "within limits and d >= threshold + pad" (``validity.py``), where pad = min(clearance_pad_m,
    the start's and goal's own margins) so that a start or goal that is valid but nearer than threshold +
