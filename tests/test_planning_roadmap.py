@@ -194,3 +194,17 @@ def test_join_searches_to_the_nearest_nodes_when_no_straight_motion_reaches_one(
     assert len(nodes) == 1 and np.allclose(path[0], x0) and np.allclose(path[-1], rm.nodes[nodes[0]])
     for a, b in zip(path[:-1], path[1:], strict=True):
         assert check.motion_ok(a, b, 0.02)
+
+
+def test_with_a_closed_gripper_and_a_raised_flipper_switches_still_come_from_the_roadmap(walled, model, presets):
+    """Other grippers and flippers than the roadmap's: its paths are proposals, re-checked with the real values."""
+    pl, rm, s = walled
+    q0 = presets.configuration("folded", "folded")
+    q0[model.q_index("long_arm_gripper")] = 0.04
+    q0[model.q_index("front_flipper")] = 0.5
+    assert not rm.matches(q0)
+    path = pl.plan(q0, SwitchRequest(long_arm="extended", short_arm="extended"))
+    assert path.method == "roadmap"
+    assert np.all(path.waypoints[:, model.q_index("long_arm_gripper")] == 0.04)
+    assert np.all(path.waypoints[:, model.q_index("front_flipper")] == 0.5)
+    assert_safe_inside_walls(pl, path)

@@ -7,11 +7,11 @@ thread (``switch.py``) runs it off the control loop. Steps:
    error names the closest pair) and goal. Any failure raises a named :class:`PlanningError`: no motion.
    A random safe goal (paper 5.3) is drawn from the part of the free space the start can reach: a seeded
    valid sample inside the walls that joins the start's roadmap component (``random_configuration.py``).
-2. The roadmap of the walled free space (``roadmap.py``; both arms, when the request's other joints match
-   its template): start and goal joined (by a straight motion, or, hemmed in, a short search to the nearest
-   nodes) to the same component give a path at once (graph path, then straight shortcuts). Joined to
-   different components: RRT-Connect still gets ``disconnected_search_s``, then
-   :class:`GoalNotConnectedError` says which arm and what blocks it (``reasons.py``).
+2. The roadmap of the walled free space (``roadmap.py``; requests of both arms): start and goal joined
+   (by a straight motion, or, hemmed in, a short search to the nearest nodes) to the same component give a
+   path at once (graph path, then straight shortcuts). Joined to different components (and the request's
+   grippers and flippers as in the roadmap's template): RRT-Connect still gets ``disconnected_search_s``,
+   then :class:`GoalNotConnectedError` says which arm and what blocks it (``reasons.py``).
 3. Otherwise ``algorithm`` (RRT-Connect) over the free joints (both arms: 12; one arm locked: 6) with
    validity "within limits and d >= threshold + pad" (``validity.py``), where pad = min(clearance_pad_m,
    the start's and goal's own margins) so that a start or goal that is valid but nearer than threshold +
@@ -230,8 +230,11 @@ class SwitchPlanner:
             return Roadmap.load(out, key)
 
     def _usable_roadmap(self, q_start: np.ndarray, request: SwitchRequest) -> Roadmap | None:
+        """The roadmap for a request of both arms. Its edges hold for its template (grippers, flippers); with
+        other values of those joints it still proposes paths, which the dense re-validation checks with the
+        request's own values, but "not connected" is only said when the template matches."""
         rm = self.roadmap
-        if rm is None or request.lock is not None or not rm.matches(q_start):
+        if rm is None or request.lock is not None:
             return None
         return rm
 
@@ -384,7 +387,7 @@ class SwitchPlanner:
                     return finish(waypoints, dense, "roadmap")
                 dense_failures += 1
                 last = f"roadmap path, dense re-validation: {dense.describe()}"
-            elif answer.disconnected:
+            elif answer.disconnected and rm.matches(q_start):
                 disconnected = answer
         # 3. sampling-based search; a roadmap that says "not connected" leaves it a short search only
         if disconnected is not None:

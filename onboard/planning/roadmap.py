@@ -17,10 +17,11 @@ length), query state, then shortened by straight shortcuts. Two joined to differ
 path *in the roadmap*: a sampled roadmap can miss a narrow passage, so the planner still gives RRT-Connect a
 short search before it says so (``planner.py``).
 
-The roadmap holds for the template it was built with (the non-planning joints: grippers and flippers); the
-planner uses it only when the request's template is the same. Built once per model, walls, thresholds and
-settings, in the switch's start-up thread, and cached on disk (``cache_path``) under a hash of all of those,
-so a restart loads it in milliseconds.
+The roadmap's edges hold for the template it was built with (the non-planning joints: grippers and
+flippers). With other values of those the planner still takes its paths as proposals, checked densely with
+the request's own values, but says "not connected" only when the template matches. Built once per model,
+walls, thresholds and settings (by the switch, in a child process: ``roadmap_build.py``) and cached on disk
+(``cache_path``) under a hash of all of those, so a restart loads it in milliseconds.
 """
 
 from __future__ import annotations
