@@ -30,7 +30,9 @@ RESULTS = REPO / "bench" / "results.json"
 SAFETY_TESTS = ["tests/test_safety_stages.py", "tests/test_safety_operator_state.py",
                 "tests/test_safety_extra_wall_frames.py", "tests/test_teleop_modes.py",
                 "tests/test_safety_properties_mutation.py"]
-# module -> the fast tests run against its mutants (no real-time, no end-to-end, no property campaigns)
+# module -> the fast tests run against its mutants (no real-time, no end-to-end, no property campaigns).
+# Not listed: onboard/safety/deadman.py, estop.py, watchdog.py - nothing imports them since operator_state.py
+# replaced them (issue 11), so every mutant of theirs would survive untested; they are dead code.
 TARGETS: dict[str, list[str]] = {
     "onboard/safety/operator_state.py": SAFETY_TESTS,
     "onboard/teleop/operator_input.py": ["tests/test_safety_operator_state.py", "tests/test_groundstation_input.py",
@@ -44,9 +46,6 @@ TARGETS: dict[str, list[str]] = {
     "onboard/safety/projection.py": SAFETY_TESTS,
     "onboard/safety/config.py": SAFETY_TESTS,
     "onboard/safety/status.py": SAFETY_TESTS,
-    "onboard/safety/deadman.py": SAFETY_TESTS,
-    "onboard/safety/estop.py": SAFETY_TESTS,
-    "onboard/safety/watchdog.py": SAFETY_TESTS,
     "onboard/safety/motion_request.py": SAFETY_TESTS,
 }
 
