@@ -43,10 +43,12 @@ from onboard.link.endpoint import MavlinkEndpoint
 from onboard.link.params import ParamStore
 from onboard.model import TRACK_JOINTS, Presets, RobotModel
 from onboard.motors.buses import CanSpecError, open_buses
+from onboard.motors.errors import MotorsError
 from onboard.motors.master import DriveMaster
 from onboard.planning.switch import ConfigurationSwitch
 from onboard.record import topics as T
 from onboard.record.recorder import Recorder
+from onboard.safety.measured import LAG_TICKS
 from onboard.safety.motion_request import MotionRequest
 from onboard.safety.status import DRIVE_FAULT, INTERNAL_ERROR, PROTECTIVE_STOP, SupervisorStatus
 from onboard.safety.supervisor import Supervisor
@@ -161,14 +163,19 @@ class OnboardService:
         q0[self.model.q_index("long_arm_gripper")] = self.presets.gripper_open_m
         q0[self.model.q_index("short_arm_gripper")] = self.presets.gripper_open_m
         buses = self._open_buses(q0)
-        self.master = DriveMaster(cfg.motors, buses=buses, frame_hook=self.reporter.can_hook)
+        self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
+        try:
+            self.master = DriveMaster(cfg.motors, buses=buses, frame_hook=self.reporter.can_hook,
+                                      following_error_window_rad=self._following_error_windows(),
+                                      urdf_path=cfg.model.path(cfg.model.urdf))
+        except MotorsError as e:   # e.g. a SocketCAN txqueuelen too short for one cycle's burst (names the fix)
+            raise StartupError(f"drives: {e}") from e
         self._master_idx = np.array([self.model.q_index(j) if j in self.model.joint_names else -1
                                      for j in self.master.joint_names])
         self._csp = self._master_idx >= 0
         self._track_idx = [self.master.joint_names.index(j) for j in TRACK_JOINTS]
         for load in self.master.bus_loads.values():
             self.event("INFO", load.describe())
-        self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
         self.teleop = TeleopController(self.model, self.presets, cfg.teleop, self.dt_s)
         # the planner gets its own model: RobotModel keeps scratch data and is not thread-safe
         self.switch = ConfigurationSwitch(
@@ -199,8 +206,10 @@ class OnboardService:
             raise StartupError(f"drive bring-up: {e}") from e
         q_meas = self._measured_q(fb, q0)
         self.supervisor.seed(q_meas)
-        derived = {"following_error_window": dict(zip(self.model.joint_names,
-                                                      self.supervisor.following_error_bounds.tolist(), strict=True))}
+        derived = {"following_error_bound": dict(zip(self.model.joint_names,
+                                                     self.supervisor.following_error_bounds.tolist(), strict=True)),
+                   "drive_following_error_window": self._following_error_windows(),
+                   "bringup_report": getattr(self.master, "bringup_report", None)}
         self.reporter.config({**self.cfg.to_log_dict(), "derived": derived},
                              source="configuration + derived (onboard/safety/measured.py)")
         self.q_setpoint = q_meas.copy()
@@ -242,6 +251,15 @@ class OnboardService:
             return buses
         self._owned_buses = []
         return None
+
+    def _following_error_windows(self) -> dict[str, float]:
+        """The drives' following-error windows (0x6065), per joint, from the supervisor's bound: the error one
+        joint alone may have (``tol / L_j``, ``measured.py``) plus the lag along the path the supervisor allows
+        (``LAG_TICKS`` periods at the joint's velocity limit), since a drive compares with its own interpolated
+        demand, not with the range of recent setpoints."""
+        lag_s = LAG_TICKS * self.dt_s
+        w = self.supervisor.following_error_bounds + self.model.velocity_limit * self.cfg.safety.velocity_scale * lag_s
+        return {j: float(w[self.model.q_index(j)]) for j in self.model.joint_names}
 
     def _measured_q(self, fb, base: np.ndarray) -> np.ndarray:
         q = np.array(base, dtype=float)
@@ -403,10 +421,10 @@ class OnboardService:
                                "(motion needs neutral sticks and a fresh deadman press)")
 
     def _reenable(self) -> None:
-        if self.master.faults:
+        """After the operator's reset: an e-stop or protective stop only latched the commanded quick stop, so
+        ``enable()`` brings the drives back; a drive's own fault needs the fault reset the operator asked for."""
+        if not self.master.enable():
             self.master.fault_reset()
-        else:
-            self.master.enable()
         self._reseed_when_enabled = True
 
     def _internal_error(self, e: Exception, now: float) -> None:
