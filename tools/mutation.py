@@ -72,7 +72,7 @@ def _configure(root: Path, module: str, tests: list[str]) -> list[str]:
     return tests
 
 
-def run_module(module: str, limit_s: float, mutmut: str) -> dict:
+def run_module(module: str, limit_s: float, mutmut: str, children: int = 1) -> dict:
     with tempfile.TemporaryDirectory(prefix="mutation-") as d:
         root = Path(d)
         _snapshot(root)
@@ -83,7 +83,7 @@ def run_module(module: str, limit_s: float, mutmut: str) -> dict:
         log = root / "mutmut-run.log"
         try:
             with log.open("w") as f:
-                subprocess.run([mutmut, "run", "--max-children", "1"], cwd=root, env=env, timeout=limit_s,
+                subprocess.run([mutmut, "run", "--max-children", str(children)], cwd=root, env=env, timeout=limit_s,
                                stdout=f, stderr=subprocess.STDOUT, check=False)
         except subprocess.TimeoutExpired:
             timed_out = True
@@ -127,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="./run mutation", description=__doc__.split("\n")[0])
     p.add_argument("modules", nargs="*", help=f"default: all of {', '.join(TARGETS)}")
     p.add_argument("--limit-s", type=float, default=900.0, help="wall-clock limit per module (s)")
+    p.add_argument("--children", type=int, default=1, help="mutmut worker processes (default 1)")
     p.add_argument("--no-write", action="store_true", help="print only, leave bench/results.json alone")
     a = p.parse_args(argv)
     mutmut = shutil.which("mutmut") or str(Path(sys.executable).with_name("mutmut"))
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     updates = {}
     for module in modules:
-        r = run_module(module, a.limit_s, mutmut)
+        r = run_module(module, a.limit_s, mutmut, a.children)
         res = r["result"]
         updates[_key(module)] = res
         frac = res["killed_fraction"]
