@@ -298,3 +298,59 @@ def test_step_takes_each_inputs_edges_once_and_reports_every_latch():
     op.disarm()
     ok, st = _tick(op, _inp(9, "deadman"))
     assert list(st.codes) == ["DISARMED", "PROTECTIVE_STOP"]      # no WAIT_FOR_NEUTRAL while disarmed
+
+
+# ---------------------------------------------------------------------------------------------- projection
+# The supervisor's final check hides a wrong projection (it brakes or holds instead), so the projection is
+# checked alone against an exact reference: for m <= 4 constraints, every subset S is tried as the active set
+# (equality projection dq0 - A_S^T lam with A_S A_S^T lam = A_S dq0 - b_S), and the candidate that is feasible
+# with lam >= 0 is the unique minimiser (KKT conditions of a strictly convex QP, Nocedal & Wright 16.1).
+import numpy as np  # noqa: E402
+
+from onboard.safety.projection import project_onto_halfspaces  # noqa: E402
+
+
+def _reference_projection(dq0: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    best = None
+    for r in range(len(b) + 1):
+        for subset in itertools.combinations(range(len(b)), r):
+            act = list(subset)
+            if act:
+                As = A[act]
+                lam = np.linalg.lstsq(As @ As.T, As @ dq0 - b[act], rcond=None)[0]
+                if np.any(lam < -1e-12):
+                    continue
+                x = dq0 - As.T @ lam
+            else:
+                x = dq0
+            if np.all(A @ x <= b + 1e-9) and (best is None or np.sum((x - dq0) ** 2) < np.sum((best - dq0) ** 2)):
+                best = x
+    return best
+
+
+def test_projection_is_the_euclidean_projection_onto_the_halfspaces():
+    rng = np.random.default_rng(2026)
+    n_active = 0
+    for _ in range(1500):
+        n, m = int(rng.integers(2, 7)), int(rng.integers(1, 5))
+        A = rng.normal(size=(m, n))
+        b = rng.normal(scale=0.5, size=m) + 0.2        # the origin (hold) is feasible, as in the supervisor
+        b = np.maximum(b, 0.0)
+        dq0 = rng.normal(size=n) * 2.0
+        got = project_onto_halfspaces(dq0, A, b)
+        want = _reference_projection(dq0, A, b)
+        assert np.all(A @ got <= b + 1e-9), "infeasible result"
+        assert np.allclose(got, want, atol=1e-8), (A, b, dq0, got, want)
+        n_active += int(np.any(A @ dq0 > b))
+    assert n_active > 1000
+
+
+def test_projection_leaves_a_feasible_step_alone_and_handles_no_constraints():
+    dq0 = np.array([0.3, -0.2, 0.1])
+    assert project_onto_halfspaces(dq0, np.zeros((0, 3)), np.zeros(0)) is dq0
+    A, b = np.array([[1.0, 0.0, 0.0]]), np.array([0.3])          # exactly on the boundary: unchanged
+    assert np.array_equal(project_onto_halfspaces(dq0, A, b), dq0)
+    A, b = np.array([[1.0, 0.0, 0.0]]), np.array([0.1])          # one wall: only the outward part goes
+    assert np.allclose(project_onto_halfspaces(dq0, A, b), [0.1, -0.2, 0.1], atol=1e-12)
+    A, b = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), np.array([0.1, 0.05])   # a corner: both clipped
+    assert np.allclose(project_onto_halfspaces(dq0, A, b), [0.1, -0.05, 0.1], atol=1e-12)
