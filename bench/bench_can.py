@@ -126,7 +126,7 @@ def in_process(duration_s: float, sync_source: str) -> dict[str, float]:
             frames[bus].append((msg.arbitration_id, bytes(msg.data)))
 
     cfg = dataclasses.replace(MotorsConfig(), sync_source=sync_source)
-    with SimRig(cfg, frame_hook=hook) as rig:
+    with SimRig(cfg, frame_hook=hook, tolerant=False) as rig:
         t0 = time.monotonic()
         rig.master.bring_up()
         bring_up_s = time.monotonic() - t0

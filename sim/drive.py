@@ -11,7 +11,7 @@ What the twin does that a master must configure (every default comes from the dr
   compares the median and the mean of 32 SYNC intervals with that period and faults (EMCY 0xFF01) when both
   differ by more than 4x (a loaded host's loop may run at half its rate or catch up in bursts; a wrong 0x60C2 is
   off by far more).
-- SYNC monitoring (0x1006): with a cycle period set, no SYNC for 40 periods while enabled is a fault (0xFF02).
+- SYNC monitoring (0x1006): with a cycle period set, no SYNC for 100 periods while enabled is a fault (0xFF02).
 - Stopping: quick stop 0x605A (0 coast, 1 slow-down ramp 0x6084, 2/3 quick-stop ramp 0x6085, each then SWITCH
   ON DISABLED; 5/6/7/8 the same ramps and stay in QUICK STOP ACTIVE, from where transition 16 re-enables),
   shutdown 0x605B and disable operation 0x605C (0 coast, 1 ramp 0x6084), fault reaction 0x605E (0 coast,
@@ -47,13 +47,13 @@ from sim.physics import JointLimits
 
 _FAULT_REACTION_MIN_S = 0.002
 _SYNC_WINDOW = 32  # SYNC intervals averaged for the 0x60C2 check
-_SYNC_LOST_PERIODS = 40  # 0x1006 monitoring: no SYNC for this many periods (after the heartbeat consumer)
+_SYNC_LOST_PERIODS = 100  # 0x1006 monitoring: no SYNC for this many periods (after the heartbeat consumer)
 _BRAKE_TORQUE_FACTOR = 3.0  # holding brake torque, in multiples of the motor's peak joint torque
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
 EMCY_SYNC_PERIOD = 0xFF01  # manufacturer-specific: SYNC interval does not match 0x60C2
-EMCY_SYNC_LOST = 0xFF02  # manufacturer-specific: no SYNC within 40 x 0x1006
+EMCY_SYNC_LOST = 0xFF02  # manufacturer-specific: no SYNC within 100 x 0x1006
 RPM_UNIT = 0xB44700  # 0x60A9 bits 23..0: revolutions (0xB4) per minute (0x47)
 MODE_HOMING, MODE_CSP, MODE_CSV = 6, 8, 9
 

@@ -6,6 +6,7 @@ parallel test processes or threads never hear each other.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import uuid
 from collections.abc import Callable, Mapping
@@ -21,6 +22,22 @@ from sim.hardware import JointHardware
 from sim.robot import SimulatedRobot
 
 TargetsFn = Callable[[float, Feedback], tuple[object, object]]
+TOLERANT_HEARTBEAT_S = 0.4
+TOLERANT_PDO_CYCLES = 60
+
+
+def _tolerant(config: MotorsConfig) -> MotorsConfig:
+    nodes = {
+        j: dataclasses.replace(
+            n,
+            heartbeat_timeout_s=max(n.heartbeat_timeout_s, TOLERANT_HEARTBEAT_S),
+            master_heartbeat_timeout_s=max(n.master_heartbeat_timeout_s, TOLERANT_HEARTBEAT_S),
+        )
+        for j, n in config.nodes.items()
+    }
+    return dataclasses.replace(
+        config, nodes=nodes, pdo_timeout_cycles=max(config.pdo_timeout_cycles, TOLERANT_PDO_CYCLES)
+    )
 
 
 class SimRig:
@@ -32,12 +49,18 @@ class SimRig:
         physics_hz: float = 1000.0,
         hardware: Mapping[str, JointHardware] | None = None,
         master_buses: Mapping[str, can.BusABC] | None = None,
+        tolerant: bool = True,
         **master_kwargs: Any,
     ) -> None:
         """``hardware``: the twin's physical facts per joint where they differ from the configuration (a
         swapped drive, another motor); ``master_buses``: the master's buses (default: opened from the config);
-        ``master_kwargs``: more DriveMaster arguments (e.g. ``following_error_window_rad``)."""
+        ``master_kwargs``: more DriveMaster arguments (e.g. ``following_error_window_rad``). ``tolerant``: the
+        heartbeat consumer times (both ways) at least ``TOLERANT_HEARTBEAT_S`` and the PDO timeout at least
+        ``TOLERANT_PDO_CYCLES``, so that a test rig on a shared, loaded host survives the 150-200 ms stalls
+        seen there; tests of those times read them from ``rig.config``. Benchmarks pass False."""
         base = config or MotorsConfig()
+        if tolerant:
+            base = _tolerant(base)
         self.config = base.with_channels(f"rig-{uuid.uuid4().hex[:10]}")
         self.sim = SimulatedRobot(
             self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware

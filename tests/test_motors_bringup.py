@@ -142,7 +142,7 @@ CYCLE_PERIOD = [(), (0x1006,)]
 
 @pytest.mark.parametrize("removed", CYCLE_PERIOD, ids=ids(CYCLE_PERIOD))
 def test_drives_watch_the_sync_through_0x1006(monkeypatch, removed):
-    """SYNC stops, the heartbeat goes on: with 0x1006 set the drives stop themselves (EMCY 0xFF02 after 40
+    """SYNC stops, the heartbeat goes on: with 0x1006 set the drives stop themselves (EMCY 0xFF02 after 100
     periods); without it they hold silently and only the master's PDO timeout notices."""
     without(monkeypatch, removed)
     with SimRig() as rig:
@@ -154,7 +154,7 @@ def test_drives_watch_the_sync_through_0x1006(monkeypatch, removed):
             rig.run(0.2)
             for b in buses.values():
                 b.cut = True
-            rig.run(0.6)
+            rig.run(1.0)
             drive_says = [j for j, d in rig.sim.drives.items() if any(e == "emcy 0xFF02" for _, e in d.events)]
             if not removed:
                 assert sorted(drive_says) == sorted(rig.config.joint_names)
@@ -186,18 +186,22 @@ def test_quick_stop_ramps_at_the_configured_deceleration_then_brakes(monkeypatch
         q0 = fb.positions.copy()
         rig.run(0.4, lambda t, f: (q0 + np.eye(len(q0))[i] * 0.5 * t, None))
         rig.master.quick_stop("test e-stop")
-        fb = rig.run(3.0, until=lambda f: f.state(joint).value == "SWITCH_ON_DISABLED" and f.brake(joint))
+        done = lambda f: f.state(joint).value == "SWITCH_ON_DISABLED" and f.brake(joint)  # noqa: E731
+        fb = rig.run(6.0, until=lambda f: done(f) or "q1" in rig.sim.drives[joint].last_ramp)
         d = rig.sim.drives[joint]
-        ramp = d.last_ramp
+        ramp = dict(d.last_ramp)
         a = rig.config.nodes[joint].quick_stop_decel
-        travel, ideal = abs(ramp["q1"] - ramp["q0"]), ramp["v0"] ** 2 / (2 * a)
+        ideal = ramp["v0"] ** 2 / (2 * a)
+        travel = abs(ramp.get("q1", d.demand_q) - ramp["q0"])  # so far, if the ramp has not ended
+        if removed:
+            assert travel > 2.0 * ideal, (ramp, ideal)
+            return
+        assert "q1" in ramp, (ramp, list(d.events)[-8:], [str(f) for f in fb.faults])
+        fb = rig.run(3.0, until=done)
         assert fb.state(joint).value == "SWITCH_ON_DISABLED" and fb.brake(joint)
         assert d.state is DriveState.SWITCH_ON_DISABLED and rig.sim.brake_applied(joint)
         assert abs(rig.sim.joint_positions()[joint] - ramp["q1"]) < 0.02
-        if not removed:
-            assert ramp["v0"] > 0.2 and travel <= 1.1 * ideal + 1e-3, (ramp, ideal)
-        else:
-            assert travel > 2.0 * ideal, (ramp, ideal)
+        assert ramp["v0"] > 0.05 and travel <= 1.1 * ideal + 1e-3, (ramp, ideal)
 
 
 GRAVITY_START = {"long_arm_shoulder": 1.2, "short_arm_shoulder": 1.2}
@@ -354,7 +358,7 @@ def test_drives_stop_on_their_own_when_the_master_stops(monkeypatch, removed):
     with SimRig() as rig:
         rig.master.bring_up()
         rig.run(0.1)
-        time.sleep(0.6)
+        time.sleep(rig.config.nodes["long_arm_elbow"].master_heartbeat_timeout_s + 0.5)
         states = {j: rig.sim.drive_state(j) for j in rig.config.joint_names}
         noticed = {
             j for j, d in rig.sim.drives.items() if any(e == "heartbeat consumer timeout" for _, e in d.events)

@@ -106,7 +106,8 @@ def test_master_stopping_makes_every_drive_quick_stop_within_its_consumer_time()
     with SimRig() as rig:
         rig.master.bring_up()
         rig.run(0.2)
-        time.sleep(0.6)  # the control loop stops: no more cycles, no more master heartbeat
+        # the control loop stops: no more cycles, no more master heartbeat
+        time.sleep(rig.config.nodes["long_arm_elbow"].master_heartbeat_timeout_s + 0.5)
         for joint in rig.config.joint_names:
             d = rig.sim.drives[joint]
             consumer_s = rig.config.nodes[joint].master_heartbeat_timeout_s

@@ -44,7 +44,7 @@ def test_all_nodes_come_up_operation_enabled(rig):
     # the configuration the master wrote over SDO is what the drives now hold
     d = rig.sim.drives["left_track"]
     assert d.mode == 9 and d.od.get(0x1017) == 50 and d.od.get(0x6007) == 3
-    assert d.od.get(0x1016, 1) == (127 << 16) | 150
+    assert d.od.get(0x1016, 1) == (127 << 16) | round(1000 * rig.config.nodes["left_track"].master_heartbeat_timeout_s)
     assert rig.sim.drives["long_arm_elbow"].mode == 8
     # and the bring-up report lists it, per drive, with the read-back value
     rep = rig.master.bringup_report["drives"]["left_track"]

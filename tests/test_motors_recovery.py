@@ -36,7 +36,7 @@ def test_clean_shutdown_clears_the_heartbeat_consumers_and_the_next_start_resume
         rig.run(0.2)
         rig.master.shutdown()
         t_shutdown = time.monotonic()
-        time.sleep(0.4)
+        time.sleep(rig.config.nodes["long_arm_elbow"].master_heartbeat_timeout_s + 0.3)
         timed_out = [
             j for j, d in rig.sim.drives.items()
             if any(e == "heartbeat consumer timeout" and t > t_shutdown for t, e in d.events)
