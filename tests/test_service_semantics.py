@@ -150,8 +150,11 @@ def test_estop_is_a_quick_stop_at_the_drives_seen_on_the_bus(run):
     run.wait_for(lambda: "ESTOP_LATCHED" in run.codes(), 3.0, "e-stop latched")
     time.sleep(1.0)
     op.neutral()
-    states = {j: str(run.svc.sim_robot.drive_state(j)) for j in ("long_arm_shoulder", "short_arm_elbow")}
+    m = run.svc.model
+    arm_joints = [m.joint_names[i] for a in ("long_arm", "short_arm") for i in m.arm_q_indices[a]]
+    states = {j: str(run.svc.sim_robot.drive_state(j)) for j in arm_joints}
     assert all("OPERATION_ENABLED" not in s for s in states.values()), f"drives still enabled: {states}"
+    assert all(run.svc.sim_robot.brake_applied(j) for j in arm_joints), "a holding brake is not applied"
     run.svc.request_stop()
     run.thread.join(timeout=10)
     log = read_log(run.log_path)
@@ -159,6 +162,11 @@ def test_estop_is_a_quick_stop_at_the_drives_seen_on_the_bus(run):
     tx = [m for _, m in log.topic("/can/arm_long/tx")]
     qs = [m for m in tx if 0x200 <= m["arbitration_id"] < 0x280 and _cw(m) is not None and (_cw(m) & 0x06) == 0x02]
     assert qs, "no quick-stop controlword on the bus"
+    # the drives' statuswords (TPDO1): QUICK STOP ACTIVE (xxxx xxxx x00x 0111), then SWITCH ON DISABLED
+    # (x1xx 0000) with bit 14, the brake
+    sws = [_cw(m) for _, m in log.topic("/can/arm_long/rx") if 0x180 < m["arbitration_id"] < 0x200 and _cw(m)]
+    assert any(sw & 0x6F == 0x07 for sw in sws), "no drive reported QUICK STOP ACTIVE"
+    assert any(sw & 0x4F == 0x40 and sw & (1 << 14) for sw in sws), "no drive reported SWITCH ON DISABLED, braked"
 
 
 def _cw(frame: dict) -> int | None:
