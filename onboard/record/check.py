@@ -16,7 +16,8 @@ SRDF pruning), never from ``onboard.model``, so a bug in the supervisor's geomet
    pair already below d0 (e.g. after d0 was raised) passes while it does not get closer.
 4. Unselected joints: a ``/setpoints`` message carries ``group`` (the joints the motion source commanded that
    tick); every other joint keeps its previous setpoint exactly, or, if it was still moving, only brakes (same
-   direction, a step smaller by at least ``BRAKING_MIN_STEP``; coasting counts as motion). Logs without ``group`` skip this check and say so.
+   direction, a step smaller by at least ``BRAKING_MIN_STEP``; coasting counts as motion). Logs without
+   ``group`` skip this check and say so.
 5. Joint velocity and acceleration within limits, by finite differences of ``/setpoints`` (the supervisor's
    output; ``/joint_states`` if there are no setpoints): ``v_k = (q_k - q_{k-1}) / dt_k``,
    ``a_k = (v_k - v_{k-1}) / dt_k`` with ``dt_k = (tick_k - tick_{k-1}) * period_s`` when the message carries
