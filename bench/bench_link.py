@@ -114,35 +114,7 @@ def latency(n: int = 1500) -> dict[str, float]:
             "send_to_rx_stamp_p99_us": float(np.percentile(s, 99)), "samples": len(a)}
 
 
-FLOOD = r"""
-import os, socket, sys, time
-os.environ["MAVLINK20"] = "1"
-from onboard.link.dialect_loader import load_dialect
-d = load_dialect()
-mav = d.MAVLink(None, 77, 190)
-frames = []
-for i in range(64):
-    m = (d.MAVLink_manual_control_message(1, 900, -900, 500, 0, 1 << 6, 0) if i % 2
-         else d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
-    frames.append(bytes(m.pack(mav)))
-    mav.seq = (mav.seq + 1) % 256
-blob, i = b"", 0
-while len(blob) + len(frames[i % 64]) <= 1472:
-    blob += frames[i % 64]
-    i += 1
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-addr = ("127.0.0.1", int(sys.argv[1]))
-t_end = time.monotonic() + float(sys.argv[2])
-n = 0
-while time.monotonic() < t_end:
-    for _ in range(100):
-        try:
-            s.sendto(blob, addr)
-            n += 1
-        except OSError:
-            pass
-print(n, len(blob), i)
-"""
+FLOOD = ["-m", "bench.flood"]   # python -m bench.flood PORT SECONDS (a separate process)
 
 
 def _owner_latency(ep: MavlinkEndpoint, n: int, period_s: float = 0.004) -> np.ndarray:
@@ -193,8 +165,9 @@ def flood(duration_s: float = 8.0) -> dict[str, float]:
     res["quiet_io_thread_cpu_share"] = (time.clock_gettime(clock) - c0) / dt
     res["quiet_owner_p50_us"], res["quiet_owner_p99_us"] = np.percentile(quiet, 50), np.percentile(quiet, 99)
     # flood: a separate process (another machine's load is not on our GIL)
-    proc = subprocess.Popen([sys.executable, "-c", FLOOD, str(ep.local_address[1]), str(duration_s)],
-                            stdout=subprocess.PIPE, text=True, env=dict(os.environ, MAVLINK20="1"))
+    proc = subprocess.Popen([sys.executable, *FLOOD, str(ep.local_address[1]), str(duration_s)],
+                            stdout=subprocess.PIPE, text=True, env=dict(os.environ, MAVLINK20="1"),
+                            cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     time.sleep(1.0)
     c0, p0, t0 = time.clock_gettime(clock), time.process_time(), time.monotonic()
     before = dataclasses_counters(ep)

@@ -17,35 +17,7 @@ KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
 
 # a stranger on another machine: full datagrams (~1470 bytes) of valid frames, as fast as it can send
-FLOOD = r"""
-import os, socket, sys, time
-os.environ["MAVLINK20"] = "1"
-from onboard.link.dialect_loader import load_dialect
-d = load_dialect()
-mav = d.MAVLink(None, 77, 190)
-frames = []
-for i in range(64):
-    m = (d.MAVLink_manual_control_message(1, 900, -900, 500, 0, 1 << 6, 0) if i % 2
-         else d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
-    frames.append(bytes(m.pack(mav)))
-    mav.seq = (mav.seq + 1) % 256
-blob, i = b"", 0
-while len(blob) + len(frames[i % 64]) <= 1472:
-    blob += frames[i % 64]
-    i += 1
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-addr = ("127.0.0.1", int(sys.argv[1]))
-t_end = time.monotonic() + float(sys.argv[2])
-n = 0
-while time.monotonic() < t_end:
-    for _ in range(100):
-        try:
-            s.sendto(blob, addr)
-            n += 1
-        except OSError:
-            pass
-print(n, len(blob))
-"""
+FLOOD = ["-m", "bench.flood"]   # python -m bench.flood PORT SECONDS (a separate process)
 
 
 @pytest.mark.serial
@@ -58,8 +30,9 @@ def test_a_strangers_flood_of_full_datagrams_does_not_drop_the_owners_input(tmp_
         owner.heartbeat()
         wait_for(lambda: e.heartbeat_age_s(255) < 1)
         e.set_armed(True, 255)
-        flood = subprocess.Popen([sys.executable, "-c", FLOOD, str(e.local_address[1]), "4"],
-                                 stdout=subprocess.PIPE, text=True, env=env, cwd=os.getcwd())
+        flood = subprocess.Popen([sys.executable, *FLOOD, str(e.local_address[1]), "4"],
+                                 stdout=subprocess.PIPE, text=True, env=env,
+                                 cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         time.sleep(1.0)                                   # the flood is running
         io = [t for t in threading.enumerate() if t.name == "mavlink-io" and t.is_alive()]
         clock = time.pthread_getcpuclockid(io[0].ident)
@@ -78,7 +51,7 @@ def test_a_strangers_flood_of_full_datagrams_does_not_drop_the_owners_input(tmp_
         time.sleep(0.1)
         got = e.counters.valid_inputs - before
         out, _ = flood.communicate(timeout=20)
-        n_flood, size = (int(v) for v in out.split())
+        n_flood, size, _frames = (int(v) for v in out.split())
     finally:
         owner.close()
         e.stop()
