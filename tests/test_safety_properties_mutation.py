@@ -216,6 +216,7 @@ def test_estop_trigger_and_reset_verdicts_and_events():
     op.need_neutral = op.need_deadman_release = False
     op.trigger_estop(OTHER)
     assert (op.estop_latched, op.estop_by, op.need_neutral, op.need_deadman_release) == (True, OTHER, True, True)
+    assert op.events == [f"E-STOP by sysid {OTHER}"]                              # logged at the first press
     op.trigger_estop(OTHER)
     assert op.take_events() == [f"E-STOP by sysid {OTHER}"]                       # once
     assert _v(op.reset_estop(OTHER, _inp(2))) == (False, f"E-STOP reset refused: robot is owned by sysid {OWNER}")
@@ -252,27 +253,27 @@ def test_step_flags_codes_and_boundaries():
     op = OperatorState(0.3, 3.0, 0.05)
     op.arm(OWNER, _inp(1))
     ok, st = _tick(op, _inp(2), now=0.3, hb=3.0)             # age exactly at the limits: not stale, not lost
-    assert not ok and list(st.codes) == ["DEADMAN_RELEASED"]
+    assert ok is False and list(st.codes) == ["DEADMAN_RELEASED"]
     assert (st.watchdog_stale, st.link_lost, st.estop_latched, st.deadman_held) == (False, False, False, False)
-    assert not op.need_neutral and not op.need_deadman_release     # quiet and released on a live link
+    assert op.need_neutral is False and op.need_deadman_release is False   # quiet and released on a live link
     ok, st = _tick(op, _inp(3, "deadman"), now=0.3, hb=3.0)
-    assert ok and list(st.codes) == [] and st.deadman_held
+    assert ok is True and list(st.codes) == [] and st.deadman_held
     ok, st = _tick(op, _inp(4, "deadman"), now=0.30001 + 0.3, hb=0.1)   # stale by 10 us
-    assert not ok and list(st.codes) == ["STALE_INPUT"] and st.watchdog_stale and op.need_neutral
+    assert ok is False and list(st.codes) == ["STALE_INPUT"] and st.watchdog_stale and op.need_neutral
     ok, st = _tick(op, _inp(5, "deadman", stamp=1.0), now=1.0, hb=3.00001)
-    assert not ok and list(st.codes) == ["LINK_LOST"] and st.link_lost and not st.watchdog_stale
+    assert ok is False and list(st.codes) == ["LINK_LOST"] and st.link_lost and not st.watchdog_stale
     ok, st = _tick(op, _inp(6, "deadman", stamp=math.nan), now=1.0, hb=math.nan)
-    assert not ok and list(st.codes) == ["STALE_INPUT", "LINK_LOST"]
+    assert ok is False and list(st.codes) == ["STALE_INPUT", "LINK_LOST"]
     ok, st = _tick(op, None, now=1.0)
-    assert not ok and list(st.codes) == ["STALE_INPUT", "DEADMAN_RELEASED"] and not st.deadman_held
+    assert ok is False and list(st.codes) == ["STALE_INPUT", "DEADMAN_RELEASED"] and not st.deadman_held
     ok, st = _tick(op, _inp(7, "deadman", x=0.5, stamp=1.0), now=1.0)
-    assert not ok and list(st.codes) == ["WAIT_FOR_NEUTRAL"]
+    assert ok is False and list(st.codes) == ["WAIT_FOR_NEUTRAL"]
     ok, st = _tick(op, _inp(8, "deadman", stamp=1.0), now=1.0)
-    assert not ok and list(st.codes) == ["WAIT_FOR_DEADMAN"] and not op.need_neutral
+    assert ok is False and list(st.codes) == ["WAIT_FOR_DEADMAN"] and op.need_neutral is False
     ok, st = _tick(op, _inp(9, stamp=1.0), now=1.0)
-    assert not ok and list(st.codes) == ["DEADMAN_RELEASED"] and not op.need_deadman_release
+    assert ok is False and list(st.codes) == ["DEADMAN_RELEASED"] and op.need_deadman_release is False
     ok, st = _tick(op, _inp(10, "deadman", stamp=1.0), now=1.0)
-    assert ok
+    assert ok is True
 
 
 def test_step_takes_each_inputs_edges_once_and_reports_every_latch():
@@ -280,11 +281,16 @@ def test_step_takes_each_inputs_edges_once_and_reports_every_latch():
     op.arm(OWNER, _inp(1))
     stop = _inp(2, pressed=("estop",), sysid=OTHER)
     ok, st = _tick(op, stop)
-    assert op.estop_latched and op.estop_by == OTHER and st.estop_latched
+    assert ok is False and op.estop_latched and op.estop_by == OTHER and st.estop_latched
     assert list(st.codes) == ["ESTOP_LATCHED", "DEADMAN_RELEASED", "WAIT_FOR_NEUTRAL"]
     assert op.reset_estop(OWNER, _inp(3)).ok
     _tick(op, stop)                                     # the same input again: its edge was taken
     assert not op.estop_latched
+    _tick(op, _inp(21, pressed=("estop",)))
+    _tick(op, _inp(22))                                 # new quiet inputs without the reset edge: still latched
+    _tick(op, _inp(23, "deadman"))
+    assert op.estop_latched
+    assert op.reset_estop(OWNER, _inp(24)).ok
     ok, st = _tick(op, _inp(4, pressed=("estop_reset",)))
     assert not op.estop_latched                         # a reset edge with nothing latched does nothing
     _tick(op, _inp(5, pressed=("estop",)))
@@ -294,10 +300,10 @@ def test_step_takes_each_inputs_edges_once_and_reports_every_latch():
     assert not op.estop_latched
     op.report_fault("PROTECTIVE_STOP", "measured distance below d0 - 5 mm")
     ok, st = _tick(op, _inp(8, "deadman"))
-    assert not ok and "PROTECTIVE_STOP" in list(st.codes)
+    assert ok is False and "PROTECTIVE_STOP" in list(st.codes)
     op.disarm()
     ok, st = _tick(op, _inp(9, "deadman"))
-    assert list(st.codes) == ["DISARMED", "PROTECTIVE_STOP"]      # no WAIT_FOR_NEUTRAL while disarmed
+    assert ok is False and list(st.codes) == ["DISARMED", "PROTECTIVE_STOP"]   # no WAIT_FOR_NEUTRAL disarmed
 
 
 # ---------------------------------------------------------------------------------------------- projection
@@ -354,3 +360,56 @@ def test_projection_leaves_a_feasible_step_alone_and_handles_no_constraints():
     assert np.allclose(project_onto_halfspaces(dq0, A, b), [0.1, -0.2, 0.1], atol=1e-12)
     A, b = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), np.array([0.1, 0.05])   # a corner: both clipped
     assert np.allclose(project_onto_halfspaces(dq0, A, b), [0.1, -0.05, 0.1], atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------- configuration
+from onboard.config import ConfigError  # noqa: E402
+from onboard.safety.config import SafetyConfig  # noqa: E402
+
+
+def test_safety_config_validation_boundaries_and_messages():
+    import dataclasses
+
+    ok = SafetyConfig()
+    ok.validate()
+    cases = [
+        ({"long_arm_wall_lower_m": (-0.9, -0.65, 0.65)}, "safety.long_arm_wall_lower_m[2] = 0.65 (z) must be below"),
+        ({"short_arm_wall_upper_m": (-0.2, 0.5, 0.6)}, "safety.short_arm_wall_lower_m[0] = -0.2 (x) must be below"),
+        ({"d0_m": 0.05}, "safety.d0_m = 0.05: must be below safety.threshold_m = 0.05"),
+        ({"ground_d0_m": 0.03}, "safety.ground_d0_m = 0.03: must be below safety.ground_threshold_m = 0.03"),
+        ({"collision_watch_m": 0.049}, "safety.collision_watch_m = 0.049: must be >= the thresholds"),
+        ({"wall_extra_frames": ("base_link",)}, "safety.wall_extra_frames: 'base_link' is not a frame of long_arm"),
+    ]
+    for change, message in cases:
+        with pytest.raises(ConfigError) as e:
+            dataclasses.replace(ok, **change).validate()
+        assert message in str(e.value), (change, str(e.value))
+    # equality is allowed where the rule says ">=": the watch distance at the largest threshold
+    dataclasses.replace(ok, collision_watch_m=0.05).validate()
+    dataclasses.replace(ok, wall_extra_frames=("long_arm_wrist1", "short_arm_wrist1")).validate()
+
+
+# ---------------------------------------------------------------------------------------------- status
+from onboard.safety.status import ArmDistance  # noqa: E402
+
+
+def test_supervisor_status_to_dict_is_the_logged_shape():
+    """The keys of /supervisor/status (onboard/record/schemas.py, the HUD and log tools read them)."""
+    st = SupervisorStatus(source="cartesian", condition_number=12.5, watchdog_stale=True, link_lost=True,
+                          deadman_held=True, estop_latched=True, request_disarm=True, quick_stop=True,
+                          rejected_inputs=3, group=(1, 2), measured_min_distance_m=0.041, detail="why")
+    st.add("WALL_CONTACT")
+    st.add("WALL_CONTACT")
+    st.wall_contacts.append("long_arm_tool:x+")
+    st.arms["long_arm"] = ArmDistance(0.05, ("a", "b"), 0.2, "c", 1)
+    assert st.to_dict() == {
+        "codes": ["WALL_CONTACT"], "source": "cartesian",
+        "arms": {"long_arm": {"distance_m": 0.05, "pair": ["a", "b"], "ground_distance_m": 0.2,
+                              "ground_link": "c", "collision_state": 1}},
+        "wall_contacts": ["long_arm_tool:x+"], "condition_number": 12.5, "watchdog_stale": True,
+        "link_lost": True, "deadman_held": True, "estop_latched": True, "request_disarm": True,
+        "quick_stop": True, "rejected_inputs": 3, "group": [1, 2], "measured_min_distance_m": 0.041,
+        "detail": "why"}
+    empty = SupervisorStatus().to_dict()
+    assert empty["codes"] == ["NO_WARNING"] and empty["measured_min_distance_m"] is None
+    assert empty["source"] == "hold" and empty["group"] == [] and empty["arms"] == {}
