@@ -24,3 +24,25 @@ def presets(model):
     from onboard.model import Presets
 
     return Presets(model)
+
+
+# the link's tests: an endpoint on a free loopback port and a raw pymavlink ground station that has sent a
+# heartbeat (test files that need another kind define their own)
+@pytest.fixture
+def ep(tmp_path):
+    from test_link_util import make_endpoint
+
+    e = make_endpoint(tmp_path)
+    e.start()
+    yield e
+    e.stop()
+
+
+@pytest.fixture
+def gcs(ep):
+    from test_link_util import RawGcs
+
+    g = RawGcs(ep.local_address[1])
+    g.heartbeat()
+    yield g
+    g.close()

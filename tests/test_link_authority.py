@@ -8,28 +8,12 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from test_link_util import RawGcs, make_endpoint, wait_for  # noqa: E402
+from test_link_util import RawGcs, wait_for  # noqa: E402
 
 from onboard.link import constants as C  # noqa: E402
 from onboard.link.button_map import bit_of  # noqa: E402
 
 NAN = math.nan
-
-
-@pytest.fixture
-def ep(tmp_path):
-    e = make_endpoint(tmp_path)
-    e.start()
-    yield e
-    e.stop()
-
-
-@pytest.fixture
-def gcs(ep):
-    g = RawGcs(ep.local_address[1])
-    g.heartbeat()
-    yield g
-    g.close()
 
 
 @pytest.fixture

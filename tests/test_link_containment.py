@@ -13,22 +13,6 @@ from test_link_util import RawGcs, make_endpoint, wait_for  # noqa: E402
 from onboard.link import constants as C  # noqa: E402
 
 
-@pytest.fixture
-def ep(tmp_path):
-    e = make_endpoint(tmp_path)
-    e.start()
-    yield e
-    e.stop()
-
-
-@pytest.fixture
-def gcs(ep):
-    g = RawGcs(ep.local_address[1])
-    g.heartbeat()
-    yield g
-    g.close()
-
-
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30, -1.0, 2.5])
 def test_request_message_with_a_bad_message_id_is_denied_and_the_link_lives(ep, gcs, bad):
     gcs.command(C.MAV_CMD_REQUEST_MESSAGE, bad)

@@ -17,22 +17,6 @@ from onboard.link.modes import CMD_FAULT_RESET, CMD_PRESET_SWITCH  # noqa: E402
 from onboard.link.telemetry import TelemetrySnapshot  # noqa: E402
 
 
-@pytest.fixture
-def ep(tmp_path):
-    e = make_endpoint(tmp_path)
-    e.start()
-    yield e
-    e.stop()
-
-
-@pytest.fixture
-def gcs(ep):
-    g = RawGcs(ep.local_address[1])
-    g.heartbeat()
-    yield g
-    g.close()
-
-
 def test_plain_pymavlink_client_sees_heartbeat_lists_sets_params_arms_and_drives(ep, tmp_path):
     port = ep.local_address[1]
     c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250, source_component=190)
