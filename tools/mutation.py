@@ -28,6 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "bench" / "results.json"
 
 SAFETY_TESTS = ["tests/test_safety_stages.py", "tests/test_safety_operator_state.py",
+                "tests/test_safety_measured.py", "tests/test_safety_experiments.py",
                 "tests/test_safety_extra_wall_frames.py", "tests/test_teleop_modes.py",
                 "tests/test_safety_properties_mutation.py"]
 # module -> the fast tests run against its mutants (no real-time, no end-to-end, no property campaigns).
