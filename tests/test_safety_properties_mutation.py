@@ -413,3 +413,15 @@ def test_supervisor_status_to_dict_is_the_logged_shape():
     empty = SupervisorStatus().to_dict()
     assert empty["codes"] == ["NO_WARNING"] and empty["measured_min_distance_m"] is None
     assert empty["source"] == "hold" and empty["group"] == [] and empty["arms"] == {}
+
+
+# ---------------------------------------------------------------------------------------------- supervisor
+def test_supervisor_refuses_a_loop_period_that_is_not_a_positive_finite_number():
+    from onboard.model import RobotModel
+    from onboard.safety.supervisor import Supervisor
+
+    m = RobotModel()
+    for bad in (0.0, -0.005, math.inf, math.nan):
+        with pytest.raises(ValueError, match="loop period dt_s"):
+            Supervisor(m, SafetyConfig(), bad)
+    assert Supervisor(m, SafetyConfig(), 0.005).dt_s == 0.005
