@@ -425,3 +425,96 @@ def test_supervisor_refuses_a_loop_period_that_is_not_a_positive_finite_number()
         with pytest.raises(ValueError, match="loop period dt_s"):
             Supervisor(m, SafetyConfig(), bad)
     assert Supervisor(m, SafetyConfig(), 0.005).dt_s == 0.005
+
+
+def _armed_supervisor(q0=None):
+    from tests._loop_helpers import Loop, model_and_presets
+
+    _, p = model_and_presets()
+    loop = Loop(p.configuration("folded", "folded") if q0 is None else q0, dt_s=0.005)
+    return loop
+
+
+def _request_tick(loop, req, q_measured=None):
+    loop.t += loop.dt
+    return loop.sup.tick(req, loop.inp(), loop.t, 0.1, q_measured)
+
+
+def test_malformed_requests_are_refused_with_the_reason():
+    from onboard.safety.motion_request import MotionRequest
+
+    loop = _armed_supervisor()
+    m, q = loop.model, loop.sup.q_setpoint
+    cases = [
+        (MotionRequest("joint", q, group=(-1,)), f"joint indices must be in 0..{m.nq - 1}"),
+        (MotionRequest("joint", q, group=(m.nq,)), f"joint indices must be in 0..{m.nq - 1}"),
+        (MotionRequest("joint", np.where(np.arange(m.nq) == 3, np.nan, q), group=(3,)),
+         "non-finite value in the request"),
+        (MotionRequest("joint", ["a"] * m.nq, group=(3,)), "request arrays are not numeric"),
+        (MotionRequest("cartesian", q, group=(1,), tool_twist=np.zeros(6)),
+         "tool_twist / dq_per_twist malformed or non-finite"),
+        (MotionRequest("cartesian", q, group=(1,), dq_per_twist=np.zeros((m.nq, 6))),
+         "tool_twist / dq_per_twist malformed or non-finite"),
+    ]
+    for req, why in cases:
+        n0 = loop.sup.rejected_inputs
+        out = _request_tick(loop, req)
+        assert "FAULT" in list(out.status.codes) and out.status.detail.endswith(why), (req.group, out.status.detail)
+        assert loop.sup.rejected_inputs == n0 + 1
+        assert np.array_equal(out.q_setpoint, q)
+    # the first and the last joint are valid group members
+    out = _request_tick(loop, MotionRequest("joint", q, group=(0, m.nq - 1)))
+    assert "FAULT" not in list(out.status.codes)
+
+
+def test_a_missing_or_non_finite_measurement_is_a_protective_stop_naming_it():
+    loop = _armed_supervisor()
+    m, q = loop.model, loop.sup.q_setpoint
+    why = "measured joint positions missing or non-finite"
+    for bad in (np.full(m.nq, np.nan), q[:-1]):
+        loop2 = _armed_supervisor()
+        out = loop2.step(loop2.inp(), q_measured=bad)
+        assert "FAULT" in list(out.status.codes) and out.status.detail == why
+        assert (loop2.sup.operator.fault, loop2.sup.operator.fault_detail) == ("PROTECTIVE_STOP", why)
+    out = loop.step(loop.inp(), q_measured=q)
+    assert out.status.measured_min_distance_m == min(m.min_distance(q, a).distance_m for a in ("long_arm",
+                                                                                               "short_arm"))
+    assert isinstance(out.status.measured_min_distance_m, float)
+
+
+def test_a_measured_pair_below_its_floor_names_the_pair_in_the_stop():
+    loop = _armed_supervisor()
+    m = loop.model
+    q = loop.sup.q_setpoint
+    q_bad = q.copy()
+    q_bad[m.q_index("short_arm_shoulder")], q_bad[m.q_index("short_arm_elbow")] = 0.3, 2.6   # hand at the chassis
+    out = loop.step(loop.inp(), q_measured=q_bad)
+    det = loop.sup.operator.fault_detail
+    assert loop.sup.operator.fault == "PROTECTIVE_STOP" and out.status.detail == det
+    import re
+
+    assert re.search(r"measured distance -?[0-9.]+ mm \(short_arm_\w+\|\w+\) below", det), det
+
+
+def test_from_a_seeded_state_below_d0_the_arm_may_still_move_away():
+    """Liveness from a state that already violates d0 (is_safe compares with the previous measure)."""
+    from tests._loop_helpers import model_and_presets
+
+    m, p = model_and_presets()
+    q0 = p.configuration("folded", "folded")
+    q0[m.q_index("short_arm_shoulder")], q0[m.q_index("short_arm_elbow")] = 0.3, 2.35
+    d_start = m.min_distance(q0, "short_arm").distance_m
+    assert 0.0 < d_start < SafetyConfig().d0_m
+    loop = _armed_supervisor(q0)
+    loop.tel.state.arm = "short_arm"
+    from onboard.safety.motion_request import MotionRequest
+
+    idx = m.q_index("short_arm_yaw")
+    y0 = q0[idx]
+    for _ in range(60):
+        qd = loop.sup.q_setpoint
+        qd[idx] += 0.004                                   # yaw away from the right track module
+        out = _request_tick(loop, MotionRequest("joint", qd, group=(idx,)))
+    assert loop.sup.q_setpoint[idx] > y0 + 0.02
+    assert m.min_distance(loop.sup.q_setpoint, "short_arm").distance_m > d_start
+    assert "FAULT" not in list(out.status.codes)
