@@ -493,7 +493,7 @@ def test_a_measured_pair_below_its_floor_names_the_pair_in_the_stop():
     assert loop.sup.operator.fault == "PROTECTIVE_STOP" and out.status.detail == det
     import re
 
-    assert re.search(r"measured distance -?[0-9.]+ mm \(short_arm_\w+\|\w+\) below", det), det
+    assert re.search(r"measured distance -?[0-9.]+ mm \(short_arm_[a-z0-9_]+_link\|[a-z_]+\) below", det), det
 
 
 def test_from_a_seeded_state_below_d0_the_arm_may_still_move_away():
