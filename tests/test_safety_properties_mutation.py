@@ -518,3 +518,35 @@ def test_from_a_seeded_state_below_d0_the_arm_may_still_move_away():
     assert loop.sup.q_setpoint[idx] > y0 + 0.02
     assert m.min_distance(loop.sup.q_setpoint, "short_arm").distance_m > d_start
     assert "FAULT" not in list(out.status.codes)
+
+
+def test_supervisor_lifecycle_errors_say_what_to_do():
+    import dataclasses
+
+    from onboard.model import RobotModel
+    from onboard.safety.motion_request import MotionRequest
+    from onboard.safety.supervisor import Supervisor, SupervisorNotSeededError
+
+    m = RobotModel()
+    sup = Supervisor(m, SafetyConfig(), 0.005)
+    with pytest.raises(SupervisorNotSeededError, match=r"^call Supervisor\.seed\(q_measured\) before tick\(\)$"):
+        sup.tick(MotionRequest("hold", np.zeros(m.nq)), None, 0.0, 0.1)
+    sup.reconfigure(dataclasses.replace(SafetyConfig(), d0_m=0.03))     # before a seed: nothing to re-measure
+    assert sup.cfg.d0_m == 0.03
+    for bad in (np.zeros(m.nq - 1), np.full(m.nq, np.nan), ["x"] * m.nq):
+        with pytest.raises((ValueError, TypeError)) as e:
+            sup.seed(bad)
+        if e.type is ValueError and "could not convert" not in str(e.value):
+            assert str(e.value).startswith(f"seed: expected {m.nq} finite joint positions, got ")
+    sup.seed(np.zeros(m.nq))
+    with pytest.raises(ConfigError, match=r"^safety\.d0_m = 0\.06: must be below"):
+        sup.reconfigure(dataclasses.replace(SafetyConfig(), d0_m=0.06))
+    assert sup.cfg.d0_m == 0.03                                            # the old configuration stays
+    out = sup.tick(object(), None, 0.0, 0.1)                               # not a MotionRequest
+    assert out.status.source == "hold" and out.status.detail == "not a MotionRequest"
+    bad_map = MotionRequest("cartesian", sup.q_setpoint, group=(1,), tool_twist=np.zeros(6),
+                            dq_per_twist=np.zeros((m.nq, 5)))
+    assert sup.tick(bad_map, None, 0.0, 0.1).status.detail == "tool_twist / dq_per_twist malformed or non-finite"
+    nan_map = MotionRequest("cartesian", sup.q_setpoint, group=(1,), tool_twist=np.zeros(6),
+                            dq_per_twist=np.full((m.nq, 6), np.nan))
+    assert sup.tick(nan_map, None, 0.0, 0.1).status.detail == "tool_twist / dq_per_twist malformed or non-finite"
