@@ -1,13 +1,13 @@
 """Property tests that reach their states (issue 16 item 5, issue 11 "What it must show").
 
-Generated adversarial sequences (hypothesis, derandomized: the same sequences on every run) drive the real
-:class:`TeleopController` and :class:`Supervisor` at the product's loop period (dt = 5 ms). Each sequence starts
-from a configuration near a wall, near an arm pair, near the ground or at a preset (a pool found once with the
-oracle) and mixes segments of: sticks (full deflection, random walks, NaN/inf in any stick), mode and arm
-switches, held buttons (tracks, flippers, grippers, presets), deadman press/release, e-stop and reset
-(attempted with sticks neutral or pushed), stale input (stamps that stop advancing), link loss (heartbeat age
-past ``link_lost_s``), disarm/re-arm, drive fault and fault reset, parameter changes (threshold, d0, walls,
-through ``Supervisor.reconfigure``) and planned-switch-like trajectory requests (both arms toward a target).
+Generated adversarial sequences (a seeded numpy generator: the same sequences on every run, in any process) drive
+the real :class:`TeleopController` and :class:`Supervisor` at the product's loop period (dt = 5 ms). Each sequence
+starts from a configuration near a wall, near an arm pair, near the ground or at a preset (a pool found once with
+the oracle) and mixes segments of: sticks (full deflection, random walks, NaN/inf in any stick), mode and arm
+switches, held buttons (tracks, flippers, grippers, presets), deadman press/release, e-stop and reset (attempted
+with sticks neutral or pushed), stale input (stamps that stop advancing), link loss (heartbeat age past
+``link_lost_s``), disarm/re-arm, drive fault and fault reset, parameter changes (threshold, d0, walls, through
+``Supervisor.reconfigure``) and planned-switch-like trajectory requests (both arms toward a target).
 
 Invariants, every tick, computed with the independent oracle (``tests/oracle.py``), never the supervisor's own
 geometry or gate numbers:
@@ -49,7 +49,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
 from onboard.model.presets import Presets
@@ -387,7 +386,11 @@ class Driver:
         # (b) distances, per pair (every pair's distance is read only when the closest is below d0)
         d_min, pairs, ground, walled = self._evaluate(q)
         if pairs is not None:
-            prev = self.pairs if self.pairs is not None else np.full(len(pairs), np.inf)
+            if self.pairs is not None:
+                prev = self.pairs
+            else:   # the tick before had no pair below d0 (e.g. d0 raised this tick): read its pairs now
+                self.o.closest_pair(self.o.full_q(self.q))
+                prev = self.o.distance_array()
             worse = (pairs < cfg.d0_m - EPS_M) & (pairs < prev - EPS_M)
             if np.any(worse):
                 k = int(np.flatnonzero(worse)[np.argmin(pairs[worse])])
@@ -661,15 +664,34 @@ REQUIRED = ("ticks WALL_CONTACT", "ticks DECELERATE_FOR_COLLISION", "ticks HALT_
             "parameter change", "ticks trajectory moving", "liveness checks", "fresh deadman presses")
 
 
+def _draw_axis(rng: np.random.Generator) -> float | str:
+    k = int(rng.integers(4))
+    return float(rng.choice([-1.0, -0.5, 0.0, 0.0, 0.5, 1.0])) if k == 0 else ("walk", "nan", "inf")[k - 1]
+
+
+def _draw_segment(rng: np.random.Generator) -> Segment:
+    """One segment, as ``segments`` describes it, from a seeded numpy generator."""
+    pick = lambda xs: xs[int(rng.integers(len(xs)))]  # noqa: E731
+    return Segment(
+        kind=pick(KINDS), n=int(rng.integers(4, 21)), axes=tuple(_draw_axis(rng) for _ in range(4)),
+        deadman=pick(["fresh", "fresh", "held", "released", "toggle"]), held=pick(HELD), edge=pick(EDGES),
+        quiet_reset=bool(rng.integers(2)), walk_seed=int(rng.integers(0, 2**16 + 1)),
+        param=(float(rng.uniform(0.02, 0.045)), float(rng.uniform(0.003, 0.03)), pick(ARMS),
+               int(rng.integers(0, 6)), float(rng.uniform(-0.05, 0.05))),
+        aim=bool(rng.integers(2)))
+
+
 def _campaign(seed_value: int, n_examples: int) -> Campaign:
+    """``n_examples`` sequences drawn from a numpy generator seeded with ``seed_value``: the same sequences in
+    any process. (Hypothesis's engine, with ``@seed`` and even ``derandomize``, drew other sequences after other
+    hypothesis tests had run in the same process, so a campaign reached HALT_FOR_COLLISION alone and not in the
+    suite under xdist.) ``segments`` stays the description of what a segment is."""
     camp = Campaign()
     pool = _start_pool()
-
-    @seed(seed_value)
-    @settings(max_examples=n_examples, deadline=None, database=None, derandomize=False,
-              phases=(Phase.explicit, Phase.generate), suppress_health_check=list(HealthCheck))
-    @given(start=st.sampled_from(range(len(pool))), segs=st.lists(segments, min_size=2, max_size=4))
-    def run(start, segs):
+    rng = np.random.default_rng(seed_value)
+    for _ in range(n_examples):
+        start = int(rng.integers(len(pool)))
+        segs = [_draw_segment(rng) for _ in range(int(rng.integers(2, 5)))]
         camp.counts["sequences"] += 1
         camp.current = f"start={start}, segs={segs!r}"
         camp.counts[f"start {pool[start].kind}"] += 1
@@ -677,8 +699,6 @@ def _campaign(seed_value: int, n_examples: int) -> Campaign:
                                        f"{[s.kind for s in segs]})")
         for s in segs:
             drv.run(s)
-
-    run()
     return camp
 
 
@@ -699,11 +719,11 @@ def _replay(start: int, segs: list[Segment], verbose: bool = True) -> Campaign:
 # (strict), so the entry must go. Found by these campaigns, for the safety owner (docs/notes/issue-16.md).
 _DEAD_STOP = ("the final check's last fallback stops dead (dq = 0) from up to 2 rad/s, an acceleration far beyond "
               "quick_stop_accel_scale x the limit (after JOINT_BOUND / HALT_FOR_COLLISION, both arms)")
+_SINGULAR_BACKOUT = ("at a wall or collision contact near a singularity the reversed stick is HALT_FOR_SINGULARITY: "
+                     "the Cartesian step away raises the condition number, so backing out moves nothing")
 KNOWN_FAILING: dict[int, dict[str, str]] = {
-    1: {"f": "at a wall contact near a singularity (WALL_CONTACT + DECELERATE_FOR_SINGULARITY, long arm pushed "
-             "left) the reversed stick is HALT_FOR_SINGULARITY: the Cartesian step away raises the condition "
-             "number, so backing out moves nothing"},
-    2: {"d": _DEAD_STOP},
+    1: {"d": _DEAD_STOP, "f": _SINGULAR_BACKOUT},
+    2: {"d": _DEAD_STOP, "f": _SINGULAR_BACKOUT},
 }
 
 
