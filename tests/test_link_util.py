@@ -15,14 +15,23 @@ from onboard.link.endpoint import MavlinkEndpoint  # noqa: E402
 from onboard.link.params import ParamStore  # noqa: E402
 
 
+class WaitTimeout(AssertionError):
+    """``wait_for`` gave up: the condition never held (a bare ``wait_for(...)`` call fails the test)."""
+
+
 def wait_for(pred: Callable[[], object], timeout_s: float = 3.0, step_s: float = 0.005) -> object:
+    """The first truthy value of ``pred()`` within ``timeout_s``; raises :class:`WaitTimeout` otherwise (it used
+    to return the falsy value, so a bare call passed whatever happened)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = pred()
         if value:
             return value
         time.sleep(step_s)
-    return pred()
+    value = pred()
+    if not value:
+        raise WaitTimeout(f"timed out after {timeout_s} s waiting for {getattr(pred, '__name__', pred)}")
+    return value
 
 
 def make_endpoint(tmp_path=None, key: bytes | None = None, **cfg) -> MavlinkEndpoint:
