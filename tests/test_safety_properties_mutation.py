@@ -550,3 +550,43 @@ def test_supervisor_lifecycle_errors_say_what_to_do():
     nan_map = MotionRequest("cartesian", sup.q_setpoint, group=(1,), tool_twist=np.zeros(6),
                             dq_per_twist=np.full((m.nq, 6), np.nan))
     assert sup.tick(nan_map, None, 0.0, 0.1).status.detail == "tool_twist / dq_per_twist malformed or non-finite"
+
+
+def test_collision_gradient_is_the_derivative_of_the_pair_distance():
+    """SelfCollision.gradient (n^T (J_arm - J_other) at the witness points) against central differences of the
+    same pair's exact distance: the final check hides a wrong gradient (it brakes instead), so it is checked
+    alone. Robot pairs and ground pairs, every joint direction at once (random unit directions)."""
+    import pinocchio as pin
+
+    from onboard.model.robot_model import ARMS as _ARMS
+    from onboard.safety.self_collision import SelfCollision
+    from tests._loop_helpers import model_and_presets
+
+    m, p = model_and_presets()
+    sc = SelfCollision(m, SafetyConfig(), 0.005)
+    rng = np.random.default_rng(99)
+    checked = 0
+    for k in range(60):
+        q = p.configuration(("folded", "extended")[k % 2], "folded") + rng.normal(0.0, 0.3, m.nq)
+        q = np.minimum(np.maximum(q, m.lower + 0.05), m.upper - 0.05)
+        for arm in _ARMS:
+            for ground in (False, True):
+                r = m.min_distance(q, arm, ground=ground)
+                if r.distance_m < 0.005:
+                    continue
+                pin.computeJointJacobians(m.model, m.data, q)
+                g = sc.gradient(r, {})
+                if g is None:
+                    continue
+                d = rng.normal(size=m.nq)
+                d /= np.linalg.norm(d)
+                eps = 1e-6
+
+                def dist(qq, r=r, arm=arm, ground=ground):
+                    m.min_distance(qq, arm, ground=ground)
+                    return m.last_pair_results(arm, [r.pair_index], ground=ground)[0].distance_m
+
+                fd = (dist(q + eps * d) - dist(q - eps * d)) / (2 * eps)
+                assert abs(fd - g @ d) <= 2e-3 * np.linalg.norm(g) + 1e-5, (arm, ground, r.pair, fd, g @ d)
+                checked += 1
+    assert checked > 150
