@@ -533,15 +533,18 @@ def test_supervisor_lifecycle_errors_say_what_to_do():
         sup.tick(MotionRequest("hold", np.zeros(m.nq)), None, 0.0, 0.1)
     sup.reconfigure(dataclasses.replace(SafetyConfig(), d0_m=0.03))     # before a seed: nothing to re-measure
     assert sup.cfg.d0_m == 0.03
-    for bad in (np.zeros(m.nq - 1), np.full(m.nq, np.nan), ["x"] * m.nq):
-        with pytest.raises((ValueError, TypeError)) as e:
+    for bad in (np.zeros(m.nq - 1), np.full(m.nq, np.nan)):
+        with pytest.raises(ValueError, match=rf"^seed: expected {m.nq} finite joint positions, got "):
             sup.seed(bad)
-        if e.type is ValueError and "could not convert" not in str(e.value):
-            assert str(e.value).startswith(f"seed: expected {m.nq} finite joint positions, got ")
+    with pytest.raises(ValueError, match="could not convert"):      # not numbers: refused as such
+        sup.seed(["x"] * m.nq)
     sup.seed(np.zeros(m.nq))
     with pytest.raises(ConfigError, match=r"^safety\.d0_m = 0\.06: must be below"):
         sup.reconfigure(dataclasses.replace(SafetyConfig(), d0_m=0.06))
     assert sup.cfg.d0_m == 0.03                                            # the old configuration stays
+    with pytest.raises(ConfigError, match=r"^safety: .*long_arm_no_such_frame"):   # a stage's own refusal
+        sup.reconfigure(dataclasses.replace(SafetyConfig(), wall_extra_frames=("long_arm_no_such_frame",)))
+    assert sup.cfg.wall_extra_frames == ()
     out = sup.tick(object(), None, 0.0, 0.1)                               # not a MotionRequest
     assert out.status.source == "hold" and out.status.detail == "not a MotionRequest"
     bad_map = MotionRequest("cartesian", sup.q_setpoint, group=(1,), tool_twist=np.zeros(6),
