@@ -139,6 +139,7 @@ class StepResult:
     wall_error_mm: float
     planning_s: float
     notes: str = ""
+    measured_min_m: float = float("nan")    # the drives' measured configuration, by the independent oracle
 
 
 def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResult]:
@@ -159,6 +160,10 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResu
     cfg = load_config()
     model = RobotModel()
     walls = Walls(model, cfg.safety, 1.0 / cfg.loop.rate_hz)  # the supervisor's own wall geometry
+    from onboard.record.oracle import GeometryOracle
+
+    oracle = GeometryOracle()   # exhaustive distances on the URDF's own geometry (not the supervisor's query)
+    joint_states = log.topic("/joint_states")
 
     def window(rows, st):
         a, b = t0_ns + int(st.at_s * 1e9), t0_ns + int(st.until_s * 1e9)
@@ -204,23 +209,33 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResu
             last = ws[-1]["active_codes"] if ws else []
             ok = "ESTOP_LATCHED" not in last
             notes = "cleared" if ok else "still latched"
+        measured = math.nan
+        if st.check == "collision":   # how close the drives (not the setpoints) came, every sample of the step
+            for m in window(joint_states, st):
+                joints = m.get("joints") or []
+                d, _ = oracle.closest_pair(oracle.q(names=[j["name"] for j in joints],
+                                                    positions=[j.get("position") for j in joints]))
+                measured = d if math.isnan(measured) else min(measured, d)
         shown = sorted(c for c in codes if c not in ("NO_WARNING",))
         out.append(StepResult(st, codes, ok, ", ".join(shown) or "NO_WARNING", dmin, wall_err * 1e3, planning_s,
-                              notes))
+                              notes, measured))
     return out
 
 
 def format_table(results: list[StepResult]) -> str:
-    hdr = f"{'step':<46s} {'result':<6s} {'min dist':>8s} {'wall err':>9s} {'plan':>7s}  expected / observed"
+    hdr = (f"{'step':<46s} {'result':<6s} {'min dist':>8s} {'measured':>8s} {'wall err':>9s} {'plan':>7s}  "
+           "expected / observed")
     lines = [hdr, "-" * len(hdr)]
     for r in results:
         exp = " & ".join(r.step.expect) or "-"
         d = "" if math.isnan(r.min_distance_m) else f"{r.min_distance_m * 1e3:6.1f}mm"
+        dm = "" if math.isnan(r.measured_min_m) else f"{r.measured_min_m * 1e3:6.1f}mm"
         w = "" if math.isinf(r.wall_error_mm) else f"{r.wall_error_mm:+7.1f}mm"
         p = "" if math.isnan(r.planning_s) else f"{r.planning_s:5.2f}s"
-        lines.append(f"{r.step.name:<46s} {'PASS' if r.ok else 'FAIL':<6s} {d:>8s} {w:>9s} {p:>7s}  "
+        lines.append(f"{r.step.name:<46s} {'PASS' if r.ok else 'FAIL':<6s} {d:>8s} {dm:>8s} {w:>9s} {p:>7s}  "
                      f"expected {exp}; observed {r.observed}" + (f" ({r.notes})" if r.notes else ""))
     lines.append("min dist: smallest self-collision distance of either arm in the step (threshold 50 mm, d0 40 mm); "
+                 "measured: the same for the drives' measured joints, by the independent oracle (5.2 steps); "
                  "wall err: largest distance of a walled frame (tools, wrists) beyond its wall (negative: inside); "
                  "plan: planning time")
     return "\n".join(lines)
