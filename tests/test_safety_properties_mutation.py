@@ -593,3 +593,25 @@ def test_collision_gradient_is_the_derivative_of_the_pair_distance():
                 assert abs(fd - g @ d) <= 2e-3 * np.linalg.norm(g) + 1e-5, (arm, ground, r.pair, fd, g @ d)
                 checked += 1
     assert checked > 150
+
+
+def test_wall_braking_step_is_the_papers_stop_at_the_wall_law():
+    """walls.py: toward a face at distance dist the step is min(d, sqrt(2 a d) dt), d = dist - WALL_BUFFER_M
+    (stop WALL_BUFFER_M inside), 0 inside the buffer; with a requested motion inside the buffer the margin is
+    given back (a negative step, at most the buffer)."""
+    from onboard.safety.walls import WALL_BUFFER_M, Walls
+    from tests._loop_helpers import model_and_presets
+
+    m, _ = model_and_presets()
+    cfg = SafetyConfig()
+    dt = 0.005
+    w = Walls(m, cfg, dt)
+    dist = np.array([1.0, 0.05, 0.003, WALL_BUFFER_M + 1e-6, WALL_BUFFER_M, 0.5 * WALL_BUFFER_M, -0.001])
+    d = np.maximum(dist - WALL_BUFFER_M, 0.0)
+    want = np.minimum(d, np.sqrt(2.0 * cfg.wall_brake_accel_m_s2 * d) * dt)
+    assert np.allclose(w._allowed_step(dist), want, rtol=0, atol=1e-15)
+    signed = dist - WALL_BUFFER_M
+    want_r = np.where(signed < 0.0, np.maximum(signed, -WALL_BUFFER_M), want)
+    got_r = w._allowed_step(dist, restore=True)
+    assert np.allclose(got_r, want_r, rtol=0, atol=1e-15)
+    assert got_r[4] == 0.0 and got_r[5] == -0.5 * WALL_BUFFER_M and got_r[6] == -WALL_BUFFER_M
