@@ -263,7 +263,9 @@ def test_a_threshold_set_over_mavlink_moves_where_the_arm_stops(tmp_path):
         op.neutral()
         time.sleep(0.3)
         d = to_short_arm()
-        assert 0.08 - 1e-6 <= d <= 0.09, f"stopped at {d:.4f} m from the short arm, not at the new d0 0.08 m"
+        # never below the new d0 (the default stops ~0.07 m apart), and it came into the new threshold's band
+        # (the approach is scaled down inside it, so how far in depends on the loop's pace)
+        assert 0.08 - 1e-6 <= d <= 0.095, f"stopped at {d:.4f} m from the short arm, not at the new d0 0.08 m"
     finally:
         op.close()
         assert r.stop() == 0
