@@ -155,6 +155,19 @@ def test_estop_is_a_quick_stop_at_the_drives_seen_on_the_bus(run):
     states = {j: str(run.svc.sim_robot.drive_state(j)) for j in arm_joints}
     assert all("OPERATION_ENABLED" not in s for s in states.values()), f"drives still enabled: {states}"
     assert all(run.svc.sim_robot.brake_applied(j) for j in arm_joints), "a holding brake is not applied"
+    assert "DRIVE_FAULT" not in run.codes(), "the commanded quick stop is reported as a drive fault"
+    # the e-stop reset alone brings the robot back (no fault reset), after a fresh deadman press
+    op.release("LB")
+    time.sleep(0.2)
+    op.press("BACK")
+    run.wait_for(lambda: run.svc.master.feedback().enabled, 5.0, "drives enabled after the e-stop reset")
+    time.sleep(0.3)
+    before = twin(run)
+    op.hold("LB")
+    op.stick(z=-1.0)
+    time.sleep(0.8)
+    op.neutral()
+    assert moved(before, twin(run), 0.01), f"no motion after the e-stop reset: {run.codes()}"
     run.svc.request_stop()
     run.thread.join(timeout=10)
     log = read_log(run.log_path)

@@ -44,6 +44,7 @@ from onboard.link.params import ParamStore
 from onboard.model import TRACK_JOINTS, Presets, RobotModel
 from onboard.motors.buses import CanSpecError, open_buses
 from onboard.motors.errors import MotorsError
+from onboard.motors.faults import FaultReason
 from onboard.motors.master import DriveMaster
 from onboard.planning.switch import ConfigurationSwitch
 from onboard.record import topics as T
@@ -346,8 +347,9 @@ class OnboardService:
             self._handle_edges(inp, now)
         self._apply_param_changes()
         op = self.supervisor.operator
-        if self.master.faults and not op.fault:   # the master's faults now (a reset this tick cleared them)
-            op.report_drive_fault(str(self.master.faults[0]))
+        drive_faults = _drive_faults(self.master.faults)   # now: a reset this tick may have cleared them
+        if drive_faults and not op.fault:
+            op.report_drive_fault(str(drive_faults[0]))
         self._after_stop(fb)
         t1 = clock()
         # motion source: the planned trajectory while a switch runs, otherwise teleop
@@ -389,7 +391,7 @@ class OnboardService:
 
     def _add_service_codes(self, st, fb, now: float) -> None:
         """Reasons for holding that the service knows and the supervisor does not: drive faults, planning."""
-        if fb.faults:
+        if _drive_faults(fb.faults):
             st.add(DRIVE_FAULT)
         self.coordinator.add_codes(st, now)
 
@@ -554,7 +556,8 @@ class OnboardService:
         internal errors. The drives stopped where they were, so the supervisor restarts from the measured
         positions (no jump back to the old setpoint) and motion needs neutral sticks and a fresh deadman."""
         op = self.supervisor.operator
-        had = op.fault or (str(self.master.faults[0]) if self.master.faults else "")
+        drive_faults = _drive_faults(self.master.faults)
+        had = op.fault or (str(drive_faults[0]) if drive_faults else "")
         v = op.reset_fault(sysid, inp)
         if not v.ok:
             self.event("WARNING", v.reason)
@@ -573,7 +576,7 @@ class OnboardService:
     def _arm(self, sysid: int, inp: OperatorInput | None):
         op = self.supervisor.operator
         v = op.arm(sysid, inp, heartbeat_ok=self.link.heartbeat_age_s(sysid) <= self.cfg.safety.link_lost_s,
-                   drive_fault=bool(self.master.faults))
+                   drive_fault=bool(_drive_faults(self.master.faults)))
         if not v.ok:
             self.event("WARNING", v.reason)
             return v
@@ -647,13 +650,14 @@ class OnboardService:
         st = out.status
         self.reporter.tick(stamp_ns, now, self.tick, self.dt_s, st, request.source, self.teleop.mode,
                            self.teleop.arm, self.armed, self.q_setpoint, self.track_setpoint, fb)
-        if len(fb.faults) > self._fault_reported:
-            for f in fb.faults[self._fault_reported:]:
+        faults = _drive_faults(fb.faults)
+        if len(faults) > self._fault_reported:
+            for f in faults[self._fault_reported:]:
                 self.event("ERROR", f"drive fault: {f}")
                 self.link.statustext(SEV_CRITICAL, str(f)[:50])
-            self._fault_reported = len(fb.faults)
+            self._fault_reported = len(faults)
             self.coordinator.cancel("drive fault")
-        elif not fb.faults:
+        elif not faults:
             self._fault_reported = 0
         if now - self._last_telemetry_s >= 1.0 / self.cfg.link.telemetry_rate_hz:
             self._last_telemetry_s = now
@@ -704,6 +708,12 @@ def _without_presets(inp: OperatorInput | None) -> OperatorInput | None:
     import dataclasses
 
     return dataclasses.replace(inp, pressed=inp.pressed - _PRESET_EDGES)
+
+
+def _drive_faults(faults) -> list:
+    """The master's latched faults that are the drives' own: the quick stop the service commanded (e-stop,
+    protective stop) is latched by the master too, but it is the operator's stop, reset by its own reset."""
+    return [f for f in faults if f.reason is not FaultReason.QUICK_STOP_COMMANDED]
 
 
 def _replace_url(link_cfg, url: str):
