@@ -473,7 +473,8 @@ def test_a_value_the_drive_does_not_keep_is_named_with_both_values():
             rig.master.bring_up()
         e = info.value
         assert (e.joint, e.node_id, e.bus, e.obj, e.actual) == ("long_arm_wrist1", 4, "arm_long", "0x6085:00", 1234)
-        assert e.expected == round(4.0 * 50 * 100 * 60 / (2 * math.pi))  # 4 rad/s^2 x gear 50 in 0.01 rpm/s
+        qs = rig.config.nodes["long_arm_wrist1"].quick_stop_decel   # rad/s^2 at the joint, x gear 50 in 0.01 rpm/s
+        assert e.expected == round(qs * 50 * 100 * 60 / (2 * math.pi))
         assert "wrote" in str(e) and "reports 1234" in str(e)
 
 

@@ -46,8 +46,8 @@ def test_gs402_joint_gets_its_factor_group_velocity_unit_and_every_stop_object()
     assert w[(0x60A9, 0)] == 0xFEB44700  # 0.01 rpm
     assert (w[(0x60C2, 1)], w[(0x60C2, 2)]) == (5, -3) and w[(0x1006, 0)] == 5000
     assert (w[(0x605A, 0)], w[(0x605B, 0)], w[(0x605E, 0)], w[(0x6007, 0)]) == (2, 1, 2, 3)
-    # 4 rad/s^2 at the joint = 4 * 160 / (2 pi) motor rev/s^2 = x 60 rpm/s = x 100 in 0.01 rpm/s
-    assert w[(0x6085, 0)] == round(4.0 * 160 / (2 * math.pi) * 60 * 100)
+    # 48 rad/s^2 at the joint = 48 * 160 / (2 pi) motor rev/s^2 = x 60 rpm/s = x 100 in 0.01 rpm/s
+    assert w[(0x6085, 0)] == round(48.0 * 160 / (2 * math.pi) * 60 * 100)
     # URDF elbow limits +-2.6 rad in urad-ish units, plus the encoder offset scaled into them
     offset = round(533_020 * 6_283_185 / (131072 * 160))
     assert w[(0x607D, 2)] == round(2.6 * 6_283_185 / (2 * math.pi) + offset)

@@ -87,7 +87,10 @@ class NodeConfig:
     homing_method: int = field(default=37, metadata=rng(-128, 127))  # 0x6098; 37: on the current position
     home_position: float = 0.0  # rad (m): where the joint is (a reference fixture) when homing runs
     serial_number: int = field(default=0, metadata=rng(0, 2**32 - 1))  # 0: not checked
-    quick_stop_decel: float = field(default=4.0, metadata=rng(1e-3, 1e4))
+    # the e-stop's ramp (0x6085): the supervisor's quick-stop deceleration for the arm joints,
+    # safety.arm_accel_limit_rad_s2 (8) x safety.quick_stop_accel_scale (6): an e-stop must stop faster than a
+    # released deadman (a ramp at 8 rad/s^2), not slower
+    quick_stop_decel: float = field(default=48.0, metadata=rng(1e-3, 1e4))
     following_error_window: float = field(default=0.1, metadata=rng(1e-6, 100.0))
     following_error_time_s: float = field(default=0.05, metadata=rng(0.0, 10.0))
     heartbeat_producer_s: float = field(default=0.05, metadata=rng(0.001, 10.0))  # drive's 0x1017
@@ -116,7 +119,7 @@ def _default_drive_types() -> dict[str, DriveTypeConfig]:
 
 def _default_nodes() -> dict[str, NodeConfig]:
     lo, sb = "arm_long", "arm_short_base"
-    grip = {"lead_m": 0.002, "following_error_window": 0.01, "quick_stop_decel": 0.5}
+    grip = {"lead_m": 0.002, "following_error_window": 0.01, "quick_stop_decel": 6.0}   # 1 m/s^2 x 6
     cx = {"drive": "cx402", "encoder_counts": 16384}
     return {
         "long_arm_turret": _node(lo, 1, 160.0, zero_offset_counts=1_204_112),
@@ -133,8 +136,8 @@ def _default_nodes() -> dict[str, NodeConfig]:
         "short_arm_wrist2": _node(sb, 5, 50.0, zero_offset_counts=-41_000),
         "short_arm_wrist3": _node(sb, 6, 50.0, zero_offset_counts=77_777),
         "short_arm_gripper": _node(sb, 7, 1.0, zero_offset_counts=-2_048, **grip),
-        "front_flipper": _node(sb, 8, 160.0, zero_offset_counts=88_000, **cx),
-        "rear_flipper": _node(sb, 9, 160.0, zero_offset_counts=-123_000, direction=-1, **cx),
+        "front_flipper": _node(sb, 8, 160.0, zero_offset_counts=88_000, quick_stop_decel=24.0, **cx),  # 4 x 6
+        "rear_flipper": _node(sb, 9, 160.0, zero_offset_counts=-123_000, direction=-1, quick_stop_decel=24.0, **cx),
         "left_track": _node(sb, 10, 15.0, mode="csv", referencing="none", quick_stop_decel=20.0, **cx),
         "right_track": _node(sb, 11, 15.0, mode="csv", referencing="none", quick_stop_decel=20.0,
                              direction=-1, **cx),
