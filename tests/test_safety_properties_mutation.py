@@ -104,9 +104,7 @@ def test_any_single_stick_beyond_the_default_tolerance_is_not_neutral(axis):
     assert OperatorInput(stamp_s=0.0, **{axis: 0.1}).sticks_neutral(0.1)
 
 
-@pytest.mark.xfail(strict=True, reason="operator_input.py: max() skips a NaN that is not the first argument "
-                   "(nan > m is False), so a NaN in y, z or r counts as neutral (arm() / resets accept it)")
-@pytest.mark.parametrize("axis", ["y", "z", "r"])
+@pytest.mark.parametrize("axis", ["y", "z", "r"])   # max() skipped a NaN that was not its first argument
 def test_a_nan_stick_is_not_neutral(axis):
     assert not OperatorInput(stamp_s=0.0, **{axis: math.nan}).sticks_neutral()
 

@@ -32,8 +32,7 @@ SAFETY_TESTS = ["tests/test_safety_stages.py", "tests/test_safety_operator_state
                 "tests/test_safety_extra_wall_frames.py", "tests/test_teleop_modes.py",
                 "tests/test_safety_properties_mutation.py"]
 # module -> the fast tests run against its mutants (no real-time, no end-to-end, no property campaigns).
-# Not listed: onboard/safety/deadman.py, estop.py, watchdog.py - nothing imports them since operator_state.py
-# replaced them (issue 11), so every mutant of theirs would survive untested; they are dead code.
+# (deadman.py, estop.py, watchdog.py were replaced by operator_state.py and removed)
 TARGETS: dict[str, list[str]] = {
     "onboard/safety/operator_state.py": SAFETY_TESTS,
     "onboard/teleop/operator_input.py": ["tests/test_safety_operator_state.py", "tests/test_groundstation_input.py",

@@ -39,4 +39,5 @@ class OperatorInput:
     seq: int = 0                        # count of valid inputs received from the link so far
 
     def sticks_neutral(self, tol: float = 0.05) -> bool:
-        return max(abs(self.x), abs(self.y), abs(self.z), abs(self.r)) <= tol
+        """Every stick within ``tol`` of centre; a NaN is not neutral (``max()`` would skip it)."""
+        return all(abs(v) <= tol for v in (self.x, self.y, self.z, self.r))
