@@ -122,10 +122,10 @@ def test_master_stopping_makes_every_drive_quick_stop_within_its_consumer_time()
 def test_drive_refusing_to_enable_fails_bring_up_naming_node_joint_and_state():
     with SimRig() as rig:
         rig.sim.refuse_enable("rear_flipper")
-        t0 = time.monotonic()
+        # a timeout long enough for the other 17 drives to enable on a loaded host (0.5 s named the turret,
+        # still UNKNOWN, in CI); how soon it gives up is not asserted here (no wall-clock bounds in tests)
         with pytest.raises(DriveDidNotEnable) as info:
-            rig.master.bring_up(timeout_s=0.5)
-        assert time.monotonic() - t0 < 0.5 + MARGIN_S
+            rig.master.bring_up(timeout_s=3.0)
         e = info.value
         assert (e.joint, e.node_id, e.bus, e.state) == (
             "rear_flipper",

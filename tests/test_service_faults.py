@@ -70,8 +70,9 @@ def test_link_loss_holds_at_once_then_stops_and_disarms(make_run):
     time.sleep(0.15)  # braking within the acceleration limits, then hold
     assert not _moving(r, 0.2), "arms moved on stale input"
     r.wait_for(lambda: not r.svc.armed, 6.0, "disarm after link loss")
-    # disarmed because of the lost link (the heartbeats are still off): both codes, not either
-    assert "LINK_LOST" in r.codes() and "DISARMED" in r.codes()
+    # disarmed because of the lost link (the heartbeats are still off): both codes, not either (the tick after
+    # the disarm is the first to report DISARMED)
+    r.wait_for(lambda: "LINK_LOST" in r.codes() and "DISARMED" in r.codes(), 2.0, "LINK_LOST and DISARMED")
     # resuming needs the operator back and arming again: fresh input alone does not move
     op.sending = op.heartbeats = True
     time.sleep(0.3)
