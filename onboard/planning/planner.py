@@ -54,6 +54,7 @@ from onboard.planning.reasons import disconnection_reason
 from onboard.planning.request import SwitchRequest, check_configuration, resolve_goal
 from onboard.planning.roadmap import Roadmap, RoadmapSettings, cache_path, roadmap_key, settings_dict
 from onboard.planning.rrt_connect import JointBox, plan_rrt_connect
+from onboard.planning.rrt_connect import _greedy_shortcut as _greedy
 from onboard.planning.time_parameterization import JointTrajectory, parameterize
 from onboard.planning.validity import StateValidity
 from onboard.safety.config import SafetyConfig
@@ -471,18 +472,6 @@ def shortcut(waypoints: list[np.ndarray], motion_ok: Callable[[np.ndarray, np.nd
             out = [*out[: i + 1], pa, pb, *out[j + 1:]]
             out = [p for k, p in enumerate(out) if k == 0 or np.linalg.norm(p - out[k - 1]) > 1e-9]
     return _greedy(out, motion_ok) if tries else out
-
-
-def _greedy(waypoints: list[np.ndarray], motion_ok: Callable[[np.ndarray, np.ndarray], bool]) -> list:
-    out = [waypoints[0]]
-    i = 0
-    while i < len(waypoints) - 1:
-        j = len(waypoints) - 1
-        while j > i + 1 and not motion_ok(waypoints[i], waypoints[j]):
-            j -= 1
-        out.append(waypoints[j])
-        i = j
-    return out
 
 
 JOIN_SEARCH_S = 0.15  # RRT-Connect time for a start (or goal) that joins no roadmap node in a straight line
