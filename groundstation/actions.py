@@ -8,15 +8,18 @@ from onboard.link.commands import CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_FLIGHTTER
 from onboard.link.modes import (
     ARM_NAMES,
     CMD_FAULT_RESET,
+    CMD_HOME,
     CMD_PRESET_SWITCH,
     MODE_BY_NAME,
     MODE_NAMES,
     PRESET_NAMES,
 )
+from onboard.link.telemetry import JOINT_NAMES
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 ARM_BY_NAME = {"long": 0, "long_arm": 0, "short": 1, "short_arm": 1, "both": 2}
 PRESET_BY_NAME = {v: k for k, v in PRESET_NAMES.items()}
+JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 
 class UnknownActionError(ValueError):
@@ -34,13 +37,16 @@ def _index(value: object, by_name: Mapping[str, int], what: str) -> int:
 
 
 def action_command(action: str | Mapping[str, object]) -> tuple[str, int, tuple[float, ...]]:
-    """``"arm"``, ``"disarm"``, ``"estop"``, ``"estop_reset"``, ``"fault_reset"``, ``"mode joint"`` or a table
-    ``{name = "mode", mode = "joint"}`` / ``{name = "preset", arm = "long", preset = "extended"}``."""
+    """``"arm"``, ``"disarm"``, ``"estop"``, ``"estop_reset"``, ``"fault_reset"``, ``"home [joint]"``,
+    ``"mode joint"`` or a table ``{name = "mode", mode = "joint"}`` /
+    ``{name = "preset", arm = "long", preset = "extended"}``."""
     if isinstance(action, str):
         parts = action.split()
         spec: dict[str, object] = {"name": parts[0]} if parts else {"name": ""}
         if parts[:1] == ["mode"] and len(parts) == 2:
             spec["mode"] = parts[1]
+        if parts[:1] == ["home"] and len(parts) == 2:
+            spec["joint"] = parts[1]
         if parts[:1] == ["preset"] and len(parts) == 3:
             spec["arm"], spec["preset"] = parts[1], parts[2]
     else:
@@ -56,6 +62,11 @@ def action_command(action: str | Mapping[str, object]) -> tuple[str, int, tuple[
         return "estop_reset", CMD_FLIGHTTERMINATION, (0.0,)
     if name == "fault_reset":
         return "fault_reset", CMD_FAULT_RESET, ()
+    if name == "home":   # every unreferenced joint, or {name = "home", joint = N} (DUALARM_JOINT_STATE index)
+        joint = spec.get("joint")
+        if joint is None:
+            return "home", CMD_HOME, (-1.0,)
+        return f"home {joint}", CMD_HOME, (float(_index(joint, JOINT_INDEX, "joint")),)
     if name == "mode":
         mode = _index(spec.get("mode"), MODE_BY_NAME, "mode")
         params = (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode))
@@ -68,4 +79,4 @@ def action_command(action: str | Mapping[str, object]) -> tuple[str, int, tuple[
             params += (float(_index(spec["seed"], {}, "seed")),)
         return f"preset {ARM_NAMES.get(arm, arm)} {preset}", CMD_PRESET_SWITCH, params
     raise UnknownActionError(f"unknown action {name!r}; use arm, disarm, estop, estop_reset, fault_reset, "
-                             "mode <cartesian|joint|base>, preset <long|short|both> <folded|extended|N>")
+                             "home [joint], mode <cartesian|joint|base>, preset <long|short|both> <folded|extended|N>")

@@ -36,7 +36,7 @@ class AppOptions:
 
 
 FUNCTION_KEYS = {"f1": "arm", "f2": "disarm", "f5": "mode cartesian", "f6": "mode joint", "f7": "mode base",
-                 "f11": "fault_reset", "f12": "estop", "pause": "estop", "f4": "estop_reset"}
+                 "f10": "home", "f11": "fault_reset", "f12": "estop", "pause": "estop", "f4": "estop_reset"}
 
 
 def run(opts: AppOptions) -> dict:

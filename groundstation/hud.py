@@ -3,7 +3,8 @@
 Panels: status bar (armed, mode, selected arm, deadman, e-stop, watchdog, link loss and RTT), the sticks and
 buttons being sent, every active safety code, the six walls of each arm (lit when touched), min distance of
 each
-arm against the threshold as a bar, collision state, planner progress, CAN health, the last STATUSTEXT lines.
+arm against the threshold as a bar, collision state, planner progress, CAN health (with the joints that have no
+position reference), the last STATUSTEXT lines.
 :func:`render_png` draws one frame off-screen (``SDL_VIDEODRIVER=dummy`` works) for tests and docs.
 """
 
@@ -23,6 +24,7 @@ BG, FG, DIM = (18, 20, 26), (230, 230, 230), (110, 115, 125)
 GREEN, RED, AMBER, BLUE = (60, 200, 90), (230, 60, 60), (240, 180, 40), (70, 140, 240)
 ARMS = ("long arm", "short arm")
 COLLISION_NAMES = ("normal", "limited", "input while limited")
+HOME_KEY = "F10"   # groundstation/app.py FUNCTION_KEYS: "home"
 
 
 class Hud:
@@ -150,6 +152,9 @@ class Hud:
                   f"errors {s.can_error_frames}", (x0, y), color)
         self.bar(x0, y + 22, 290, 14, s.can_bus_load, color)
         self.text(f"load {100 * s.can_bus_load:.0f}%", (x0 + 298, y + 20), DIM, self.small)
+        if s.unreferenced:   # the drives stay disabled until every joint has a position reference
+            names = ", ".join(s.unreferenced)
+            self.text(f"NOT REFERENCED: {names}  (home: {HOME_KEY})", (x0, y + 40), RED, self.small)
         y += 60
         lt, st = s.long_tool_m, s.short_tool_m
         if all(math.isfinite(v) for v in lt):

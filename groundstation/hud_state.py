@@ -54,6 +54,7 @@ class HudState:
     can_nodes_ok: int = 0
     can_nodes_expected: int = 0
     can_error_frames: int = 0
+    unreferenced: tuple[str, ...] = ()   # joints without a position reference (home them: DUALARM_CMD_HOME)
     joints: dict[str, float] = field(default_factory=dict)
     long_tool_m: tuple[float, float, float] = (math.nan,) * 3
     short_tool_m: tuple[float, float, float] = (math.nan,) * 3
@@ -130,6 +131,8 @@ class HudState:
             self.can_nodes_ok = bin(int(msg.can_nodes_ok_mask)).count("1")
             self.can_nodes_expected = int(msg.can_nodes_expected)
             self.can_error_frames = int(msg.can_error_frames)
+            mask = int(getattr(msg, "can_joints_unreferenced_mask", 0) or 0)   # a MAVLink 2 extension field
+            self.unreferenced = tuple(n for i, n in enumerate(JOINT_NAMES) if mask >> i & 1)
         elif t == "DUALARM_TOOL_STATE":
             self.long_tool_m = tuple(msg.long_tool_m)
             self.short_tool_m = tuple(msg.short_tool_m)

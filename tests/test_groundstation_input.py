@@ -39,6 +39,11 @@ def test_actions_map_to_the_documented_commands():
     assert action_command("mode joint")[1:] == (176, (1.0, 1.0))
     assert action_command({"name": "preset", "arm": "short", "preset": "extended"})[1:] == (31010, (1.0, 1.0))
     assert action_command("estop")[1:] == (185, (1.0,))
+    assert action_command("home")[1:] == (31012, (-1.0,))
+    assert action_command("home front_flipper")[1:] == (31012, (14.0,))
+    assert action_command({"name": "home", "joint": 0})[1:] == (31012, (0.0,))
+    with pytest.raises(UnknownActionError):
+        action_command("home front_wheel")
     with pytest.raises(UnknownActionError):
         action_command("launch")
     with pytest.raises(UnknownActionError):

@@ -166,3 +166,40 @@ def test_an_unreferenced_joint_is_homed_on_request_and_then_reported_in_si():
         assert fb.position("front_flipper") == pytest.approx(rig.sim.joint_positions()["front_flipper"], abs=1e-3)
         assert rig.sim.drives["front_flipper"].mode == 8 and rig.sim.drives["front_flipper"].referenced
         assert rig.master.home() is False  # nothing left to home
+
+
+def test_bring_up_can_hold_unreferenced_joints_instead_of_refusing_so_the_operator_can_home_them():
+    """``bring_up(allow_unreferenced=True)``: when NOT_REFERENCED is the only fault it returns (the service
+    starts and shows the joint) with every drive held out of OPERATION ENABLED on the twin; any other fault
+    still raises. ``home()`` then enables the robot."""
+    base = MotorsConfig()
+    nodes = dict(base.nodes)
+    nodes["front_flipper"] = dataclasses.replace(nodes["front_flipper"], referencing="homing", home_position=0.3)
+    with SimRig(dataclasses.replace(base, nodes=nodes), initial_positions={"front_flipper": 0.3}) as rig:
+        fb = rig.master.bring_up(allow_unreferenced=True)
+        assert not fb.enabled and [f.reason.value for f in fb.faults] == ["NOT_REFERENCED"]
+        assert [j for j, r in zip(fb.joint_names, fb.referenced, strict=True) if not r] == ["front_flipper"]
+        assert all(fb.fresh), "returned before every drive had reported its actual values"
+        fb = rig.run(0.3)
+        enabled = [j for j in fb.joint_names if rig.sim.drives[j].state.value == "OPERATION_ENABLED"]
+        assert enabled == [], f"drives enabled with an unreferenced joint: {enabled}"
+        assert rig.master.home() is True
+        fb = rig.run(5.0, until=lambda f: f.enabled and all(f.referenced))
+        assert fb.enabled and all(fb.referenced), [str(f) for f in fb.faults]
+
+
+def test_a_homing_error_reported_by_the_drive_fails_the_homing_at_once_naming_it():
+    """Statusword bit 13 in homing mode is the drive's "homing error" (here: a method the twin does not have):
+    NOT_REFERENCED is latched again with that reason within a second of cycles, not after the 10 s timeout,
+    and the robot stays disabled."""
+    base = MotorsConfig()
+    nodes = dict(base.nodes)
+    nodes["front_flipper"] = dataclasses.replace(nodes["front_flipper"], referencing="homing", homing_method=1)
+    with SimRig(dataclasses.replace(base, nodes=nodes)) as rig:
+        rig.master.bring_up(allow_unreferenced=True)
+        assert rig.master.home() is True
+        fb = rig.run(1.0, until=lambda f: any("homing error" in str(x) for x in f.faults))
+        faults = [str(f) for f in fb.faults]
+        assert any("NOT_REFERENCED" in f and "homing error (statusword bit 13) for method 1" in f for f in faults), \
+            faults
+        assert not fb.enabled and not fb.referenced[rig.index("front_flipper")]

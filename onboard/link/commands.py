@@ -10,6 +10,7 @@ Handled here (the service decides and answers with ``MavlinkEndpoint.ack``):
 | DO_FLIGHTTERMINATION (185) | ``estop`` / ``estop_reset`` | param1 > 0.5 e-stop, else release |
 | USER_1 = DUALARM_CMD_PRESET_SWITCH (31010) | ``preset`` | param1 arm (0 long 1 short 2 both), param2 |
 | USER_2 = DUALARM_CMD_FAULT_RESET (31011) | ``fault_reset`` | |
+| USER_3 = DUALARM_CMD_HOME (31012) | ``home`` | param1 joint index (DUALARM_JOINT_STATE order); NaN or -1: all |
 | COMMAND_CANCEL (message #80) of a running command | ``cancel`` | ``cancels`` = the running command |
 
 NaN means "not given" (command protocol: a reserved or unused parameter may be NaN; MAVSDK sends NaN in
@@ -39,7 +40,8 @@ from onboard.link.constants import (
     MAV_CMD_REQUEST_PROTOCOL_VERSION,
     MAV_CMD_SET_MESSAGE_INTERVAL,
 )
-from onboard.link.modes import CMD_FAULT_RESET, CMD_PRESET_SWITCH, MODE_NAMES
+from onboard.link.modes import CMD_FAULT_RESET, CMD_HOME, CMD_PRESET_SWITCH, MODE_NAMES
+from onboard.link.telemetry import JOINT_NAMES
 
 CMD_ARM_DISARM = MAV_CMD_COMPONENT_ARM_DISARM
 CMD_DO_SET_MODE = MAV_CMD_DO_SET_MODE
@@ -52,7 +54,7 @@ CMD_GET_MESSAGE_INTERVAL = MAV_CMD_GET_MESSAGE_INTERVAL
 FORCE_MAGIC = ARM_DISARM_FORCE_MAGIC
 
 SERVICE_COMMANDS = (
-    CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_FLIGHTTERMINATION, CMD_PRESET_SWITCH, CMD_FAULT_RESET)
+    CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_FLIGHTTERMINATION, CMD_PRESET_SWITCH, CMD_FAULT_RESET, CMD_HOME)
 ENDPOINT_COMMANDS = (CMD_REQUEST_MESSAGE, CMD_REQUEST_PROTOCOL_VERSION, CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                      CMD_SET_MESSAGE_INTERVAL, CMD_GET_MESSAGE_INTERVAL)
 CANCELLABLE_COMMANDS = (CMD_PRESET_SWITCH,)
@@ -66,7 +68,7 @@ class CommandRejected(ValueError):
 
 @dataclass(frozen=True)
 class Command:
-    kind: str                      # arm, disarm, set_mode, estop, estop_reset, preset, fault_reset, cancel
+    kind: str                      # arm, disarm, set_mode, estop, estop_reset, preset, fault_reset, home, cancel
     command_id: int                # MAV_CMD value (cancel: the id of the command to cancel)
     source_sysid: int
     source_compid: int
@@ -75,6 +77,7 @@ class Command:
     arm: int | None = None         # preset: 0 long, 1 short, 2 both
     preset: int | None = None      # preset: 0 folded, 1 extended, >= 2 index of a configured preset
     force: bool = False            # arm/disarm with param2 = 21196
+    joint: str | None = None       # home: the joint to reference (None: every unreferenced one)
     params: tuple[float, ...] = ()  # param1..param7 as received (for retry detection)
     token: int = field(default_factory=lambda: next(_tokens))
     detail: str = ""               # where it came from when that matters (estop: "kill", "gamepad button")
@@ -137,6 +140,12 @@ def parse_command(msg: object, now_s: float) -> Command:
         return Command("preset", arm=arm, preset=preset, **common)
     if cmd == CMD_FAULT_RESET:
         return Command("fault_reset", **common)
+    if cmd == CMD_HOME:
+        if not given(p1) or p1 == -1:
+            return Command("home", **common)
+        index = required_int(f"home: param1 (joint index 0..{len(JOINT_NAMES) - 1}, or NaN / -1 for all)", p1,
+                             range(len(JOINT_NAMES)))
+        return Command("home", joint=JOINT_NAMES[index], **common)
     raise CommandRejected(f"command {cmd} is not supported")
 
 

@@ -49,6 +49,7 @@ MAV_CMD_REQUEST_PROTOCOL_VERSION = 519
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 DUALARM_CMD_PRESET_SWITCH = 31010      # MAV_CMD_USER_1 in the project dialect
 DUALARM_CMD_FAULT_RESET = 31011        # MAV_CMD_USER_2
+DUALARM_CMD_HOME = 31012               # MAV_CMD_USER_3
 
 # COMPONENT_ARM_DISARM param2: force (arm or disarm regardless of checks); with param1 = 0 it is MAVSDK's
 # kill() and QGroundControl's emergency stop

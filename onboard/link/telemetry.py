@@ -55,6 +55,7 @@ class TelemetrySnapshot:
     can_emcy_count: int = 0
     can_nodes_ok_mask: int = 0
     can_nodes_expected: int = 0
+    unreferenced_joints: frozenset[str] = frozenset()                      # no position reference (JOINT_NAMES)
     cpu_load: float = 0.0                                                  # 0..1 of the control loop budget
 
 
@@ -118,5 +119,6 @@ def encode_snapshot(dialect: object, s: TelemetrySnapshot, time_boot_ms: int, dr
     system = d.MAVLink_dualarm_system_status_message(
         t, min(max(_f(s.planner_progress), 0.0), 1.0), _f(s.can_bus_load), _u(s.can_error_frames, 2**32 - 1),
         _u(s.can_emcy_count, 2**32 - 1), _u(s.can_nodes_ok_mask, 2**32 - 1), _u(s.can_nodes_expected, 255),
-        can_state, planner_state, _u(s.planner_preset, 255), _u(s.planner_arm, 2))
+        can_state, planner_state, _u(s.planner_preset, 255), _u(s.planner_arm, 2),
+        sum(1 << i for i, n in enumerate(JOINT_NAMES) if n in s.unreferenced_joints))
     return [sys_status, joints, tools, safety, system]

@@ -1,7 +1,8 @@
 """Referencing by homing on request (CiA 402-2 6.7, homing mode 6): 0x6098 method and 0x607C home offset are
 set at bring-up; ``start_homing`` switches the drive to mode 6 over SDO in a worker, the cycle sends the rising
-edge of controlword bit 4 once the drive is enabled and watches statusword bit 12 (homing attained); the worker
-then restores the mode of operation and checks 0x2010 (referenced)."""
+edge of controlword bit 4 once the drive is enabled and watches statusword bit 12 (homing attained) and bit 13
+(homing error: the worker stops waiting at once); the worker then restores the mode of operation and checks
+0x2010 (referenced)."""
 
 from __future__ import annotations
 
@@ -68,7 +69,9 @@ def home_one(m: DriveMaster, node: DriveImage, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while node.homing in ("start", "running") and time.monotonic() < deadline:
             time.sleep(0.005)
-        if node.homing != "attained":
+        if node.homing == "error":
+            why = f"the drive reports a homing error (statusword bit 13) for method {node.cfg.homing_method}"
+        elif node.homing != "attained":
             why = f"homing (method {node.cfg.homing_method}) did not complete within {timeout_s:g} s"
         node.sdo.write(0x6060, 0, pdo.MODE_CODES[node.cfg.mode])
         if int(node.sdo.read(0x6061, 0)) != pdo.MODE_CODES[node.cfg.mode]:

@@ -24,6 +24,10 @@
       <entry value="31011" name="DUALARM_CMD_FAULT_RESET">
         <description>Clear latched faults (drive faults, e-stop latch once the e-stop is released).</description>
       </entry>
+      <entry value="31012" name="DUALARM_CMD_HOME">
+        <description>Reference unreferenced joints by their configured homing method (CiA 402 homing mode, 0x6098), each joint held at its configured home position (a fixture). Refused while the e-stop is latched, a switch runs, the sticks are not neutral or a drive fault other than "not referenced" is latched. ACCEPTED: homing started (DUALARM_SYSTEM_STATUS.can_joints_unreferenced_mask clears as each joint is referenced; a failure is reported as a drive fault).</description>
+        <param index="1">Joint index in DUALARM_JOINT_STATE order, or NaN / -1: every unreferenced joint configured for homing.</param>
+      </entry>
     </enum>
     <enum name="DUALARM_ARM">
       <entry value="0" name="DUALARM_ARM_LONG"><description>The long arm on the turret.</description></entry>
@@ -149,6 +153,8 @@
       <field type="uint8_t" name="planner_state" enum="DUALARM_PLANNER_STATE">Planner state.</field>
       <field type="uint8_t" name="planner_preset">Preset being switched to (DUALARM_PRESET or index).</field>
       <field type="uint8_t" name="planner_arm" enum="DUALARM_ARM">Arm(s) being switched.</field>
+      <extensions/>
+      <field type="uint32_t" name="can_joints_unreferenced_mask" display="bitmask">Bit i: joint i of DUALARM_JOINT_STATE has no position reference (absolute encoder invalid, or homing not done): the drives stay disabled until it is referenced (DUALARM_CMD_HOME).</field>
     </message>
   </messages>
 </mavlink>
