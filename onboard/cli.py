@@ -1,4 +1,5 @@
-"""``onboard`` command line: ``onboard run ...`` (the service) and ``onboard log ...`` (log tools)."""
+"""``onboard`` command line: ``onboard run ...`` (the service), ``onboard log ...`` (log tools), ``onboard model``
+(a summary) and ``onboard robot check`` (the setup assistant's check of a description)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: onboard run [options] | onboard log info|plot|check FILE | onboard model")
+        print("usage: onboard run [options] | onboard log info|plot|check FILE | onboard model | "
+              "onboard robot check [--config FILE] [--png FILE]")
         return 0 if argv else 2
     cmd, rest = argv[0], argv[1:]
     if cmd == "run":
@@ -19,6 +21,10 @@ def main(argv: list[str] | None = None) -> int:
         from onboard.record.tools import main as log_main
 
         return log_main(rest)
+    if cmd == "robot":
+        from onboard.model.robot_check import main as robot_main
+
+        return robot_main(rest)
     if cmd == "model":
         from onboard.model.summary import main as model_main
 

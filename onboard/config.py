@@ -177,3 +177,14 @@ class ModelConfig:
     def path(self, name: str) -> Path:
         p = Path(name)
         return p if p.is_absolute() else MODELS_DIR / p
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    """What the SRDF cannot say about the robot (``onboard/model/description.py``): the SRDF groups that are
+    teleoperated arms, in order (empty: every group with a chain), the base kind, its flipper and track joints."""
+
+    arms: tuple[str, ...] = ("long_arm", "short_arm")
+    base: str = dataclasses.field(default="tracked", metadata=choice("tracked", "wheeled", "fixed"))
+    flippers: tuple[str, ...] = ("front_flipper", "rear_flipper")
+    tracks: tuple[str, ...] = ("left_track", "right_track")

@@ -217,3 +217,32 @@ def test_mode_or_arm_switch_waits_until_the_arm_is_at_rest():
     for _ in range(50):
         loop.step(loop.inp(x=1.0))
     assert loop.tel.arm == "short_arm"
+
+
+def test_the_gripper_buttons_close_and_open_the_jaw():
+    """``gripper_close`` moves the moving jaw toward the fixed one, ``gripper_open`` away (the URDF's prismatic
+    joint closes as its value grows; models/presets.toml: 0 = fully open). Found inverted in round 3."""
+    from onboard.model import Presets, RobotModel
+    from onboard.teleop.config import TeleopConfig
+    from onboard.teleop.controller import TeleopController
+    from onboard.teleop.operator_input import OperatorInput
+
+    m = RobotModel()
+    p = Presets(m)
+    q = p.configuration("folded", "folded")
+    g = m.q_index("short_arm_gripper")
+    q[g] = 0.03                                        # half way
+    tel = TeleopController(m, p, TeleopConfig(initial_arm="short_arm"), 0.005)
+
+    def gap(qq) -> float:   # moving jaw (finger link) to the hand's fixed-jaw side, in the hand frame
+        m.forward(qq)
+        hand = m.data.oMf[m.frame_ids["short_arm_hand_link"]]
+        finger = m.data.oMf[m.frame_ids["short_arm_finger_link"]]
+        return float((hand.inverse() * finger).translation[1])
+
+    for button, closer in (("gripper_close", True), ("gripper_open", False)):
+        req = None
+        for k in range(5):
+            req = tel.step(OperatorInput(stamp_s=0.005 * k, seq=k + 1, held=frozenset({"deadman", button})), q)
+        assert g in req.group
+        assert (gap(req.q_desired) < gap(q)) == closer, f"{button} moved the jaw the wrong way"

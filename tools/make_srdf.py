@@ -106,6 +106,12 @@ def render(reasons: dict[frozenset[str], str]) -> str:
         '<robot name="dualarm">',
         '  <group name="long_arm"><chain base_link="long_arm_base" tip_link="long_arm_tool"/></group>',
         '  <group name="short_arm"><chain base_link="short_arm_base" tip_link="short_arm_tool"/></group>',
+        '  <group name="long_arm_gripper"><joint name="long_arm_gripper"/></group>',
+        '  <group name="short_arm_gripper"><joint name="short_arm_gripper"/></group>',
+        '  <end_effector name="long_arm_hand" parent_link="long_arm_tool" group="long_arm_gripper" '
+        'parent_group="long_arm"/>',
+        '  <end_effector name="short_arm_hand" parent_link="short_arm_tool" group="short_arm_gripper" '
+        'parent_group="short_arm"/>',
     ]
     for key in sorted(reasons, key=lambda k: tuple(sorted(k))):
         a, b = sorted(key)

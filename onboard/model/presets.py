@@ -1,5 +1,6 @@
-"""Named arm configurations from ``models/presets.toml`` (paper 4.4: folded for driving, extended for ground
-work), validated against the model at load: right joint count, within limits."""
+"""Named arm configurations from ``models/presets.toml`` and the SRDF's ``<group_state>`` entries (paper 4.4:
+folded for driving, extended for ground work), validated against the model at load: right joint count, within
+limits."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from onboard.config import MODELS_DIR, ConfigError, read_toml
-from onboard.model.robot_model import ARM_JOINTS, ARMS, RobotModel
+from onboard.model.robot_model import RobotModel
 
 PRESETS_PATH = MODELS_DIR / "presets.toml"
 
@@ -19,25 +20,36 @@ class UnknownPresetError(KeyError):
 
 class Presets:
     def __init__(self, model: RobotModel, path: Path = PRESETS_PATH) -> None:
-        data = read_toml(path)
+        """The presets of ``path`` (TOML, one table per arm) and the SRDF's ``<group_state>`` entries of the
+        model's description; a name defined in both is refused. ``path`` may be missing when the SRDF has them."""
+        data = read_toml(path) if Path(path).exists() or not model.description.presets else {}
         self.model = model
         self.by_arm: dict[str, dict[str, np.ndarray]] = {}
-        for arm in ARMS:
+        for arm in model.arms:
+            joints = model.description.arm(arm).joints
             table = data.get(arm, {})
-            if not isinstance(table, dict) or not table:
-                raise ConfigError(f"{path}: [{arm}] has no presets")
+            if not isinstance(table, dict):
+                raise ConfigError(f"{path}: [{arm}] must be a table of presets")
+            srdf = model.description.presets.get(arm, {})
+            twice = sorted(set(table) & set(srdf))
+            if twice:
+                raise ConfigError(f"{arm} preset(s) {', '.join(twice)} defined both in {Path(path).name} and as "
+                                  "SRDF group_state")
+            entries = [(f"{Path(path).name}: {arm}.{n}", n, v) for n, v in table.items()]
+            entries += [(f"SRDF group_state {n} of {arm}", n, list(v)) for n, v in srdf.items()]
+            if not entries:
+                raise ConfigError(f"{path}: [{arm}] has no presets (and the SRDF no group_state for {arm})")
             idx = model.arm_q_indices[arm]
             self.by_arm[arm] = {}
-            for name, values in table.items():
-                where = f"{path.name}: {arm}.{name}"
-                if not isinstance(values, list) or len(values) != len(ARM_JOINTS[arm]):
-                    raise ConfigError(f"{where}: expected {len(ARM_JOINTS[arm])} joint values")
+            for where, name, values in entries:
+                if not isinstance(values, list) or len(values) != len(joints):
+                    raise ConfigError(f"{where}: expected {len(joints)} joint values")
                 v = np.array(values, dtype=float)
                 lo, hi = model.lower[idx], model.upper[idx]
                 bad = np.nonzero((v < lo) | (v > hi))[0]
                 if bad.size:
                     j = bad[0]
-                    raise ConfigError(f"{where}: {ARM_JOINTS[arm][j]} = {v[j]} outside [{lo[j]:.3f}, {hi[j]:.3f}]")
+                    raise ConfigError(f"{where}: {joints[j]} = {v[j]} outside [{lo[j]:.3f}, {hi[j]:.3f}]")
                 self.by_arm[arm][name] = v
         self.gripper_open_m = float(data.get("gripper", {}).get("open", 0.04))
 

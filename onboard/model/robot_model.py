@@ -33,21 +33,22 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from onboard.config import MODELS_DIR
+from onboard.config import DEFAULT_CONFIG_PATH, MODELS_DIR, RobotConfig, load_section, read_toml
+from onboard.model.description import RobotDescription
 
 URDF_PATH = MODELS_DIR / "dualarm.urdf"
 SRDF_PATH = MODELS_DIR / "dualarm.srdf"
 
-ARMS = ("long_arm", "short_arm")
-ARM_JOINTS = {
-    "long_arm": ("long_arm_turret", "long_arm_shoulder", "long_arm_elbow",
-                 "long_arm_wrist1", "long_arm_wrist2", "long_arm_wrist3"),
-    "short_arm": ("short_arm_yaw", "short_arm_shoulder", "short_arm_elbow",
-                  "short_arm_wrist1", "short_arm_wrist2", "short_arm_wrist3"),
-}
-GRIPPER_JOINTS = {"long_arm": "long_arm_gripper", "short_arm": "short_arm_gripper"}
-FLIPPER_JOINTS = ("front_flipper", "rear_flipper")
-TRACK_JOINTS = ("left_track", "right_track")
+# The default robot's arms, grippers, flippers and tracks, read from its SRDF and the [robot] table of
+# models/default.toml (onboard/model/description.py). The rest of the code still reads these module constants;
+# issue 15 moves it to the description of the configured robot.
+_DEFAULT_ROBOT = load_section(RobotConfig, read_toml(DEFAULT_CONFIG_PATH).get("robot"), "robot")
+DEFAULT_DESCRIPTION = RobotDescription.load(URDF_PATH, SRDF_PATH, _DEFAULT_ROBOT)
+ARMS = DEFAULT_DESCRIPTION.arm_names
+ARM_JOINTS = {a.name: a.joints for a in DEFAULT_DESCRIPTION.arms}
+GRIPPER_JOINTS = {a.name: a.gripper_joint for a in DEFAULT_DESCRIPTION.arms}
+FLIPPER_JOINTS = DEFAULT_DESCRIPTION.flippers
+TRACK_JOINTS = DEFAULT_DESCRIPTION.tracks
 GROUND_NAME = "ground"
 GROUND_HALF_THICKNESS_M = 0.5
 GROUND_HALF_SIZE_M = 20.0
@@ -119,32 +120,44 @@ def read_disabled_pairs(srdf_path: Path) -> set[frozenset[str]]:
 class RobotModel:
     """Kinematics and collision geometry of the dual-arm robot (see module docstring)."""
 
-    def __init__(self, urdf_path: Path = URDF_PATH, srdf_path: Path | None = SRDF_PATH) -> None:
+    def __init__(self, urdf_path: Path = URDF_PATH, srdf_path: Path | None = SRDF_PATH,
+                 description: RobotDescription | None = None) -> None:
+        """``description``: the arms, grippers, flippers and tracks (``description.py``); default: read from
+        ``srdf_path`` with the default ``[robot]`` table (the default robot's without an SRDF)."""
         urdf_path = Path(urdf_path)
         if not urdf_path.exists():
             raise ModelError(f"URDF {urdf_path} not found; run `python tools/make_urdf.py`")
+        if description is None:
+            description = DEFAULT_DESCRIPTION if srdf_path is None or Path(srdf_path) == SRDF_PATH else \
+                RobotDescription.load(urdf_path, srdf_path, _DEFAULT_ROBOT)
+        self.description = description
+        self.arms: tuple[str, ...] = description.arm_names
         self.urdf_path = urdf_path
         self.urdf_text = urdf_path.read_text()
         full = pin.buildModelFromUrdf(str(urdf_path))
         full_geom = pin.buildGeomFromUrdf(full, str(urdf_path), pin.GeometryType.COLLISION, package_dirs=[])
-        lock = [full.getJointId(j) for j in TRACK_JOINTS]
+        lock = [full.getJointId(j) for j in description.tracks]
         q_lock = pin.neutral(full)
         self.model, self.geom = pin.buildReducedModel(full, full_geom, lock, q_lock)
         self.data = self.model.createData()
         self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
         self.nq = self.model.nq
-        assert self.nq == self.model.nv == len(self.joint_names)
+        if not self.nq == self.model.nv == len(self.joint_names):
+            bad = [n for j, n in zip(self.model.joints[1:], self.joint_names, strict=True) if j.nq != 1]
+            raise ModelError(f"joint(s) {', '.join(bad)} of {urdf_path.name} have more than one position value "
+                             "(continuous joints): give arm joints revolute limits, and list wheels or tracks in "
+                             "[robot].tracks, where they are velocity-only")
         self.lower = np.array(self.model.lowerPositionLimit, dtype=float)
         self.upper = np.array(self.model.upperPositionLimit, dtype=float)
         self.velocity_limit = np.array(self.model.velocityLimit, dtype=float)
         self.effort_limit = np.array(self.model.effortLimit, dtype=float)
         self._q_index = {n: self.model.joints[self.model.getJointId(n)].idx_q for n in self.joint_names}
-        self.arm_q_indices = {a: np.array([self._q_index[j] for j in ARM_JOINTS[a]]) for a in ARMS}
-        self.planning_q_indices = np.concatenate([self.arm_q_indices[a] for a in ARMS])
+        self.arm_q_indices = {a.name: np.array([self._q_index[j] for j in a.joints]) for a in description.arms}
+        self.planning_q_indices = np.concatenate([self.arm_q_indices[a] for a in self.arms])
         self.frame_ids = {f.name: i for i, f in enumerate(self.model.frames)}
         self.link_names = tuple(f.name for f in self.model.frames if f.type == pin.FrameType.BODY)
-        for arm in ARMS:
-            for fr in (f"{arm}_tool", f"{arm}_base"):
+        for a in description.arms:
+            for fr in (a.tool_frame, a.base_frame):
                 if fr not in self.frame_ids:
                     raise ModelError(f"frame {fr} missing from {urdf_path}")
 
@@ -160,18 +173,20 @@ class RobotModel:
                                     coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0))
         self.ground_geom_id = self.geom.addGeometryObject(ground)
         self.geom_link = [_geom_link(g.name) for g in self.geom.geometryObjects]
+        # a link belongs to an arm when the arm's first joint moves it (its subtree, the gripper's jaw included)
         self._link_arm = {}
-        for link in self.geom_link:
-            for arm in ARMS:
-                if link.startswith(arm + "_"):
-                    self._link_arm[link] = arm
+        for a in description.arms:
+            subtree = set(self.model.subtrees[self.model.getJointId(a.joints[0])])
+            for f in self.model.frames:
+                if f.type == pin.FrameType.BODY and f.parentJoint in subtree:
+                    self._link_arm.setdefault(f.name, a.name)
         self.disabled_pairs = read_disabled_pairs(Path(srdf_path)) if srdf_path is not None else set()
         self._check_collision_geometry()
         self._build_pairs()
         # One GeometryData per (arm, robot|ground) whose active pairs are exactly that subset, so a single
         # C++ call (computeDistances / computeCollisions) covers it and returns the closest pair.
-        self._data_robot = {a: self._masked_data(self.robot_pairs[a]) for a in ARMS}
-        self._data_ground = {a: self._masked_data(self.group_ground_pairs[a]) for a in ARMS}
+        self._data_robot = {a: self._masked_data(self.robot_pairs[a]) for a in self.arms}
+        self._data_ground = {a: self._masked_data(self.group_ground_pairs[a]) for a in self.arms}
         self._horizon: dict[int, float] = {}
         self._build_bounds()
         # pairs with an exact result from the last query on each GeometryData (None: every active pair)
@@ -198,21 +213,24 @@ class RobotModel:
 
     # ------------------------------------------------------------------ set-up
     def _check_collision_geometry(self) -> None:
+        """Every link the URDF gives a shape (``<visual>`` or ``<collision>``) must have collision geometry after
+        loading: the parser drops what it cannot read (urdfdom: ``<capsule>``), and a link drawn but not
+        collided would be invisible to the supervisor. Links without any shape are frames (bases, tools)."""
+        import xml.etree.ElementTree as ET
+
         links_with_geom = set(self.geom_link)
-        for f in self.model.frames:
-            if f.type != pin.FrameType.BODY:
-                continue
-            if f.name.endswith("_base") or f.name.endswith("_tool"):
-                continue  # frame-only links
-            if f.name not in links_with_geom:
-                raise ModelError(f"link {f.name} has no collision geometry after loading {self.urdf_path} "
+        for link in ET.fromstring(self.urdf_text).iter("link"):
+            name = link.get("name")
+            if (link.find("visual") is not None or link.find("collision") is not None) \
+                    and name not in links_with_geom:
+                raise ModelError(f"link {name} has no collision geometry after loading {self.urdf_path} "
                                  "(urdfdom drops <capsule>; use box, cylinder or sphere)")
 
     def _build_pairs(self) -> None:
         """Pairs = (arm link, anything not in the same link) minus SRDF-disabled pairs; one list per arm."""
         n = len(self.geom.geometryObjects)
-        self.group_pairs: dict[str, list[int]] = {a: [] for a in ARMS}
-        self.group_ground_pairs: dict[str, list[int]] = {a: [] for a in ARMS}
+        self.group_pairs: dict[str, list[int]] = {a: [] for a in self.arms}
+        self.group_ground_pairs: dict[str, list[int]] = {a: [] for a in self.arms}
         seen = set()
         for i in range(n):
             for j in range(i + 1, n):
@@ -233,7 +251,7 @@ class RobotModel:
                         self.group_ground_pairs[arm].append(k)
         self.pair_links = [(self.geom_link[p.first], self.geom_link[p.second]) for p in self.geom.collisionPairs]
         self.robot_pairs = {a: [k for k in self.group_pairs[a] if k not in set(self.group_ground_pairs[a])]
-                            for a in ARMS}
+                            for a in self.arms}
         self._group_pairs_np = {a: np.array(v, dtype=int) for a, v in self.group_pairs.items()}
         self._is_ground_pair = np.array([GROUND_NAME in pl for pl in self.pair_links])
         self._pair_ij = [(p.first, p.second) for p in self.geom.collisionPairs]
@@ -295,7 +313,7 @@ class RobotModel:
         self._bound_key: bytes | None = None
         self._bound: np.ndarray = np.zeros(len(self.geom.collisionPairs))
         self._subset_pairs = {(a, g): np.array(self.group_ground_pairs[a] if g else self.robot_pairs[a],
-                                               dtype=int) for a in ARMS for g in (False, True)}
+                                               dtype=int) for a in self.arms for g in (False, True)}
 
     def pair_lower_bounds(self, q: np.ndarray) -> np.ndarray:
         """Per collision pair (index into ``geom.collisionPairs``): a lower bound (m) of its distance at
@@ -390,8 +408,9 @@ class RobotModel:
         """Tool-frame position in the arm's base frame (where the walls are, paper eq. 2)."""
         if q is not None:
             self.forward(q)
-        base = self.data.oMf[self.frame_ids[f"{arm}_base"]]
-        tool = self.data.oMf[self.frame_ids[f"{arm}_tool"]]
+        a = self.description.arm(arm)
+        base = self.data.oMf[self.frame_ids[a.base_frame]]
+        tool = self.data.oMf[self.frame_ids[a.tool_frame]]
         return base.rotation.T @ (tool.translation - base.translation)
 
     def frame_jacobian(self, frame: str, q: np.ndarray, reference=pin.LOCAL_WORLD_ALIGNED) -> np.ndarray:
@@ -426,12 +445,18 @@ class RobotModel:
 
     def _result(self, arm: str, gd: pin.GeometryData, pair_index: int) -> DistanceResult:
         r = gd.distanceResults[pair_index]
+        # fresh arrays (copies of coal's vectors)
+        return self.pair_result(arm, pair_index, float(r.min_distance), r.getNearestPoint1(), r.getNearestPoint2())
+
+    def pair_result(self, arm: str, pair_index: int, distance_m: float, point_first: np.ndarray,
+                    point_second: np.ndarray) -> DistanceResult:
+        """The :class:`DistanceResult` of pair ``pair_index`` seen from ``arm`` (its body first), from a
+        distance and the witness points on the pair's first and second geometry object."""
         i, j = self._pair_ij[pair_index]
-        pi, pj = r.getNearestPoint1(), r.getNearestPoint2()     # fresh arrays (copies of coal's vectors)
+        pi, pj = point_first, point_second
         if self._geom_arm[i] != arm:  # put the arm body first
             i, j, pi, pj = j, i, pj, pi
-        return DistanceResult(float(r.min_distance), self.geom_link[i], self.geom_link[j], pi, pj, pair_index,
-                              i, j)
+        return DistanceResult(distance_m, self.geom_link[i], self.geom_link[j], pi, pj, pair_index, i, j)
 
     def min_distance(self, q: np.ndarray, arm: str, ground: bool = False) -> DistanceResult:
         """Exact closest pair of ``arm`` against the rest of the robot (``ground=False``: other arm, base,
@@ -517,7 +542,7 @@ class RobotModel:
     def in_collision(self, q: np.ndarray, margin_m: float = 0.0, ground_margin_m: float | None = None) -> bool:
         """True if any arm pair is closer than ``margin_m`` (ground pairs: ``ground_margin_m``, default the same)."""
         gm = margin_m if ground_margin_m is None else ground_margin_m
-        for arm in ARMS:
+        for arm in self.arms:
             if self.min_distance(q, arm).distance_m < margin_m:
                 return True
             if self.min_distance(q, arm, ground=True).distance_m < gm:
@@ -527,7 +552,7 @@ class RobotModel:
     def closest_pairs(self, q: np.ndarray, margin_m: float = 0.0) -> list[DistanceResult]:
         """Every arm pair (robot and ground) closer than ``margin_m``, closest first (for error messages)."""
         out = []
-        for arm in ARMS:
+        for arm in self.arms:
             out += self.near_pairs(q, arm, margin_m) + self.near_pairs(q, arm, margin_m, ground=True)
         return sorted(out, key=lambda r: r.distance_m)
 
@@ -541,9 +566,8 @@ class RobotModel:
         """GeometryData with every robot pair of both arms active, one with every ground pair (built once)."""
         cached = getattr(self, "_all_arms_cache", None)
         if cached is None:
-            robot = sorted(set(self.robot_pairs["long_arm"]) | set(self.robot_pairs["short_arm"]))
-            ground = sorted(set(self.group_ground_pairs["long_arm"])
-                            | set(self.group_ground_pairs["short_arm"]))
+            robot = sorted(set().union(*(self.robot_pairs[a] for a in self.arms)))
+            ground = sorted(set().union(*(self.group_ground_pairs[a] for a in self.arms)))
             cached = (self._masked_data(robot), self._masked_data(ground), np.array(robot, dtype=int),
                       np.array(ground, dtype=int))
             self._all_arms_cache = cached

@@ -36,7 +36,6 @@ class IkStep:
     codes: tuple[str, ...]
 
 
-_EYE6 = np.eye(6)
 
 
 class CartesianIk:
@@ -46,17 +45,26 @@ class CartesianIk:
         wo = cfg.orientation_weight_m_rad
         self.w2 = np.array([1.0, 1.0, 1.0, wo * wo, wo * wo, wo * wo])
         self.w = np.sqrt(self.w2)
+        self._eyes: dict[int, np.ndarray] = {}
+
+    def _eye(self, n: int) -> np.ndarray:
+        eye = self._eyes.get(n)
+        if eye is None:
+            eye = self._eyes[n] = np.eye(n)
+        return eye
 
     def arm_jacobian(self, arm: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(6 x 6 tool Jacobian in the arm base axes, tool rotation in the arm base frame) at ``q``."""
+        """(6 x n tool Jacobian of the arm's n joints in the arm base axes, tool rotation in the arm base frame)
+        at ``q``."""
         m = self.model
         m.forward(q)
         pin.computeJointJacobians(m.model, m.data)
-        J = pin.getFrameJacobian(m.model, m.data, m.frame_ids[f"{arm}_tool"], pin.LOCAL_WORLD_ALIGNED)
-        Rb = m.data.oMf[m.frame_ids[f"{arm}_base"]].rotation
-        Rt = m.data.oMf[m.frame_ids[f"{arm}_tool"]].rotation
+        a = m.description.arm(arm)
+        J = pin.getFrameJacobian(m.model, m.data, m.frame_ids[a.tool_frame], pin.LOCAL_WORLD_ALIGNED)
+        Rb = m.data.oMf[m.frame_ids[a.base_frame]].rotation
+        Rt = m.data.oMf[m.frame_ids[a.tool_frame]].rotation
         Ja = J[:, m.arm_q_indices[arm]]
-        out = np.empty((6, 6))
+        out = np.empty((6, Ja.shape[1]))
         out[:3] = Rb.T @ Ja[:3]
         out[3:] = Rb.T @ Ja[3:]
         return out, Rb.T @ Rt
@@ -76,7 +84,8 @@ class CartesianIk:
         ramp = min(max((kappa - k_dec) / (k_halt - k_dec), 0.0), 1.0) if math.isfinite(kappa) else 1.0
         lam = cfg.damping_min + (cfg.damping_max - cfg.damping_min) * ramp
         JtW = J.T * self.w2
-        M = np.linalg.solve(JtW @ J + lam * lam * _EYE6, JtW) * dt_s
+        eye = self._eye(J.shape[1])
+        M = np.linalg.solve(JtW @ J + lam * lam * eye, JtW) * dt_s
         dq = M @ twist
         scale, codes = 1.0, ()
         if ramp > 0.0 and np.any(dq):
@@ -93,7 +102,7 @@ class CartesianIk:
                     W_free = self.w2.copy()
                     W_free[3:] = 0.0
                     JtWf = J.T * W_free
-                    Mf = np.linalg.solve(JtWf @ J + lam * lam * _EYE6, JtWf) * dt_s
+                    Mf = np.linalg.solve(JtWf @ J + lam * lam * eye, JtWf) * dt_s
                     tw_f = np.concatenate([twist[:3], np.zeros(3)])
                     dq_f = Mf @ tw_f
                     q_f = np.array(q, dtype=float)

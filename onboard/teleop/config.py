@@ -42,7 +42,7 @@ class TeleopConfig:
     # state machine
     rest_speed_rad_s: float = field(default=1e-3, metadata=rng(0.0, 1.0))
     initial_mode: str = field(default="cartesian", metadata=choice("cartesian", "joint", "base"))
-    initial_arm: str = field(default="long_arm", metadata=choice("long_arm", "short_arm"))
+    initial_arm: str = "long_arm"   # an arm of the robot's description (checked by the controller)
 
     def validate(self) -> None:
         if self.singularity_halt_condition <= self.singularity_decelerate_condition:

@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from onboard.model.presets import Presets
-from onboard.model.robot_model import FLIPPER_JOINTS, GRIPPER_JOINTS, RobotModel
+from onboard.model.robot_model import RobotModel
 from onboard.safety.motion_request import MotionRequest
 from onboard.teleop.base_drive import BaseDrive
 from onboard.teleop.cartesian_ik import CartesianIk
@@ -42,7 +42,7 @@ class TeleopController:
         if not (dt_s > 0.0):
             raise ValueError(f"loop period dt_s = {dt_s}: must be > 0")
         self.model, self.presets, self.cfg, self.dt_s = model, presets, cfg, dt_s
-        self.state = ModeState(cfg.initial_mode, cfg.initial_arm)
+        self.state = ModeState(cfg.initial_mode, cfg.initial_arm, arms=model.arms)
         self.ik = CartesianIk(model, cfg)
         self.base = BaseDrive(cfg, dt_s)
         self.twist = np.zeros(6)
@@ -50,8 +50,11 @@ class TeleopController:
         self._R_ref: np.ndarray | None = None
         self._q_prev: np.ndarray | None = None
         self._last_seq: int | None = None
-        self._flipper_idx = np.array([model.q_index(j) for j in FLIPPER_JOINTS])
-        self._arm_idx = np.concatenate([model.arm_q_indices[a] for a in ("long_arm", "short_arm")])
+        desc = model.description
+        # front / rear flipper buttons move the description's first / second flipper (none: ignored)
+        self._flipper_idx = [model.q_index(j) for j in desc.flippers[:2]]
+        self._gripper = {a.name: (model.q_index(a.gripper_joint) if a.gripper_joint else None) for a in desc.arms}
+        self._arm_idx = np.concatenate([model.arm_q_indices[a] for a in model.arms])
         # per-tick twist slew step: linear tool_accel, angular 4 x tool_accel (times dt)
         self._twist_step = np.array([cfg.tool_accel_m_s2] * 3 + [4.0 * cfg.tool_accel_m_s2] * 3) * dt_s
 
@@ -133,18 +136,20 @@ class TeleopController:
         req.track_velocity_rad_s = self.base.step(min(max(fwd, -1.0), 1.0), min(max(turn, -1.0), 1.0))
         q_des = req.q_desired
         rate = self.cfg.flipper_speed_rad_s * self.dt_s
-        q_des[self._flipper_idx[0]] += rate * (("flipper_front_up" in held) - ("flipper_front_down" in held))
-        q_des[self._flipper_idx[1]] += rate * (("flipper_rear_up" in held) - ("flipper_rear_down" in held))
-        g = self.model.q_index(GRIPPER_JOINTS[arm])
-        grip = ("gripper_open" in held) - ("gripper_close" in held)
-        q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * grip
+        flipper_buttons = (("flipper_front_up", "flipper_front_down"), ("flipper_rear_up", "flipper_rear_down"))
+        for idx, (up, down) in zip(self._flipper_idx, flipper_buttons, strict=False):
+            q_des[idx] += rate * ((up in held) - (down in held))
+        g = self._gripper[arm]
+        # the gripper joint's value grows as the jaw closes (models/presets.toml: 0 = fully open)
+        grip = ("gripper_close" in held) - ("gripper_open" in held) if g is not None else 0
+        if grip:
+            q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * grip
         group = list(self.model.arm_q_indices[arm]) if mode in ("cartesian", "joint") else []
         if grip:
             group.append(g)
-        for k, (up, down) in enumerate((("flipper_front_up", "flipper_front_down"),
-                                        ("flipper_rear_up", "flipper_rear_down"))):
+        for idx, (up, down) in zip(self._flipper_idx, flipper_buttons, strict=False):
             if up in held or down in held:
-                group.append(int(self._flipper_idx[k]))
+                group.append(int(idx))
         req.group = tuple(int(i) for i in group)
         if req.source == "hold" and (np.any(q_des != q) or np.any(req.track_velocity_rad_s)):
             req.source = "base"

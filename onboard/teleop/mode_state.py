@@ -1,6 +1,7 @@
 """Mode and arm selection as explicit state transitions.
 
-States: ``mode`` in {cartesian, joint, base} x ``arm`` in {long_arm, short_arm}. A request to change either is
+States: ``mode`` in {cartesian, joint, base} x ``arm`` in the robot's arms (``arms``, in the description's order;
+the default robot's two when not given). A request to change either is
 stored as *pending*; it takes effect only when the arms are at rest (the controller stops commanding motion
 while a switch is pending), so a switch never happens mid-motion (``MODE_SWITCH_PENDING`` meanwhile).
 """
@@ -23,6 +24,13 @@ class ModeState:
     arm: str = "long_arm"
     pending_mode: str | None = None
     pending_arm: str | None = None
+    arms: tuple[str, ...] = ARMS
+
+    def __post_init__(self) -> None:
+        if self.arm not in self.arms:
+            raise UnknownModeError(f"arm {self.arm!r} is not one of {', '.join(self.arms)}")
+        if self.mode not in MODES:
+            raise UnknownModeError(f"mode {self.mode!r} is not one of {', '.join(MODES)}")
 
     def request(self, mode: str | None = None, arm: str | None = None) -> None:
         if mode is not None:
@@ -30,8 +38,8 @@ class ModeState:
                 raise UnknownModeError(f"mode {mode!r} is not one of {', '.join(MODES)}")
             self.pending_mode = None if mode == self.mode else mode
         if arm is not None:
-            if arm not in ARMS:
-                raise UnknownModeError(f"arm {arm!r} is not one of {', '.join(ARMS)}")
+            if arm not in self.arms:
+                raise UnknownModeError(f"arm {arm!r} is not one of {', '.join(self.arms)}")
             self.pending_arm = None if arm == self.arm else arm
 
     @property
@@ -49,4 +57,6 @@ class ModeState:
         return True
 
     def other_arm(self) -> str:
-        return ARMS[1 - ARMS.index(self.pending_arm or self.arm)]
+        """The next arm in order (cyclic); a robot with one arm keeps it."""
+        arms = self.arms
+        return arms[(arms.index(self.pending_arm or self.arm) + 1) % len(arms)]

@@ -1,0 +1,307 @@
+"""``onboard robot check [--config FILE] [--png FILE]``: the setup assistant's check of a robot description
+(issue 15 item 4, as MoveIt's setup assistant does for its packages), before anything drives it.
+
+It loads the description the service would load (``[model]`` paths, ``[safety]`` walls and distances,
+``[motors]`` drives of the configuration) and names every problem it finds:
+
+- the URDF or SRDF does not load;
+- a ``<collision>`` element of the URDF is missing after loading (Pinocchio's URDF parser drops what it cannot
+  read, e.g. ``<capsule>``, with only a message on stderr): the supervisor would not see that part;
+- the description (``onboard/model/description.py``: SRDF groups and end effectors, ``[robot]``) is
+  inconsistent, or differs from the arms this code still drives; an SRDF ``<disable_collisions>`` names an
+  unknown link;
+- a moving link of an arm has no collision geometry (nothing would protect it);
+- a preset outside the joint limits (minus the gate's margin), closer than d0 to the robot or the ground with
+  the other arm in any of its presets, or with the tool outside its walls;
+- a wall box no sampled configuration puts the tool in (an unreachable box: the arm could never move);
+- a joint without a drive, or a drive for a joint the model does not have.
+
+Then it prints a summary (arms, joints, tool frames, walls, presets with their clearances, pairs) and, with
+``--png``, a picture: each arm's skeleton in each preset inside its wall box. Exit status 0 when there is no
+problem, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+WALL_SAMPLES = 2000
+SEED = 15
+
+
+@dataclass(frozen=True)
+class Problem:
+    where: str   # the part of the description ("urdf", "srdf", "presets", "walls", "drives", an arm)
+    what: str
+
+    def __str__(self) -> str:
+        return f"{self.where}: {self.what}"
+
+
+@dataclass
+class Report:
+    summary: list[str]
+    problems: list[Problem]
+
+
+def _urdf_collisions(urdf_path: Path) -> dict[str, int]:
+    """Per link: the number of ``<collision>`` elements in the URDF text."""
+    root = ET.parse(urdf_path).getroot()
+    return {ln.get("name"): len(ln.findall("collision")) for ln in root.iter("link")}
+
+
+def _srdf(srdf_path: Path) -> ET.Element:
+    return ET.parse(srdf_path).getroot()
+
+
+def check(cfg) -> Report:
+    """Check the description of ``cfg`` (a :class:`onboard.service.config.ServiceConfig`)."""
+    from onboard.model.presets import Presets
+    from onboard.model.robot_model import ARM_JOINTS, ARMS, GRIPPER_JOINTS, RobotModel
+
+    problems: list[Problem] = []
+    summary: list[str] = []
+    urdf, srdf, presets_path = (cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf),
+                                cfg.model.path(cfg.model.presets))
+    for kind, path in (("urdf", urdf), ("srdf", srdf), ("presets", presets_path)):
+        if not path.exists():
+            problems.append(Problem(kind, f"{path} does not exist"))
+    if problems:
+        return Report(summary, problems)
+    # the description (SRDF groups, end effectors, [robot]) and what this code still requires of it
+    root = _srdf(srdf)
+    urdf_links = set(_urdf_collisions(urdf))
+    from onboard.model.description import DescriptionError, RobotDescription
+
+    for dc in root.iter("disable_collisions"):
+        for attr in ("link1", "link2"):
+            if dc.get(attr) not in urdf_links:
+                problems.append(Problem("srdf", f"<disable_collisions> names {dc.get(attr)!r}, not a link of "
+                                                f"{urdf.name}"))
+    try:
+        desc = RobotDescription.load(urdf, srdf, cfg.robot)
+    except DescriptionError as e:
+        problems.append(Problem("srdf", str(e)))
+        summary.append("the model was not loaded: its description is inconsistent (below)")
+        return Report(summary, problems)
+    for arm in ARMS:
+        if arm not in desc.arm_names:
+            problems.append(Problem("srdf", f"no arm {arm} in the description (this code drives "
+                                            f"{', '.join(ARMS)})"))
+            continue
+        a = desc.arm(arm)
+        if a.tool_frame != f"{arm}_tool":
+            problems.append(Problem("srdf", f"group {arm}: tip_link {a.tool_frame!r} is not the arm's tool "
+                                            f"frame {arm}_tool"))
+        if a.joints != tuple(ARM_JOINTS[arm]):
+            problems.append(Problem("srdf", f"group {arm}: chain joints {a.joints} are not {ARM_JOINTS[arm]}"))
+        if a.gripper_joint != GRIPPER_JOINTS[arm]:
+            problems.append(Problem("srdf", f"group {arm}: end effector joint {a.gripper_joint!r} is not "
+                                            f"{GRIPPER_JOINTS[arm]!r}"))
+    if problems:
+        return Report(summary, problems)
+    try:
+        model = RobotModel(urdf, srdf, description=desc)
+    except Exception as e:  # noqa: BLE001 - named, not raised: the check reports every problem it can
+        return Report(summary, [Problem("urdf", f"{urdf.name} does not load: {type(e).__name__}: {e}")])
+    summary.append(f"model {urdf.name} + {srdf.name}: {model.nq} joints in q, "
+                   f"{len(model.geom.geometryObjects)} collision objects, {len(model.geom.collisionPairs)} pairs "
+                   f"({len(model.disabled_pairs)} link pairs disabled by the SRDF)")
+
+    # collision elements the parser dropped
+    loaded: dict[str, int] = {}
+    for link in model.geom_link:
+        loaded[link] = loaded.get(link, 0) + 1
+    for link, n in sorted(_urdf_collisions(urdf).items()):
+        if n > loaded.get(link, 0):
+            problems.append(Problem("urdf", f"link {link}: {n} <collision> element(s) in the URDF, "
+                                            f"{loaded.get(link, 0)} after loading (the parser drops shapes it "
+                                            "cannot read, e.g. <capsule>: use box, cylinder or sphere)"))
+
+    # moving links of each arm without geometry
+    with_geometry = set(model.geom_link)
+    pm = model.model
+    for arm in ARMS:
+        joints = [pm.getJointId(j) for j in (*ARM_JOINTS[arm], GRIPPER_JOINTS[arm]) if pm.existJointName(j)]
+        moving = {f.name for f in pm.frames if f.parentJoint in joints and f.type.name == "BODY"}
+        bare = sorted(ln for ln in moving if ln not in with_geometry and ln in urdf_links
+                      and not ln.endswith(("_tool", "_base")))
+        for ln in bare:
+            problems.append(Problem(arm, f"link {ln} moves with the arm but has no collision geometry: nothing "
+                                         "would keep it from hitting the robot"))
+        summary.append(f"{arm}: joints {', '.join(ARM_JOINTS[arm])}; tool frame {arm}_tool; gripper "
+                       f"{GRIPPER_JOINTS[arm]}; {len(model.robot_pairs[arm])} pairs against the robot, "
+                       f"{len(model.group_ground_pairs[arm])} against the ground")
+
+    # presets
+    try:
+        presets = Presets(model, presets_path)
+    except Exception as e:  # noqa: BLE001
+        problems.append(Problem("presets", f"{presets_path.name}: {e}"))
+        presets = None
+    sc = cfg.safety
+    walls = None
+    try:
+        from onboard.safety.walls import Walls
+
+        walls = Walls(model, sc, 0.005)
+    except Exception as e:  # noqa: BLE001
+        problems.append(Problem("walls", f"the wall configuration does not load: {e}"))
+    if presets is not None:
+        margin = sc.joint_margin_rad
+        for arm in ARMS:
+            idx = model.arm_q_indices[arm]
+            for name in presets.names(arm):
+                v = presets.get(arm, name)
+                lo, hi = model.lower[idx] + margin, model.upper[idx] - margin
+                for j in np.flatnonzero((v < lo) | (v > hi)).tolist():
+                    problems.append(Problem("presets", f"{arm}.{name}: {ARM_JOINTS[arm][j]} = {v[j]:.3f} within "
+                                                       f"{margin} rad of its limit (the joint gate holds it there)"))
+        other = {ARMS[0]: ARMS[1], ARMS[1]: ARMS[0]}
+        for arm in ARMS:
+            for name in presets.names(arm):
+                worst = (math.inf, "", math.inf, "")
+                for other_name in presets.names(other[arm]):
+                    names = {arm: name, other[arm]: other_name}
+                    q = presets.configuration(names[ARMS[0]], names[ARMS[1]])
+                    for a in ARMS:
+                        q[model.q_index(GRIPPER_JOINTS[a])] = presets.gripper_open_m
+                    r = model.min_distance(q, arm)
+                    g = model.min_distance(q, arm, ground=True)
+                    if r.distance_m < worst[0]:
+                        worst = (r.distance_m, f"{r.body_arm} - {r.body_other}", worst[2], worst[3])
+                    if g.distance_m < worst[2]:
+                        worst = (worst[0], worst[1], g.distance_m, g.body_arm)
+                    if walls is not None:
+                        model.forward(q)
+                        ex = walls.excess(walls.positions())
+                        for i, (wa, frame) in enumerate(walls.frames):
+                            if wa == arm and ex[i] > sc.wall_tolerance_m:
+                                problems.append(Problem("presets", f"{arm}.{name}: {frame} {1e3 * ex[i]:.0f} mm "
+                                                                   f"outside the {arm} walls"))
+                if worst[0] < sc.d0_m:
+                    problems.append(Problem("presets", f"{arm}.{name}: {worst[1]} {1e3 * worst[0]:.1f} mm apart, "
+                                                       f"below d0 = {1e3 * sc.d0_m:.0f} mm"))
+                if worst[2] < sc.ground_d0_m:
+                    problems.append(Problem("presets", f"{arm}.{name}: {worst[3]} {1e3 * worst[2]:.1f} mm above "
+                                                       f"the ground, below {1e3 * sc.ground_d0_m:.0f} mm"))
+                summary.append(f"  preset {arm}.{name}: closest {worst[1]} {1e3 * worst[0]:.0f} mm, ground "
+                               f"{1e3 * worst[2]:.0f} mm (worst over the other arm's presets)")
+
+    # wall boxes the tool can reach
+    if walls is not None:
+        rng = np.random.default_rng(SEED)
+        inside = {arm: 0 for arm in ARMS}
+        tool_rows = {arm: i for i, (a, f) in enumerate(walls.frames) if f == f"{a}_tool" for arm in [a]}
+        for _ in range(WALL_SAMPLES):
+            model.forward(model.random_q(rng))
+            ex = walls.excess(walls.positions())
+            for arm, i in tool_rows.items():
+                inside[arm] += int(ex[i] <= 0.0)
+        for arm in ARMS:
+            lo, hi = sc.wall_box(arm)
+            share = inside[arm] / WALL_SAMPLES
+            summary.append(f"{arm} walls (in {arm}_base): x [{lo[0]}, {hi[0]}], y [{lo[1]}, {hi[1]}], "
+                           f"z [{lo[2]}, {hi[2]}] m; the tool is inside in {100 * share:.1f} % of "
+                           f"{WALL_SAMPLES} random configurations")
+            if inside[arm] == 0:
+                problems.append(Problem("walls", f"{arm}: no sampled configuration puts {arm}_tool inside its wall "
+                                                 "box: the box is out of reach (check its frame and extent)"))
+
+    # drives
+    drives = set(cfg.motors.nodes)
+    known = set(model.joint_names) | {"left_track", "right_track"}
+    for j in sorted(known - drives):
+        problems.append(Problem("drives", f"joint {j} has no drive in [motors.nodes]"))
+    for j in sorted(drives - known):
+        problems.append(Problem("drives", f"[motors.nodes] {j} is not a joint of {urdf.name}"))
+    summary.append(f"drives: {len(drives)} on buses {', '.join(sorted(cfg.motors.buses))}")
+    return Report(summary, problems)
+
+
+def picture(cfg, out: Path) -> Path:
+    """Each arm's skeleton (its joints' origins, base to tool) in every preset, inside its wall box (base_link
+    axes; the ground at z = 0). Matplotlib, no display needed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from onboard.model.presets import Presets
+    from onboard.model.robot_model import ARM_JOINTS, ARMS, RobotModel
+
+    model = RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf))
+    presets = Presets(model, cfg.model.path(cfg.model.presets))
+    colors = {ARMS[0]: "tab:orange", ARMS[1]: "tab:blue"}
+    names = sorted(set(presets.names(ARMS[0])) & set(presets.names(ARMS[1])))
+    fig = plt.figure(figsize=(6.0 * len(names), 5.6))
+    pm = model.model
+    for n, name in enumerate(names):
+        ax = fig.add_subplot(1, len(names), n + 1, projection="3d")
+        q = presets.configuration(name, name)
+        model.forward(q)
+        for arm in ARMS:
+            base = model.data.oMf[model.frame_ids[f"{arm}_base"]]
+            pts = [np.array(base.translation)]
+            pts += [np.array(model.data.oMi[pm.getJointId(j)].translation) for j in ARM_JOINTS[arm]]
+            pts.append(np.array(model.data.oMf[model.frame_ids[f"{arm}_tool"]].translation))
+            p = np.array(pts)
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], "-o", color=colors[arm], lw=2.5, ms=3, label=arm)
+            lo, hi = (np.array(v, dtype=float) for v in cfg.safety.wall_box(arm))
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            world = corners @ np.asarray(base.rotation).T + np.asarray(base.translation)
+            for i in range(8):
+                for j in range(i + 1, 8):
+                    if np.sum(corners[i] != corners[j]) == 1:   # an edge of the box
+                        e = world[[i, j]]
+                        ax.plot(e[:, 0], e[:, 1], e[:, 2], color=colors[arm], lw=0.7, alpha=0.6)
+        g = np.array([[-1.0, -1.0], [2.0, -1.0], [2.0, 1.0], [-1.0, 1.0], [-1.0, -1.0]])
+        ax.plot(g[:, 0], g[:, 1], np.zeros(5), color="0.5", lw=0.8)
+        ax.set_title(f"preset '{name}' (walls: thin boxes)")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.set_box_aspect((3, 2, 1.6))
+        ax.legend(loc="upper left")
+    fig.suptitle(f"onboard robot check: {cfg.model.urdf} - arm skeletons and wall boxes")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="onboard robot", description="check a robot description before driving it")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("check", help="validate the description and print a summary")
+    c.add_argument("--config", help="TOML configuration (default: models/default.toml)")
+    c.add_argument("--png", help="also draw the arms in their presets inside their walls")
+    args = ap.parse_args(argv)
+    from onboard.config import ConfigError
+    from onboard.service.config import load_config
+
+    try:
+        cfg = load_config(args.config)
+    except (ConfigError, OSError) as e:
+        print(f"1 problem(s):\n  - configuration: {e}")
+        return 1
+    report = check(cfg)
+    for line in report.summary:
+        print(line)
+    if args.png and not any(p.where in ("urdf", "presets") and "does not" in p.what for p in report.problems):
+        print(f"picture: {picture(cfg, Path(args.png))}")
+    if report.problems:
+        print(f"{len(report.problems)} problem(s):")
+        for p in report.problems:
+            print(f"  - {p}")
+        return 1
+    print("no problems")
+    return 0
