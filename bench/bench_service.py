@@ -70,6 +70,11 @@ def main(trials: int = 40, run_s: float = 6.0) -> dict:
         time.sleep(0.02)
     if not svc.armed:
         raise RuntimeError("bench: the service did not arm")
+    # motion after arming needs a fresh deadman press (onboard/safety/operator_state.py): release, press again
+    for buttons in (0, lb):
+        for _ in range(10):
+            manual(0.0, buttons)
+            time.sleep(0.02)
     rpdo_ids = {0x200 + nid for nid in range(1, 8)}
     latencies = []
     for k in range(trials):

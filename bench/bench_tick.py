@@ -13,11 +13,15 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pinocchio as pin
 
 from bench.stats import print_row, summary_us, time_calls
 from onboard.model import RobotModel
+from onboard.model.collision_check import CompiledMeasure
+from onboard.model.native.build import load_kernel
 from onboard.model.presets import Presets
 from onboard.safety.config import SafetyConfig
+from onboard.safety.self_collision import SelfCollision
 from onboard.safety.supervisor import Supervisor
 from onboard.teleop.config import TeleopConfig
 from onboard.teleop.controller import TeleopController
@@ -65,6 +69,27 @@ def main(n: int = 3000) -> dict:
             model.min_distance(qq, arm, ground=True)
 
     res["baseline_all_pair_distances_both_arms"] = summary_us(time_calls(distances, n))
+    # the supervisor's collision measure of one configuration: the Python path (SelfCollision.measure, plus the
+    # gradient of every watched pair) against the compiled one (one vk_measure call, gradients included)
+    cfg = SafetyConfig()
+    sc = SelfCollision(model, cfg, 0.005, compiled=False)
+
+    def measure_python() -> None:
+        qq = qs[next(it) % 2]
+        meas = sc.measure(qq)
+        model.forward(qq)
+        pin.computeJointJacobians(model.model, model.data)
+        cache: dict = {}
+        for r in meas.near.values():
+            sc.gradient(r, cache)
+
+    res["collision_measure_python"] = summary_us(time_calls(measure_python, n))
+    if load_kernel() is not None:
+        cm = CompiledMeasure(model)
+        res["collision_measure_compiled"] = summary_us(
+            time_calls(lambda: cm.measure_arrays(qs[next(it) % 2], cfg.collision_watch_m), n))
+        sc_c = SelfCollision(model, cfg, 0.005, compiled=True)
+        res["collision_measure_compiled_as_results"] = summary_us(time_calls(lambda: sc_c.measure(qs[next(it) % 2]), n))
     res["tick_free_motion"] = summary_us(_scene(model, presets, 50, 0.6, n))
     # long arm held at the short arm after 3.5 s of pushing
     res["tick_in_contact"] = summary_us(_scene(model, presets, 3500, 1.0, n))
@@ -74,6 +99,8 @@ def main(n: int = 3000) -> dict:
         if k.startswith("tick"):
             ratio = v["median_us"] / res["baseline_all_pair_distances_both_arms"]["median_us"]
             extra = f"= {ratio:.2f} x distances"
+        elif k.startswith("collision_measure_compiled"):
+            extra = f"= {v['median_us'] / res['collision_measure_python']['median_us']:.2f} x the Python path"
         print_row(k, v, extra)
     res["target_p99_us"] = 500.0
     res["wall_s"] = time.perf_counter() - t0

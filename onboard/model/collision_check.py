@@ -436,3 +436,81 @@ def clearance_check(model: RobotModel, walls=None, prefer_compiled: bool = True)
         except RuntimeError:
             pass
     return PythonClearanceCheck(model, walls)
+
+
+@dataclass(frozen=True)
+class MeasureEntry:
+    """One pair from :meth:`CompiledMeasure.measure`: the exact distance, witness points (``point_first`` on
+    ``geom.collisionPairs[pair_index].first``), and ``gradient`` = d(distance)/dq (None: touching, no normal)."""
+
+    pair_index: int
+    distance_m: float
+    point_first: np.ndarray
+    point_second: np.ndarray
+    gradient: np.ndarray | None
+
+
+class CompiledMeasure:
+    """The supervisor's collision measure at one configuration in one C++ call (issue 14 item 2): every pair
+    of both arms (robot and ground) closer than a horizon, and the closest robot and ground pair of each arm,
+    each with its exact coal distance, witness points and distance gradient n^T (J_1 - J_2) over all joints
+    (the kernel's own FK and point Jacobians; ``native/validity_kernel.cpp``, ``vk_measure``). The same pairs
+    and distances as ``RobotModel.near_pairs_pruned`` / ``min_distance`` (``tests/test_model_measure.py``)."""
+
+    def __init__(self, model: RobotModel, lib: ctypes.CDLL | None = None) -> None:
+        self.check = CompiledClearanceCheck(model, None, lib=lib)
+        self.model = model
+        self._lib = self.check._lib
+        self.pairs = self.check.pairs                   # kernel index -> geom.collisionPairs index
+        groups = np.zeros(len(self.pairs), dtype=np.int32)
+        self.group_names: list[tuple[str, bool]] = []
+        for arm in ARMS:
+            for ground in (False, True):
+                members = set(model.group_ground_pairs[arm] if ground else model.robot_pairs[arm])
+                bit = 1 << len(self.group_names)
+                self.group_names.append((arm, ground))
+                for i, k in enumerate(self.pairs.tolist()):
+                    if k in members:
+                        groups[i] |= bit
+        self._lib.vk_set_groups(self.check._handle, len(self.group_names), groups.ctypes.data_as(ctypes.c_void_p))
+        n, nq = len(self.pairs), model.nq
+        self._q = np.zeros(nq)
+        self._k = np.zeros(n, dtype=np.int32)
+        self._d = np.zeros(n)
+        self._p = np.zeros((n, 6))
+        self._g = np.zeros((n, nq))
+        self._has_g = np.zeros(n, dtype=np.int32)
+        self._closest = np.zeros(len(self.group_names), dtype=np.int32)
+        self._args = [a.ctypes.data_as(ctypes.c_void_p) for a in (self._k, self._d, self._p, self._g, self._has_g,
+                                                                   self._closest)]
+        self._fn = self._lib.vk_measure
+        self._fn.restype = ctypes.c_int
+        self._max = ctypes.c_int(n)
+        self._slack = ctypes.c_double(1e-9)
+
+    def measure(self, q: np.ndarray, horizon_m: float
+                ) -> tuple[list[MeasureEntry], dict[tuple[str, bool], MeasureEntry]] | None:
+        """(every pair closer than ``horizon_m``, closest first; the closest pair of each (arm, ground) group),
+        or None for a non-finite ``q`` (the caller's fallback evaluates it)."""
+        raw = self.measure_arrays(q, horizon_m)
+        if raw is None:
+            return None
+        pairs, d, p, g, has_g, closest = raw
+        entries = {int(k): MeasureEntry(int(k), float(d[i]), p[i, :3], p[i, 3:], g[i] if has_g[i] else None)
+                   for i, k in enumerate(pairs.tolist())}
+        near = sorted((e for e in entries.values() if e.distance_m < horizon_m), key=lambda e: e.distance_m)
+        return near, {name: entries[c] for name, c in closest.items()}
+
+    def measure_arrays(self, q: np.ndarray, horizon_m: float):
+        """The raw result: (pair indices, distances, witness points (n, 6: first, second), gradients (n, nq),
+        has-gradient flags, {(arm, ground): pair index of its closest}), fresh arrays; None for a non-finite
+        ``q``."""
+        self._q[:] = q
+        n = self._fn(self.check._handle, self._q.ctypes.data_as(ctypes.c_void_p), ctypes.c_double(horizon_m),
+                     self._slack, self._max, *self._args)
+        if n < 0:
+            return None
+        pairs = self.pairs[self._k[:n]]
+        closest = {name: int(self.pairs[c]) for name, c in zip(self.group_names, self._closest.tolist(), strict=True)
+                   if c >= 0}
+        return pairs, self._d[:n].copy(), self._p[:n].copy(), self._g[:n].copy(), self._has_g[:n].copy(), closest

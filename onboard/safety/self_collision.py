@@ -21,11 +21,20 @@ one obstacle into a corner with a second is limited on both (found per arm withi
 watch distance, ``RobotModel.near_pairs_pruned``: sphere bounds first, exact distances for the rest; a pair
 shared by both arms is constrained once).
 The supervisor's final exact check of the candidate compares every such pair (:meth:`is_safe`).
+
+The measure of a configuration (distances, witness points and each watched pair's gradient) is one call of the
+compiled kernel where it is built (``CompiledMeasure``, ``onboard/model/native``; issue 14), else the Python path
+below (``RobotModel`` queries + :meth:`SelfCollision.gradient`); ``DUALARM_PURE_PYTHON=1`` forces the latter.
+Both give the same pairs, distances and gradients (``tests/test_model_measure.py``,
+``tests/test_safety_measure_paths.py``).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import weakref
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +58,7 @@ class CollisionMeasure:
     robot: dict[str, DistanceResult]
     ground: dict[str, DistanceResult]
     near: dict[int, DistanceResult]
+    gradients: Mapping[int, np.ndarray | None] | None = None   # per near pair, at q (compiled path)
 
     def min_robot_m(self) -> float:
         return min(r.distance_m for r in self.robot.values())
@@ -57,11 +67,32 @@ class CollisionMeasure:
         return min(r.distance_m for r in self.ground.values())
 
 
+_COMPILED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()   # RobotModel -> CompiledMeasure or None
+
+
+def compiled_measure(model: RobotModel):
+    """The model's compiled measure (built once per model; None without the kernel or with
+    ``DUALARM_PURE_PYTHON=1``). Like the model's own data, it is for one thread."""
+    if os.environ.get("DUALARM_PURE_PYTHON", "") in ("1", "true", "yes"):
+        return None
+    if model not in _COMPILED:
+        from onboard.model.collision_check import CompiledMeasure
+        from onboard.model.native.build import load_kernel
+
+        _COMPILED[model] = CompiledMeasure(model) if load_kernel() is not None else None
+    return _COMPILED[model]
+
+
 class SelfCollision:
-    def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float) -> None:
+    def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float, compiled: bool | None = None) -> None:
+        """``compiled``: use the compiled measure (None: where it is available)."""
         self.model, self.cfg, self.dt_s = model, cfg, dt_s
         self._parent_joint = [g.parentJoint for g in model.geom.geometryObjects]   # read once, not per tick
         self._ground_pairs = {a: list(model.group_ground_pairs[a]) for a in ARMS}
+        self._compiled = compiled_measure(model) if compiled is not False else None
+        if compiled and self._compiled is None:
+            raise RuntimeError("the compiled collision measure is not available (kernel not built)")
+        self._robot_set = {a: frozenset(int(k) for k in model.robot_pairs[a]) for a in ARMS}
 
     def limits_of(self, pair_index: int) -> tuple[float, float]:
         """(threshold, d0) of a pair: the ground's or the robot's."""
@@ -73,6 +104,10 @@ class SelfCollision:
     def measure(self, q: np.ndarray) -> CollisionMeasure:
         """Exact closest pairs of both arms at ``q`` and every pair within ``collision_watch_m`` (runs FK)."""
         m, w = self.model, self.cfg.collision_watch_m
+        if self._compiled is not None:
+            raw = self._compiled.measure_arrays(q, w)
+            if raw is not None:   # None: a non-finite q, left to the Python path (it evaluates every pair)
+                return self._from_arrays(q, w, raw)
         robot, ground, near = {}, {}, {}
         for arm in ARMS:
             close = m.near_pairs_pruned(q, arm, w)
@@ -85,6 +120,34 @@ class SelfCollision:
                 if r.distance_m < w:
                     near.setdefault(r.pair_index, r)
         return CollisionMeasure(robot, ground, near)
+
+    def _from_arrays(self, q: np.ndarray, w: float, raw) -> CollisionMeasure:
+        """The compiled kernel's result as a :class:`CollisionMeasure`, in the Python path's order (each arm's
+        robot pairs closest first, then its ground pairs)."""
+        m = self.model
+        pin.forwardKinematics(m.model, m.data, q)   # the contract of measure(): model.data holds the joints at q
+        pairs, d, p, g, has_g, closest = raw
+        row = {k: i for i, k in enumerate(pairs.tolist())}
+        dist = d.tolist()
+        order = sorted((i for i in range(len(dist)) if dist[i] < w), key=dist.__getitem__)
+
+        def result(arm: str, k: int) -> DistanceResult:
+            i = row[k]
+            return m.pair_result(arm, k, dist[i], p[i, :3], p[i, 3:])
+
+        near: dict[int, DistanceResult] = {}
+        for arm in ARMS:
+            robot_set = self._robot_set[arm]
+            for i in order:
+                k = int(pairs[i])
+                if k in robot_set and k not in near:
+                    near[k] = result(arm, k)
+            for k in self._ground_pairs[arm]:
+                if k in row and dist[row[k]] < w and k not in near:
+                    near[k] = result(arm, k)
+        grads = {k: (g[row[k]] if has_g[row[k]] else None) for k in near}
+        return CollisionMeasure({a: result(a, closest[(a, False)]) for a in ARMS},
+                                {a: result(a, closest[(a, True)]) for a in ARMS}, near, grads)
 
     def is_safe(self, new: CollisionMeasure, old: CollisionMeasure) -> bool:
         """Every watched pair at or above its d0, or at least not closer than it was (liveness from a state
@@ -152,8 +215,9 @@ class SelfCollision:
             return rows, bounds, states
         jac_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         arm_of = self.model._link_arm
+        grads = meas.gradients
         for k, r in meas.near.items():
-            g = self.gradient(r, jac_cache)
+            g = grads[k] if grads is not None and k in grads else self.gradient(r, jac_cache)
             if g is None:
                 continue
             g = np.where(group_mask, g, 0.0)

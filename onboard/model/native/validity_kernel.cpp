@@ -26,6 +26,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <coal/collision.h>
+#include <coal/distance.h>
 #include <coal/shape/geometric_shapes.h>
 
 namespace {
@@ -113,6 +114,13 @@ struct Kernel {
   std::vector<int> free_idx;
   std::vector<double> q;
   long long exact_queries = 0;
+  // measure (vk_measure): exact distances with witness points, per pair, and d(distance)/dq
+  std::vector<coal::ComputeDistance> dcalc;
+  std::vector<int> pgroups;                 // bit i: the pair belongs to group i (vk_set_groups)
+  int ngroups = 0;
+  std::vector<double> lb, ed;               // per call: lower bound, exact distance (NaN: not computed)
+  std::vector<Eigen::Vector3d> e1, e2;      // per call: witness points on pa[k], pb[k] (world)
+  std::vector<Eigen::Vector3d> jw_axis;     // per call: joint axes and origins in the world
 
   void forward(const double* qv) {
     oMi[0] = Pose{};
@@ -145,6 +153,162 @@ struct Kernel {
     return best - krad[other];
   }
 
+  // lower bounds of pair k's distance at the last forward() + place_bounds(): the containing capsules' distance
+  // (ground: the capsule's lowest point), exact when both objects are capsules or spheres
+  double capsule_bound(size_t k) const {
+    const int a = pa[k], b = pb[k];
+    if (pground[k]) {
+      const int plane = psp_b[psp_start[k]], other = plane == a ? b : a;
+      const auto* hs = static_cast<const coal::Halfspace*>(shapes[plane].get());
+      return std::min(hs->n.dot(k0world[other]), hs->n.dot(k1world[other])) - hs->d - krad[other];
+    }
+    return std::sqrt(segment_distance2(k0world[a], k1world[a], k0world[b], k1world[b])) - krad[a] - krad[b];
+  }
+
+  // ... and the pieces' spheres (ground pairs: psp_b holds the plane; bound = n . c - d - r)
+  double sphere_bound(size_t k) const {
+    double bound = INFINITY;
+    for (int i = psp_start[k]; i < psp_start[k + 1]; ++i) {
+      double d;
+      if (pground[k]) {
+        const auto* hs = static_cast<const coal::Halfspace*>(shapes[psp_b[i]].get());
+        d = hs->n.dot(sworld[psp_a[i]]) - hs->d - srad[psp_a[i]];
+      } else {
+        d = (sworld[psp_a[i]] - sworld[psp_b[i]]).norm() - srad[psp_a[i]] - srad[psp_b[i]];
+      }
+      bound = std::min(bound, d);
+    }
+    return bound;
+  }
+
+  // the best of them for the measure (with capsules: plus a box's face planes)
+  double lower_bound(size_t k) const {
+    if (!capsules) return sphere_bound(k);
+    const double d = capsule_bound(k);
+    return pground[k] ? d : std::max(d, std::max(box_bound(pa[k], pb[k]), box_bound(pb[k], pa[k])));
+  }
+
+  void place_bounds() {
+    if (!capsules)
+      for (size_t s = 0; s < sjoint.size(); ++s) sworld[s] = oMi[sjoint[s]].R * slocal[s] + oMi[sjoint[s]].t;
+    if (capsules)
+      for (size_t g = 0; g < gjoint.size(); ++g) {
+        const Pose& J = oMi[gjoint[g]];
+        k0world[g] = J.R * k0local[g] + J.t;
+        k1world[g] = J.R * k1local[g] + J.t;
+      }
+  }
+
+  double exact(size_t k) {
+    if (!std::isnan(ed[k])) return ed[k];
+    const int a = pa[k], b = pb[k];
+    const Pose A = oMi[gjoint[a]] * gplace[a], B = oMi[gjoint[b]] * gplace[b];
+    coal::DistanceRequest req_d(true);
+    coal::DistanceResult res;
+    ++exact_queries;
+    dcalc[k](coal::Transform3s(A.R, A.t), coal::Transform3s(B.R, B.t), req_d, res);
+    ed[k] = res.min_distance;
+    e1[k] = res.nearest_points[0];
+    e2[k] = res.nearest_points[1];
+    return ed[k];
+  }
+
+  // n^T J_p over all q (added into g): the linear velocity of point p rigidly attached to joint j's body
+  void add_point_gradient(int j, const Eigen::Vector3d& p, const Eigen::Vector3d& n, double sign, double* g) const {
+    for (; j > 0; j = jparent[j]) {
+      if (jq[j] < 0) continue;
+      const Eigen::Vector3d& a = jw_axis[j];
+      const double v = jtype[j] == REVOLUTE ? a.dot((p - oMi[j].t).cross(n)) : a.dot(n);
+      g[jq[j]] += sign * v;
+    }
+  }
+
+  // Every pair closer than ``horizon`` (exact distance, witness points, gradient) and, per group, its closest
+  // pair (branch and bound on the lower bounds: the same pair as evaluating all of them, ties to the lower
+  // index). Returns the number of entries written (at most max_out), or -1 for a non-finite q.
+  int measure(const double* qv, double horizon, double slack, int max_out, int* out_k, double* out_d,
+              double* out_p, double* out_g, int* out_has_g, int* out_closest) {
+    for (int i = 0; i < nq; ++i)
+      if (!std::isfinite(qv[i])) return -1;
+    forward(qv);
+    place_bounds();
+    const size_t np = pa.size();
+    lb.resize(np);
+    ed.assign(np, NAN);
+    e1.resize(np);
+    e2.resize(np);
+    for (size_t k = 0; k < np; ++k) lb[k] = lower_bound(k);
+    std::vector<char> listed(np, 0);
+    std::vector<int> order;
+    order.reserve(np);
+    for (size_t k = 0; k < np; ++k)
+      if (lb[k] < horizon + slack && exact(k) < horizon) {
+        listed[k] = 1;
+        order.push_back(static_cast<int>(k));
+      }
+    for (int grp = 0; grp < ngroups; ++grp) {
+      int best = -1;
+      double best_d = INFINITY;
+      std::vector<int> cand;
+      for (size_t k = 0; k < np; ++k)
+        if (pgroups[k] >> grp & 1) cand.push_back(static_cast<int>(k));
+      std::sort(cand.begin(), cand.end(), [&](int x, int y) { return lb[x] < lb[y] || (lb[x] == lb[y] && x < y); });
+      for (int k : cand) {
+        if (best >= 0 && lb[k] > best_d + slack) break;
+        const double d = exact(k);
+        if (d < best_d || (d == best_d && k < best)) {
+          best_d = d;
+          best = k;
+        }
+      }
+      out_closest[grp] = best;
+      if (best >= 0 && !listed[best]) {
+        listed[best] = 1;
+        order.push_back(best);
+      }
+    }
+    jw_axis.resize(jparent.size());
+    for (size_t j = 1; j < jparent.size(); ++j) jw_axis[j] = oMi[j].R * jaxis[j];
+    int n = 0;
+    for (int k : order) {
+      if (n >= max_out) break;
+      out_k[n] = k;
+      out_d[n] = ed[k];
+      for (int i = 0; i < 3; ++i) {
+        out_p[6 * n + i] = e1[k](i);
+        out_p[6 * n + 3 + i] = e2[k](i);
+      }
+      double* g = out_g + static_cast<size_t>(n) * nq;
+      std::fill(g, g + nq, 0.0);
+      out_has_g[n] = 0;
+      const int a = pa[k], b = pb[k];
+      Eigen::Vector3d nrm;
+      bool ok = true;
+      if (pground[k]) {
+        nrm = Eigen::Vector3d::UnitZ();
+      } else {
+        const Eigen::Vector3d diff = e1[k] - e2[k];
+        const double len = diff.norm();
+        if (len < 1e-9) ok = false;
+        else nrm = (ed[k] >= 0 ? 1.0 : -1.0) * diff / len;
+      }
+      if (ok) {
+        // d(distance)/dq = n^T (J_1 - J_2), n from the second body's witness point to the first's (ground: +z,
+        // the plane being static); the order of the two bodies does not change it
+        if (pground[k]) {
+          const int plane = psp_b[psp_start[k]], other = plane == a ? b : a;
+          add_point_gradient(gjoint[other], other == a ? e1[k] : e2[k], nrm, 1.0, g);
+        } else {
+          add_point_gradient(gjoint[a], e1[k], nrm, 1.0, g);
+          add_point_gradient(gjoint[b], e2[k], nrm, -1.0, g);
+        }
+        out_has_g[n] = 1;
+      }
+      ++n;
+    }
+    return n;
+  }
+
   int check(const double* qv) {
     for (int i = 0; i < nq; ++i)
       if (!std::isfinite(qv[i])) return 0;
@@ -156,15 +320,8 @@ struct Kernel {
       const double excess = std::max(std::max((p - whi[w]).maxCoeff(), (wlo[w] - p).maxCoeff()), p.norm() - wrad[w]);
       if (!(excess <= -wall_limit)) return static_cast<int>(pa.size() + w);
     }
-    if (!capsules)
-      for (size_t s = 0; s < sjoint.size(); ++s) sworld[s] = oMi[sjoint[s]].R * slocal[s] + oMi[sjoint[s]].t;
+    place_bounds();
     for (size_t g = 0; g < gjoint.size(); ++g) cworld[g] = oMi[gjoint[g]].R * clocal[g] + oMi[gjoint[g]].t;
-    if (capsules)
-      for (size_t g = 0; g < gjoint.size(); ++g) {
-        const Pose& J = oMi[gjoint[g]];
-        k0world[g] = J.R * k0local[g] + J.t;
-        k1world[g] = J.R * k1local[g] + J.t;
-      }
     for (size_t k = 0; k < pa.size(); ++k) {
       const int a = pa[k], b = pb[k];
       if (pground[k]) {
@@ -176,36 +333,14 @@ struct Kernel {
         if (reach < 0.0 || (cworld[a] - cworld[b]).squaredNorm() > reach * reach) continue;
       }
       if (capsules) {
-        double d;
-        bool exact;
-        if (pground[k]) {
-          const int plane = psp_b[psp_start[k]], other = plane == a ? b : a;
-          const auto* hs = static_cast<const coal::Halfspace*>(shapes[plane].get());
-          d = std::min(hs->n.dot(k0world[other]), hs->n.dot(k1world[other])) - hs->d - krad[other];
-          exact = kexact[other];
-        } else {
-          d = std::sqrt(segment_distance2(k0world[a], k1world[a], k0world[b], k1world[b])) - krad[a] - krad[b];
-          exact = kexact[a] && kexact[b];
-        }
-        if (d > pmargin[k]) continue;
+        if (capsule_bound(k) > pmargin[k]) continue;
+        const bool exact = pground[k] ? kexact[psp_b[psp_start[k]] == a ? b : a] : kexact[a] && kexact[b];
         if (exact) return static_cast<int>(k);  // capsules / spheres: that is their distance
         // a box: the other object's capsule against each face's supporting plane (a lower bound too; tight
         // where a capsule, e.g. an upper arm, sits above a flat box, e.g. the chassis)
         if (!pground[k] && (box_bound(a, b) > pmargin[k] || box_bound(b, a) > pmargin[k])) continue;
-      } else {
-        double bound = INFINITY;
-        for (int i = psp_start[k]; i < psp_start[k + 1]; ++i) {
-        double d;
-        if (pground[k]) {
-          // ground pairs: psp_b holds the plane; bound = n . c - d - r
-          const auto* hs = static_cast<const coal::Halfspace*>(shapes[psp_b[i]].get());
-          d = hs->n.dot(sworld[psp_a[i]]) - hs->d - srad[psp_a[i]];
-        } else {
-          d = (sworld[psp_a[i]] - sworld[psp_b[i]]).norm() - srad[psp_a[i]] - srad[psp_b[i]];
-        }
-        bound = std::min(bound, d);
-        }
-        if (bound > pmargin[k]) continue;
+      } else if (sphere_bound(k) > pmargin[k]) {
+        continue;
       }
       const Pose A = oMi[gjoint[a]] * gplace[a], B = oMi[gjoint[b]] * gplace[b];
       coal::CollisionResult res;
@@ -269,6 +404,7 @@ void* vk_new(int nj, const int* jparent, const int* jtype, const double* jaxis, 
     const bool ground = gshape[pa[p]] == HALFSPACE || gshape[pb[p]] == HALFSPACE;
     k->pground.push_back(ground);
     k->calc.emplace_back(k->shapes[pa[p]].get(), k->shapes[pb[p]].get());
+    k->dcalc.emplace_back(k->shapes[pa[p]].get(), k->shapes[pb[p]].get());
     coal::CollisionRequest r(coal::NO_REQUEST, 1);
     k->req.push_back(r);
     k->pmargin.push_back(0.0);
@@ -359,6 +495,19 @@ void vk_set_capsules(void* h, const double* p0, const double* p1, const double* 
     k->kexact[g] = static_cast<char>(exact[g] != 0);
   }
   k->capsules = true;
+}
+
+// per pair: a bitmask of the groups it belongs to (vk_measure returns each group's closest pair)
+void vk_set_groups(void* h, int ngroups, const int* groups) {
+  auto* k = static_cast<Kernel*>(h);
+  k->ngroups = ngroups;
+  k->pgroups.assign(groups, groups + k->pa.size());
+}
+
+int vk_measure(void* h, const double* q, double horizon, double slack, int max_out, int* out_k, double* out_d,
+               double* out_p, double* out_g, int* out_has_g, int* out_closest) {
+  return static_cast<Kernel*>(h)->measure(q, horizon, slack, max_out, out_k, out_d, out_p, out_g, out_has_g,
+                                          out_closest);
 }
 
 long long vk_exact_queries(void* h) { return static_cast<Kernel*>(h)->exact_queries; }
