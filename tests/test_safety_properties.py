@@ -717,10 +717,13 @@ def _replay(start: int, segs: list[Segment], verbose: bool = True) -> Campaign:
 # Invariants the current code still breaks, per campaign (the sequences are drawn before any tick, so a seed
 # always gives the same ones): the campaign then ends as xfail naming them; one that holds again fails the test
 # (strict), so the entry must go. Found by these campaigns, for the safety owner (docs/notes/issue-16.md).
-_DEAD_STOP = ("the final check's last fallback stops dead (dq = 0) from up to 2 rad/s, an acceleration far beyond "
-              "quick_stop_accel_scale x the limit (after JOINT_BOUND / HALT_FOR_COLLISION, both arms)")
-_SINGULAR_BACKOUT = ("at a wall or collision contact near a singularity the reversed stick is HALT_FOR_SINGULARITY: "
-                     "the Cartesian step away raises the condition number, so backing out moves nothing")
+_DEAD_STOP = ("the final check's last fallback stops dead (dq = 0) from up to 2.6 rad/s, far beyond "
+              "quick_stop_accel_scale x the limit: every braking step takes a pair below d0 (a fast slide along "
+              "a contact loses 0.2-0.4 mm in one tick by curvature where first order predicts none; or d0 raised "
+              "above the pair while moving)")
+_SINGULAR_BACKOUT = ("reversing the stick at a contact does not always back out: the reversed tool twist need not "
+                     "reverse the joints, so a pair other than the tool's can still approach; near a singularity "
+                     "the step away is held (HALT_FOR_SINGULARITY)")
 KNOWN_FAILING: dict[int, dict[str, str]] = {
     1: {"d": _DEAD_STOP, "f": _SINGULAR_BACKOUT},
     2: {"d": _DEAD_STOP, "f": _SINGULAR_BACKOUT},
