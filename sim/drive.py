@@ -358,9 +358,11 @@ class DriveEmulator:
                 self._apply_rpdo(pd, values, now)
             return
 
-    def handle_sync(self, now: float, stamp: float | None = None) -> None:
+    def handle_sync(self, now: float, stamp: float | None = None, respond: bool = True) -> None:
         """``stamp``: the frame's receive timestamp (the interval check uses it, so a twin that drains several
-        SYNCs in one late step still sees their real spacing)."""
+        SYNCs in one late step still sees their real spacing). ``respond=False`` for a SYNC that a later one in
+        the same drained batch follows: the RPDOs are latched and counted as usual, but no actual values are
+        sampled and no TPDO is sent (the physics has not moved between the two: it would repeat the same data)."""
         if self.nmt is not p.NmtState.OPERATIONAL:
             return
         t = now if stamp is None else stamp
@@ -374,14 +376,16 @@ class DriveEmulator:
                 self._apply_rpdo(pd, values, now)
         if self.state is State.OPERATION_ENABLED and self.phase == "follow":
             self._check_sync_period(now)
-        self._sample_actuals()
+        if respond:
+            self._sample_actuals()
         for pd in self.tpdos:
             if pd.ttype == 0 or pd.ttype > 240:
                 continue
             pd.sync_count += 1
             if pd.sync_count >= pd.ttype:
                 pd.sync_count = 0
-                self._send_tpdo(pd, now)
+                if respond:
+                    self._send_tpdo(pd, now)
 
     # ------------------------------------------------------------------ time
 

@@ -166,6 +166,10 @@ class JointPhysics:
         pb.stepSimulation(physicsClientId=self.client)
         self.read()
 
+    def advance(self) -> None:
+        """One period with the current motor commands, without reading the joint states back (catch-up)."""
+        pb.stepSimulation(physicsClientId=self.client)
+
     def read(self) -> None:
         for k, (q, dq, _, tau) in enumerate(
             pb.getJointStates(self.robot, self.indices, physicsClientId=self.client)

@@ -100,6 +100,7 @@ class SimRig:
             now = time.monotonic()
             self.cycle_starts_s.append(now)
             pos, vel = targets(now - t0, fb) if targets else (None, None)
+            self.sim.assist(now)  # as the service's loop does: the twin shares this interpreter's GIL
             fb = self.master.cycle(pos, vel)  # type: ignore[arg-type]
             if until is not None and until(fb):
                 return fb

@@ -5,12 +5,24 @@ Each loop iteration (one physics step of 1/physics_hz s):
   1. run queued fault-injection commands (so they act in the loop thread, no locks on drive state);
   2. drain every bus (``recv(timeout=0)``) and route frames: NMT, SYNC and heartbeats to every drive on the
   bus,
-     SDO requests and RPDOs by COB-ID; SYNC makes the drives latch their RPDO data and answer with TPDOs;
+     SDO requests and RPDOs by COB-ID; SYNC makes the drives latch their RPDO data and answer with TPDOs (of
+     several SYNCs drained at once only the last is answered: the physics has not moved between them);
   3. tick every drive (heartbeat producer, heartbeat consumer / 0x6007 reaction, fault reaction);
   4. hand every drive's motor command to pybullet, step, and give the drives their new actual values;
   5. send the frames the drives produced.
-With ``realtime=True`` the loop is paced to the wall clock; a late iteration is not made up for by a burst
-(at most ``_MAX_CATCH_UP`` steps back to back, then the schedule restarts), and the overruns are counted.
+With ``realtime=True`` the loop is paced to the wall clock and the physics keeps the wall clock's time: an
+iteration that comes late (the host is loaded, or the GIL is held by the service sharing this process) steps
+the physics once per period it owes, with the drives' latest motor commands, before it samples the actual
+values; so a starved twin still moves its joints as far as real drives would have in that time instead of
+falling behind its own targets (which the supervisor would rightly see as a following error). At most
+``_MAX_CATCH_UP`` periods are made up in one iteration; a longer stall restarts the schedule and is counted in
+``overruns`` (and ``lost_s``, the physics time given up). A thread sharing the twin's interpreter can be starved
+of the GIL for 100 ms and more (measured in the service: the twin's thread waiting while the loop ran); the
+service's loop therefore calls :meth:`SimulatedRobot.assist` every tick, which runs the iteration itself when the
+twin's thread has not run one for 10 ms (one iteration at a time, under a lock; ``assists`` counts them). With
+``backup_after_s`` set (the service's loop sets it while it runs) the loop drives the twin every tick and the
+twin's own thread is only the backup: a thread starved of the GIL in the middle of its iteration would
+otherwise hold the lock, and the twin with it, for as long as it waits.
 """
 
 from __future__ import annotations
@@ -23,6 +35,7 @@ from typing import Any
 
 import can
 
+from onboard.motors.virtual_bus import open_bus
 from sim import protocol
 from sim.cia402 import State
 from sim.drive import DriveEmulator
@@ -30,7 +43,7 @@ from sim.hardware import JointHardware, hardware_from_config
 from sim.physics import DEFAULT_URDF, JointPhysics
 from sim.protocol import NmtState
 
-_MAX_CATCH_UP = 5
+_MAX_CATCH_UP = 50  # periods made up in one late iteration (100 ms at the default 500 Hz)
 
 
 class SimulatedRobot:
@@ -71,7 +84,7 @@ class SimulatedRobot:
             if name in given:
                 self.buses[name] = given[name]
             else:
-                b = can.Bus(interface=bc.interface, channel=bc.channel, bitrate=bc.bitrate)
+                b = open_bus(bc.interface, bc.channel, bc.bitrate)
                 self.buses[name] = b
                 self._owned.append(b)
         self._on_bus: dict[str, list[tuple[int, DriveEmulator]]] = {name: [] for name in self.buses}
@@ -87,6 +100,18 @@ class SimulatedRobot:
         self._drive_list = list(self.drives.values())
         self.steps = 0
         self.overruns = 0
+        self.lost_s = 0.0        # physics time given up in stalls longer than _MAX_CATCH_UP periods
+        self.physics_steps = 0   # physics periods simulated (steps counts loop iterations)
+        self.max_gap_s = 0.0     # the longest time between the starts of two iterations
+        self.assists = 0         # iterations run by assist() from another thread
+        # None: the twin's thread runs every physics period. A float: another thread drives the twin with
+        # assist() (the service's loop, every tick) and the twin's thread only runs an iteration when none ran
+        # for that long (while the loop waits on something, at start-up, at shut-down)
+        self.backup_after_s: float | None = None
+        self.coalesced_syncs = 0  # SYNCs answered by a later one of the same drained batch
+        self._iter_lock = threading.Lock()   # one iteration at a time: the twin's thread or assist()
+        self._next_t = 0.0       # the physics time at the end of the next step
+        self._last_iter_s = 0.0
         self.rx_frames = 0
         self.tx_frames = 0
         self.tx_errors = 0
@@ -106,10 +131,11 @@ class SimulatedRobot:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for b in self._owned:
-            b.shutdown()
-        self._owned.clear()
-        self.physics.close()
+        with self._iter_lock:   # an assist() from another thread finishes its iteration first
+            for b in self._owned:
+                b.shutdown()
+            self._owned.clear()
+            self.physics.close()
 
     def __enter__(self) -> SimulatedRobot:
         return self.start()
@@ -171,23 +197,63 @@ class SimulatedRobot:
 
     def _run(self) -> None:
         try:
-            next_t = time.monotonic()
+            with self._iter_lock:
+                self._next_t = self._last_iter_s = time.monotonic()
             while not self._stop.is_set():
-                self._iteration(time.monotonic())
-                if not self.realtime:
-                    continue
-                next_t += self.dt_s
-                delay = next_t - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                elif delay < -_MAX_CATCH_UP * self.dt_s:
-                    self.overruns += 1
-                    next_t = time.monotonic()
+                with self._iter_lock:
+                    now = time.monotonic()
+                    backup = self.backup_after_s
+                    if backup is not None and self.realtime:    # another thread drives the twin (assist)
+                        due = now - self._last_iter_s >= backup
+                    else:
+                        due = not self.realtime or now >= self._next_t   # not yet due when assist() just ran it
+                    if due:
+                        self._pass(now)
+                    wake = self._next_t if backup is None else self._last_iter_s + backup
+                if self.realtime:
+                    delay = wake - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
         except BaseException as e:  # noqa: BLE001 - kept for the test or service to report
             self.error = e
             raise
 
-    def _iteration(self, now: float) -> None:
+    def _pass(self, now: float) -> None:
+        """One iteration with the physics periods owed since ``_next_t`` (caller holds ``_iter_lock``)."""
+        self.max_gap_s = max(self.max_gap_s, now - self._last_iter_s)
+        self._last_iter_s = now
+        steps = 1
+        if self.realtime and now > self._next_t:
+            owed = int((now - self._next_t) / self.dt_s)  # whole periods the physics is behind the clock
+            steps += min(owed, _MAX_CATCH_UP)
+            if owed > _MAX_CATCH_UP:  # a stall: give the rest up, restart the schedule
+                self.overruns += 1
+                self.lost_s += (owed - _MAX_CATCH_UP) * self.dt_s
+                self._next_t = now - _MAX_CATCH_UP * self.dt_s
+        self._iteration(now, steps)
+        self._next_t += steps * self.dt_s
+
+    def assist(self, now: float | None = None, after_s: float = 0.01) -> bool:
+        """Run one iteration from the caller's thread if the twin's own thread has not run one for ``after_s``
+        (it is starved of the GIL by the process it shares, e.g. the service's loop with ``onboard run --sim``):
+        real drives do not wait for the master's interpreter. Skipped while the twin's thread is iterating, before
+        start and after stop. True if it ran one."""
+        if self._thread is None or self._stop.is_set() or not self.realtime:
+            return False
+        if not self._iter_lock.acquire(blocking=False):
+            return False
+        try:
+            now = time.monotonic() if now is None else now
+            if self._stop.is_set() or now - self._last_iter_s < after_s:
+                return False
+            self._pass(now)
+            self.assists += 1
+            return True
+        finally:
+            self._iter_lock.release()
+
+    def _iteration(self, now: float, steps: int = 1) -> None:
+        """One pass of the loop (module docstring); ``steps`` physics periods (more than one to catch up)."""
         while True:
             try:
                 cmd = self._commands.get_nowait()
@@ -209,7 +275,10 @@ class SimulatedRobot:
                 ph.command_brake(k, cmd[1], cmd[2])
             else:
                 ph.command_free(k)
+        for _ in range(steps - 1):
+            ph.advance()
         ph.step()
+        self.physics_steps += steps
         q, dq, tau = ph.q.tolist(), ph.dq.tolist(), ph.tau.tolist()
         for d, qk, dqk, tk in zip(self._drive_list, q, dq, tau, strict=True):
             d.update_actual(qk, dqk, tk)
@@ -234,13 +303,20 @@ class SimulatedRobot:
 
     def _drain(self, name: str, bus: can.BusABC, now: float) -> None:
         drives = self._on_bus[name]
+        batch = []
         for _ in range(4096):
             try:
                 msg = bus.recv(timeout=0.0)
             except can.CanError:
-                return
+                break
             if msg is None:
-                return
+                break
+            batch.append(msg)
+        # a late iteration drains several cycles at once: only the last SYNC of the batch samples and answers
+        # (DriveEmulator.handle_sync); the earlier ones latch their RPDOs in order
+        last_sync = max((k for k, m in enumerate(batch) if m.arbitration_id == protocol.SYNC
+                         and not (m.is_error_frame or m.is_remote_frame or m.is_extended_id)), default=-1)
+        for k, msg in enumerate(batch):
             self.rx_frames += 1
             if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
                 self.unrouted_frames += 1
@@ -250,8 +326,9 @@ class SimulatedRobot:
                 for _, d in drives:
                     d.handle_nmt(data, now)
             elif cob == protocol.SYNC:
+                self.coalesced_syncs += k != last_sync
                 for _, d in drives:
-                    d.handle_sync(now, msg.timestamp or None)
+                    d.handle_sync(now, msg.timestamp or None, respond=k == last_sync)
             elif protocol.HEARTBEAT < cob <= protocol.HEARTBEAT + 127:
                 for _, d in drives:
                     d.handle_heartbeat(cob - protocol.HEARTBEAT, data, now)

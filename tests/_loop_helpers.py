@@ -46,10 +46,10 @@ class Loop:
                              **axes)
 
     def step(self, inp: OperatorInput | None, heartbeat_age_s: float = 0.1,
-             q_measured: np.ndarray | None = None) -> TickOutput:
+             q_measured: np.ndarray | None = None, measured_age_ticks: np.ndarray | None = None) -> TickOutput:
         self.t += self.dt
         req = self.tel.step(inp, self.sup.q_setpoint)
-        return self.sup.tick(req, inp, self.t, heartbeat_age_s, q_measured)
+        return self.sup.tick(req, inp, self.t, heartbeat_age_s, q_measured, measured_age_ticks)
 
     def run(self, n: int, **kw: float) -> TickOutput:
         out = None

@@ -24,6 +24,20 @@ from onboard.link.dialect_loader import load_dialect  # noqa: E402
 from onboard.service.app import OnboardService  # noqa: E402
 from onboard.service.config import load_config  # noqa: E402
 
+_GEOMETRY = None
+
+
+def geometry_model():
+    """A RobotModel of the test's own for geometry queries from the test thread: the service's model keeps
+    per-query scratch data (FK results) that its loop thread is using, so querying it from another thread could
+    hand either thread the other's configuration."""
+    global _GEOMETRY
+    if _GEOMETRY is None:
+        from onboard.model.robot_model import RobotModel
+
+        _GEOMETRY = RobotModel()
+    return _GEOMETRY
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

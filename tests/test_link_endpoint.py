@@ -13,7 +13,7 @@ from test_link_util import RawGcs, make_endpoint, wait_for  # noqa: E402
 
 from onboard.link import endpoint as ep_mod  # noqa: E402
 from onboard.link.button_map import bit_of  # noqa: E402
-from onboard.link.modes import CMD_FAULT_RESET, CMD_PRESET_SWITCH  # noqa: E402
+from onboard.link.modes import CMD_FAULT_RESET, CMD_HOME, CMD_PRESET_SWITCH  # noqa: E402
 from onboard.link.telemetry import TelemetrySnapshot  # noqa: E402
 
 
@@ -166,6 +166,22 @@ def test_set_mode_fault_reset_bad_params_and_unknown_commands(ep, gcs):
     assert gcs.wait("COMMAND_ACK", pred=lambda m: m.command == 12345).result == ep_mod.UNSUPPORTED
 
 
+def test_home_command_names_one_joint_or_all_and_denies_a_bad_index(ep, gcs):
+    """DUALARM_CMD_HOME: param1 a DUALARM_JOINT_STATE index, NaN or -1 for every unreferenced joint; any other
+    value is denied by the link (the service never sees it)."""
+    gcs.command(CMD_HOME, 14)
+    gcs.command(CMD_HOME, float("nan"))
+    gcs.command(CMD_HOME, -1)
+    cmds = []
+    wait_for(lambda: cmds.extend(ep.take_commands()) or len(cmds) >= 3)
+    assert [(c.kind, c.joint) for c in cmds] == [("home", "front_flipper"), ("home", None), ("home", None)]
+    for bad in (18, 2.5, -2):
+        gcs.command(CMD_HOME, bad)
+        ack = gcs.wait("COMMAND_ACK", pred=lambda m: m.command == CMD_HOME)
+        assert ack.result == ep_mod.DENIED, bad
+    assert ep.take_commands() == []
+
+
 def test_request_message_autopilot_version_protocol_version_and_empty_mission(ep, gcs):
     d = gcs.d
     gcs.command(512, d.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
@@ -199,8 +215,23 @@ def test_telemetry_is_sent_at_rate_and_safety_changes_produce_statustext(ep, gcs
     assert "WALL_CONTACT" in gcs.wait("STATUSTEXT").text
     gcs.poll(1.0)
     n = sum(m.get_type() == "DUALARM_SAFETY_STATUS" for m in gcs.received)
+    system = [m for m in gcs.received if m.get_type() == "DUALARM_SYSTEM_STATUS"]
+    assert system and system[-1].can_joints_unreferenced_mask == 0
     assert 10 <= n <= 30                                     # configured 20 Hz
     assert any(m.get_type() == "SYS_STATUS" for m in gcs.received)
+
+
+def test_unreferenced_joints_reach_the_hud_by_name(ep, gcs):
+    """The MAVLink 2 extension field of DUALARM_SYSTEM_STATUS carries the joints without a position reference
+    (DUALARM_JOINT_STATE order); the HUD state names them."""
+    from groundstation.hud_state import HudState
+
+    ep.send_telemetry(TelemetrySnapshot(unreferenced_joints=frozenset({"front_flipper", "long_arm_wrist3"})))
+    msg = gcs.wait("DUALARM_SYSTEM_STATUS", pred=lambda m: m.can_joints_unreferenced_mask != 0)
+    assert msg.can_joints_unreferenced_mask == (1 << 14) | (1 << 5)
+    s = HudState()
+    s.update(msg, 0.0)
+    assert s.unreferenced == ("long_arm_wrist3", "front_flipper")
 
 
 def test_packet_hook_sees_every_packet_in_and_out(tmp_path):

@@ -38,6 +38,27 @@ def test_a_measurement_that_lags_along_the_path_is_not_a_following_error():
         assert "FOLLOWING_ERROR" not in out.status.codes and "PROTECTIVE_STOP" not in out.status.codes
 
 
+def test_a_reading_the_drives_have_not_refreshed_is_judged_by_its_age_not_taken_for_a_divergence():
+    """Drives that lag 15 ticks and whose TPDOs arrive every 11th tick only (a loaded bus or host): the held
+    reading is up to 25 ticks behind the newest setpoint, beyond the LAG_TICKS window; told its age, the
+    supervisor moves the window back and sees a drive following; not told, it stops the arms."""
+    def run(with_age: bool) -> set[str]:
+        loop = folded_loop()
+        history = [loop.sup.q_setpoint] * 40
+        seen: set[str] = set()
+        for t in range(120):
+            age = t % 11
+            reading = history[len(history) - 1 - age - 15]     # sampled age ticks ago from a 15-tick lag
+            ages = np.full(loop.sup.model.nq, float(age))
+            out = loop.step(loop.inp(x=1.0), q_measured=reading, measured_age_ticks=ages if with_age else None)
+            history.append(out.q_setpoint)
+            seen |= set(out.status.codes)
+        return seen
+
+    assert not {"FOLLOWING_ERROR", "PROTECTIVE_STOP"} & run(with_age=True)
+    assert {"FOLLOWING_ERROR", "PROTECTIVE_STOP"} <= run(with_age=False)
+
+
 def test_a_joint_off_its_setpoints_by_more_than_the_tolerance_is_a_protective_stop():
     m, _ = model_and_presets()
     loop = folded_loop()

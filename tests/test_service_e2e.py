@@ -12,7 +12,7 @@ import pytest
 
 from onboard.record.reader import read_log
 from onboard.record.tools import main as log_main
-from tests.service_harness import Operator, ServiceRun
+from tests.service_harness import Operator, ServiceRun, geometry_model
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.serial]   # real time: run alone (./run test)
 
@@ -39,9 +39,8 @@ def run(tmp_path):
 
 
 def _tool_in_base(r: ServiceRun, arm: str = "long_arm") -> np.ndarray:
-    m = r.svc.model
     q = r.svc.q_setpoint.copy()
-    return m.tool_position_in_arm_base(arm, q)
+    return geometry_model().tool_position_in_arm_base(arm, q)   # not the loop's model (its FK data is in use)
 
 
 def test_start_up_reports_ready_under_two_seconds_and_holds_disarmed(run):

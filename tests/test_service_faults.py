@@ -67,8 +67,19 @@ def test_link_loss_holds_at_once_then_stops_and_disarms(make_run):
     op.heartbeats = False
     # (how soon is a figure of the loop, not asserted here: the suite shares 2 cores)
     r.wait_for(lambda: "STALE_INPUT" in r.codes(), 3.0, "STALE_INPUT")
-    time.sleep(0.15)  # braking within the acceleration limits, then hold
-    assert not _moving(r, 0.2), "arms moved on stale input"
+    q_stale = r.svc.sim_robot.joint_positions()
+    # braking within the acceleration limits, then hold: at rest soon (how soon in wall time depends on the
+    # host; the distance does not), and no farther than the braking distance from where the input went stale
+    r.wait_for(lambda: not _moving(r, 0.2), 3.0, "the arms at rest after stale input")
+    assert not _moving(r, 0.3), "arms moved on stale input"
+    m, sc = r.svc.model, r.svc.cfg.safety
+    q_rest = r.svc.sim_robot.joint_positions()
+    for a in ("long_arm", "short_arm"):
+        for i in m.arm_q_indices[a]:
+            v = m.velocity_limit[i] * sc.velocity_scale
+            reach = v * v / (2 * sc.arm_accel_limit_rad_s2) + v * 0.1   # braking + one late 100 ms of motion
+            n = m.joint_names[i]
+            assert abs(q_rest[n] - q_stale[n]) <= reach, (n, q_rest[n] - q_stale[n], reach)
     r.wait_for(lambda: not r.svc.armed, 6.0, "disarm after link loss")
     # disarmed because of the lost link (the heartbeats are still off): both codes, not either (the tick after
     # the disarm is the first to report DISARMED)

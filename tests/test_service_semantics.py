@@ -20,7 +20,7 @@ from pymavlink import mavutil
 from onboard.record.reader import read_log
 from onboard.record.tools import main as log_main
 from onboard.service.service_params import PARAMS
-from tests.service_harness import Operator, ServiceRun
+from tests.service_harness import Operator, ServiceRun, geometry_model
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.serial]
 
@@ -267,18 +267,22 @@ def test_a_threshold_set_over_mavlink_moves_where_the_arm_stops(tmp_path):
         # the pair it is pushed into: long arm vs short arm (with the default d0 this push ends ~0.07 m apart;
         # the folded long arm's own forearm-wrist pair starts below the new d0 and may only not get closer)
         def to_short_arm() -> float:
-            near = r.svc.model.near_pairs(r.svc.q_setpoint, "long_arm", 0.3)
+            near = geometry_model().near_pairs(r.svc.q_setpoint.copy(), "long_arm", 0.3)   # not the loop's model
             return min((x.distance_m for x in near if x.body_other.startswith("short_arm")), default=1.0)
 
         op.stick(x=1.0)
         push_until(r, lambda: to_short_arm() <= 0.09, 15.0)
-        time.sleep(2.0)                      # keep pushing inside the new threshold
+        # keep pushing: the arm holds at the new d0, then slides along the short arm (away and back, into a
+        # wrist singularity), so where it is after a given wall time depends on the loop's pace; what it must
+        # do is come into the new threshold's band and never pass the new d0 (the default stops ~0.07 m apart)
+        samples = []
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            samples.append(to_short_arm())
+            time.sleep(0.01)
         op.neutral()
-        time.sleep(0.3)
-        d = to_short_arm()
-        # never below the new d0 (the default stops ~0.07 m apart), and it came into the new threshold's band
-        # (the approach is scaled down inside it, so how far in depends on the loop's pace)
-        assert 0.08 - 1e-6 <= d <= 0.095, f"stopped at {d:.4f} m from the short arm, not at the new d0 0.08 m"
+        d = min(samples)
+        assert 0.08 - 1e-6 <= d <= 0.09, f"closest {d:.4f} m from the short arm: not held at the new d0 0.08 m"
     finally:
         op.close()
         assert r.stop() == 0

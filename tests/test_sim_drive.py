@@ -227,3 +227,40 @@ def test_garbage_nmt_and_sdo_frames_are_counted_not_raised():
     d.handle_sdo(b"\x00\x01", 0.0)
     d.handle_nmt(b"\x55\x03", 0.0)
     assert d.malformed == 3
+
+
+def _sync_pdos(d: DriveEmulator) -> None:
+    """RPDO1 (controlword) latched at SYNC and TPDO1 (statusword) sent on every SYNC, then OPERATIONAL."""
+    for comm, cob in ((0x1400, 0x200 + NODE), (0x1800, 0x4000_0000 | (0x180 + NODE))):  # TPDO: no RTR (bit 30)
+        assert _ok(_write(d, comm, 1, "<I", 0x8000_0000 | cob))   # invalid while changing
+        assert _ok(_write(d, comm, 2, "<B", 1))                    # synchronous, every SYNC
+        assert _ok(_write(d, comm, 1, "<I", cob))
+    _write(d, 0x6060, 0, "<b", 8)                                 # CSP
+    d.handle_nmt(bytes([0x01, NODE]), 0.0)
+    d.outbox.clear()
+
+
+def _tpdo1(d: DriveEmulator) -> list[int]:
+    out = [struct.unpack_from("<H", data)[0] for cob, data in d.outbox if cob == 0x180 + NODE]
+    d.outbox.clear()
+    return out
+
+
+def test_syncs_drained_together_latch_every_rpdo_in_order_and_only_the_last_answers():
+    """sim/robot.py answers only the last SYNC of a drained batch (respond=False for the others): each earlier
+    SYNC still latches its RPDO, so a controlword sequence spread over three late cycles enables the drive, and
+    exactly one TPDO (the newest state) goes out instead of three copies of the same sample."""
+    d = _drive()
+    _sync_pdos(d)
+    t = 0.0
+    for k, cw in enumerate((0x06, 0x07, 0x0F)):                  # shutdown, switch on, enable operation
+        d.handle_rpdo(0x200 + NODE, struct.pack("<H", cw), t)
+        d.handle_sync(t, respond=k == 2)
+        if k < 2:
+            assert _tpdo1(d) == [], k                             # latched, not answered
+        t += 0.005
+    assert d.state is State.OPERATION_ENABLED
+    sw = _tpdo1(d)
+    assert len(sw) == 1 and sw[0] & 0x6F == 0x27                 # OPERATION ENABLED in the one answer
+    d.handle_sync(t)                                              # a SYNC alone answers as always
+    assert len(_tpdo1(d)) == 1

@@ -57,6 +57,7 @@ from onboard.motors.sdo_client import DriveSdo, SdoFailed
 from onboard.motors.timing import PeriodicSync, check_txqueuelen, resolve_sync_source
 from onboard.motors.units import DriveUnits
 from onboard.motors.urdf_limits import DEFAULT_URDF, UrdfLimit, urdf_limits
+from onboard.motors.virtual_bus import open_bus
 
 FrameHook = Callable[[str, Literal["rx", "tx"], can.Message], None]
 
@@ -107,7 +108,7 @@ class DriveMaster:
             if name in given:
                 bus, owned = given[name], False
             else:
-                bus, owned = can.Bus(interface=bc.interface, channel=bc.channel, bitrate=bc.bitrate), True
+                bus, owned = open_bus(bc.interface, bc.channel, bc.bitrate), True
             self._buses[name] = BusImage(name, bus, owned, bc.interface, bc.channel, bc.bitrate)
         self._nodes: list[DriveImage] = []
         for i, joint in enumerate(self.joint_names):
@@ -169,13 +170,17 @@ class DriveMaster:
     def units(self, joint: str) -> DriveUnits | None:
         return self._by_joint[joint].units
 
-    def bring_up(self, timeout_s: float | None = None, reset_faults: bool = False) -> Feedback:
+    def bring_up(self, timeout_s: float | None = None, reset_faults: bool = False,
+                 allow_unreferenced: bool = False) -> Feedback:
         """NMT reset communication, configuration of every drive (identity first; every write read back),
         referencing check, NMT start, SYNC, CiA 402 walk to OPERATION ENABLED. Drives are configured
         concurrently (a worker thread per drive while this thread drains the buses). Raises a
         :class:`~onboard.motors.errors.BringUpError` subclass naming bus, node, joint (and object and values
         for a mismatch). ``reset_faults`` sends a fault-reset edge to drives found in FAULT (an operator
-        decision). ``bringup_report`` holds what was checked and set per drive afterwards."""
+        decision). ``allow_unreferenced``: when the only latched faults are NOT_REFERENCED, return the feedback
+        with every drive held disabled (``Feedback.enabled`` False, ``referenced`` naming the joints) instead
+        of raising, so the operator can see them and ask for homing (``home()``). ``bringup_report`` holds
+        what was checked and set per drive afterwards."""
         timeout_s = self.config.bring_up_timeout_s if timeout_s is None else timeout_s
         deadline = self._clock() + timeout_s
         self._stop_periodic_sync()
@@ -235,6 +240,7 @@ class DriveMaster:
         period = self.config.cycle_period_s
         next_t = self._clock()
         reset_sent: set[str] = set()
+        fresh_cycles = np.zeros(len(self._nodes), dtype=int)   # cycles with actual values, per drive
         while True:
             if reset_faults:
                 for node in self._nodes:
@@ -242,7 +248,13 @@ class DriveMaster:
                         node.reset_edge = True
                         reset_sent.add(node.joint)
             fb = self.cycle()
-            if self._faults:
+            fresh_cycles += fb.fresh.astype(bool)
+            if self._faults and allow_unreferenced and all(
+                    f.reason is FaultReason.NOT_REFERENCED for f in self._faults):
+                # held, not raised: once every drive has sent its actual values twice since NMT start
+                if np.all(fresh_cycles >= 2):
+                    return fb
+            elif self._faults:
                 f = self._faults[0]
                 n = self._by_joint.get(f.joint or "") or self._nodes[0]
                 raise FaultDuringBringUp(

@@ -25,6 +25,7 @@ from onboard.motors import emcy as emcy_text
 from onboard.motors.cia301 import NmtState
 from onboard.motors.cia402 import SW_FOLLOWING_ERROR, SW_WARNING, Cia402State, state_from_statusword
 from onboard.motors.faults import FaultReason
+from onboard.motors.virtual_bus import open_bus
 
 if TYPE_CHECKING:
     from onboard.motors.master import BusImage, DriveImage, DriveMaster
@@ -183,7 +184,7 @@ class Monitor:
             return
         try:
             b.bus.shutdown()
-            b.bus = can.Bus(interface=b.interface, channel=b.channel, bitrate=b.bitrate)
+            b.bus = open_bus(b.interface, b.channel, b.bitrate)
             b.counters.reopened += 1
         except (can.CanError, OSError) as e:
             self.m._warn(None, f"re-opening {b.channel} failed: {e}", self.m._clock(), bus=b.name)
@@ -236,8 +237,11 @@ class Monitor:
             if node.statusword & SW_WARNING and not was_warning:
                 m._warn(node, f"statusword 0x{node.statusword:04X} has the warning bit set", now)
             # bit 12 in mode 6: homing attained (a few cycles after the start: older TPDOs were sampled in CSP)
-            if node.homing == "running" and node.statusword & 0x1000 and m._cycle - node.homing_cycle >= 3:
-                node.homing = "attained"
+            if node.homing == "running" and m._cycle - node.homing_cycle >= 3:
+                if node.statusword & 0x2000:     # bit 13 in mode 6: homing error (the method failed or is unknown)
+                    node.homing = "error"
+                elif node.statusword & 0x1000:
+                    node.homing = "attained"
             if (
                 node.csp
                 and node.homing is None

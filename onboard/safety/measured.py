@@ -11,7 +11,10 @@ status and a protective stop (latched until an explicit fault reset; the service
   ``LAG_TICKS`` ticks than the tolerance allows. A joint counts only its error *beyond* the range of those
   setpoints (the drive interpolates one period behind, the feedback is one CAN cycle old and a loaded loop runs
   late, so a measurement anywhere between recent setpoints is "following": a lag along the path is not a
-  divergence from it).
+  divergence from it). A reading that is ``a`` ticks old (no new TPDO from its drive for ``a`` cycles; the
+  caller says so in ``age_ticks``) is judged against the ``LAG_TICKS`` setpoints before it was sampled, the
+  window moved ``a`` ticks back (at most ``MAX_AGE_TICKS``; the master declares a PDO timeout before that):
+  the drive cannot have followed setpoints it had not been sent yet.
 
 The bound is derived from the distance tolerance, so that following within it keeps the measured state within
 the tolerance of a setpoint the supervisor proved >= d0: a joint error ``e_j`` moves a point of its arm by at
@@ -42,6 +45,9 @@ from onboard.safety.status import FOLLOWING_ERROR, MEASURED_OUTSIDE_WALL, MEASUR
 
 LAG_TICKS = 20      # setpoints a measurement may lag behind: drive interpolation, feedback transport and late
                     # ticks of a loaded loop (0.1 s at 5 ms); a lag along the path is not a divergence from it
+MAX_AGE_TICKS = 20  # the oldest reading the window moves back for (the master's PDO timeout is 20 cycles)
+HISTORY = LAG_TICKS + MAX_AGE_TICKS + 1  # setpoints kept: the window of the oldest reading
+_AGO = np.arange(HISTORY)
 SLACK_M = 1e-3      # a protective stop from a state already beyond a limit needs it to get this much worse
 SETTLE_TICKS = 50   # after a (re-)seed the following-error check waits this long (0.25 s at 5 ms): drives just
                     # enabled settle onto their hold position (brake released, position loop taking the load)
@@ -92,7 +98,10 @@ class MeasuredGuard:
         # the joints whose errors add up on one body: each arm with its gripper; each flipper alone
         self._chains = [np.concatenate([model.arm_q_indices[a], [model.q_index(GRIPPER_JOINTS[a])]]) for a in ARMS]
         self._chains += [np.array([model.q_index(f)]) for f in FLIPPER_JOINTS]
-        self._history: list[np.ndarray] = []
+        # the last HISTORY setpoints, a ring: row (self._next - 1 - k) % HISTORY is the one k ticks ago
+        self._ring = np.zeros((HISTORY, model.nq))
+        self._next = 0
+        self._count = 0
         self._settle = SETTLE_TICKS
         self._robot_floor = cfg.d0_m - cfg.measured_distance_tolerance_m
         self._ground_floor = cfg.ground_d0_m - cfg.measured_distance_tolerance_m
@@ -106,20 +115,49 @@ class MeasuredGuard:
     def reset(self, q_setpoint: np.ndarray, min_robot_m: float, min_ground_m: float, max_excess_m: float) -> None:
         """After a seed: start the lag history at ``q_setpoint`` and the floors where the robot is."""
         robot, ground, wall = self.limits()
-        self._history = [np.array(q_setpoint, dtype=float)]
+        self._ring[0] = np.asarray(q_setpoint, dtype=float)
+        self._next, self._count = 1, 1
         self._settle = SETTLE_TICKS
         self._robot_floor = min(robot, min_robot_m - SLACK_M)
         self._ground_floor = min(ground, min_ground_m - SLACK_M)
         self._wall_ceiling = max(wall, max_excess_m + SLACK_M)
 
     def note_setpoint(self, q_setpoint: np.ndarray) -> None:
-        self._history.append(np.array(q_setpoint, dtype=float))
-        if len(self._history) > LAG_TICKS + 1:
-            del self._history[0]
+        self._ring[self._next] = np.asarray(q_setpoint, dtype=float)
+        self._next = (self._next + 1) % HISTORY
+        self._count = min(self._count + 1, HISTORY)
+
+    @property
+    def history_length(self) -> int:
+        """How many setpoints the guard holds (at most ``HISTORY``)."""
+        return self._count
+
+    def _setpoint_range(self, age_ticks: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Per joint, the lowest and highest of the ``LAG_TICKS + 1`` setpoints ending ``age`` ticks ago (fewer,
+        and at least the oldest, while the guard holds fewer)."""
+        h = self._ring[(self._next - 1 - _AGO[:self._count]) % HISTORY]   # newest first
+        if age_ticks is None:
+            w = h[:LAG_TICKS + 1]
+            return w.min(axis=0), w.max(axis=0)
+        age = np.asarray(age_ticks, dtype=float)
+        a_lo, a_hi = age.min(), age.max()
+        if a_lo == a_hi:                         # the common case: every reading equally old (NaN is not)
+            a = min(int(min(a_lo, MAX_AGE_TICKS)) if a_lo > 0 else 0, self._count - 1)
+            w = h[a:a + LAG_TICKS + 1]
+            return w.min(axis=0), w.max(axis=0)
+        ages = np.where(age > 0, np.minimum(age, min(MAX_AGE_TICKS, self._count - 1)), 0.0).astype(int)  # NaN: 0
+        lo, hi = np.empty(len(ages)), np.empty(len(ages))
+        for a in set(ages.tolist()):
+            cols = ages == a
+            w = h[a:a + LAG_TICKS + 1, cols]
+            lo[cols], hi[cols] = w.min(axis=0), w.max(axis=0)
+        return lo, hi
 
     def check(self, q_measured: np.ndarray, min_robot_m: float, min_ground_m: float, robot_pair: str,
-              max_excess_m: float, wall_frame: str, status: SupervisorStatus) -> str:
-        """"" if the measured state is fine, else why (and the code added to ``status``)."""
+              max_excess_m: float, wall_frame: str, status: SupervisorStatus,
+              age_ticks: np.ndarray | None = None) -> str:
+        """"" if the measured state is fine, else why (and the code added to ``status``). ``age_ticks``: per
+        joint, how many ticks old the reading is (None: all fresh)."""
         robot, ground, wall = self.limits()
         # floors follow the measurement back up to the limits (module docstring)
         self._robot_floor = min(robot, max(self._robot_floor, min_robot_m - SLACK_M))
@@ -139,9 +177,8 @@ class MeasuredGuard:
             why.append(f"measured {wall_frame} {max_excess_m * 1e3:.1f} mm outside its wall")
         if self._settle > 0:
             self._settle -= 1
-        elif self._history:
-            h = np.array(self._history)
-            lo, hi = h.min(axis=0), h.max(axis=0)
+        elif self._count:
+            lo, hi = self._setpoint_range(age_ticks)
             err = np.maximum(np.maximum(lo - q_measured, q_measured - hi), 0.0)
             disp = err * self.weights
             for idx in self._chains:

@@ -68,10 +68,12 @@ class _Stages:
 
 
 class Supervisor:
-    def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float) -> None:
+    def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float, compiled: bool | None = None) -> None:
+        """``compiled``: the collision measure's path (``self_collision.py``; None: the compiled kernel where it
+        is built)."""
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
             raise ValueError(f"loop period dt_s = {dt_s}: must be a positive number of seconds")
-        self.model, self.dt_s = model, dt_s
+        self.model, self.dt_s, self._compiled = model, dt_s, compiled
         self._stages = self._build(cfg)
         self.operator = OperatorState(cfg.stale_input_s, cfg.link_lost_s, cfg.neutral_tolerance)
         self.rejected_inputs = 0
@@ -84,7 +86,7 @@ class Supervisor:
     def _build(self, cfg: SafetyConfig) -> _Stages:
         cfg.validate()
         m, dt = self.model, self.dt_s
-        return _Stages(cfg, Walls(m, cfg, dt), SelfCollision(m, cfg, dt), JointGate(m, cfg, dt),
+        return _Stages(cfg, Walls(m, cfg, dt), SelfCollision(m, cfg, dt, self._compiled), JointGate(m, cfg, dt),
                        MeasuredGuard(m, cfg))
 
     # the stages of the current configuration (read-only views)
@@ -154,7 +156,10 @@ class Supervisor:
         if not (np.all(np.isfinite(qd)) and np.all(np.isfinite(tv))):
             return "non-finite value in the request"
         if req.tool_twist is not None or req.dq_per_twist is not None:
-            tw, M = np.asarray(req.tool_twist, dtype=float), np.asarray(req.dq_per_twist, dtype=float)
+            try:
+                tw, M = np.asarray(req.tool_twist, dtype=float), np.asarray(req.dq_per_twist, dtype=float)
+            except (TypeError, ValueError):   # not numbers: refused like the rest, not raised out of tick
+                return "tool_twist / dq_per_twist malformed or non-finite"
             if tw.shape != (6,) or M.shape != (self.model.nq, 6) or not (np.all(np.isfinite(tw))
                                                                        and np.all(np.isfinite(M))):
                 return "tool_twist / dq_per_twist malformed or non-finite"
@@ -173,7 +178,8 @@ class Supervisor:
         walls_ok = bool(np.all((excess <= tol) | (excess <= self._excess + 1e-9)))
         return walls_ok and self.collision.is_safe(meas, self._meas), meas, excess
 
-    def _check_measured(self, q_measured: np.ndarray, st: SupervisorStatus) -> None:
+    def _check_measured(self, q_measured: np.ndarray, st: SupervisorStatus,
+                        age_ticks: np.ndarray | None = None) -> None:
         """Measured-state protection (``measured.py``): a violation latches a protective stop."""
         q = np.asarray(q_measured, dtype=float)
         if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
@@ -185,7 +191,7 @@ class Supervisor:
         robot = min(meas.robot.values(), key=lambda r: r.distance_m)
         i = int(np.argmax(excess))
         why = self._stages.measured.check(q, robot.distance_m, meas.min_ground_m(), "|".join(robot.pair),
-                                          float(excess[i]), self.walls.frames[i][1], st)
+                                          float(excess[i]), self.walls.frames[i][1], st, age_ticks)
         st.measured_min_distance_m = robot.distance_m
         if why:
             self.operator.report_fault(PROTECTIVE_STOP, why)
@@ -193,9 +199,11 @@ class Supervisor:
 
     # ------------------------------------------------------------------ the tick
     def tick(self, request: MotionRequest, inp: OperatorInput | None, now_s: float,
-             operator_heartbeat_age_s: float, q_measured: np.ndarray | None = None) -> TickOutput:
+             operator_heartbeat_age_s: float, q_measured: np.ndarray | None = None,
+             measured_age_ticks: np.ndarray | None = None) -> TickOutput:
         """One period: ``request`` from the motion source, the latest operator input, the age of the owner's
-        heartbeat and, on the robot, the drives' measured configuration (RobotModel order)."""
+        heartbeat and, on the robot, the drives' measured configuration (RobotModel order) with, per joint, how
+        many ticks old each reading is (``measured.py``; None: all fresh)."""
         if self.q is None:
             raise SupervisorNotSeededError("call Supervisor.seed(q_measured) before tick()")
         m, dt, cfg = self.model, self.dt_s, self.cfg
@@ -209,7 +217,7 @@ class Supervisor:
             st.add(FAULT)
             st.detail = problem
         if q_measured is not None:
-            self._check_measured(q_measured, st)
+            self._check_measured(q_measured, st, measured_age_ticks)
         # 1-3: the operator state (every active reason is reported)
         ok = self.operator.step(inp, now_s, operator_heartbeat_age_s, st)
         move = ok and not problem

@@ -37,8 +37,10 @@ from onboard.link.constants import (
     MAV_RESULT_FAILED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
 )
+from onboard.link.dialect_loader import load_dialect
 from onboard.link.endpoint import MavlinkEndpoint
 from onboard.link.params import ParamStore
 from onboard.model import TRACK_JOINTS, Presets, RobotModel
@@ -46,11 +48,13 @@ from onboard.motors.buses import CanSpecError, open_buses
 from onboard.motors.errors import MotorsError
 from onboard.motors.faults import FaultReason
 from onboard.motors.master import DriveMaster
+from onboard.motors.virtual_bus import FastVirtualBus
 from onboard.planning.switch import ConfigurationSwitch
 from onboard.record import topics as T
 from onboard.record.recorder import Recorder
 from onboard.safety.measured import LAG_TICKS
 from onboard.safety.motion_request import MotionRequest
+from onboard.safety.operator_state import quiet
 from onboard.safety.status import DRIVE_FAULT, INTERNAL_ERROR, PROTECTIVE_STOP, SupervisorStatus
 from onboard.safety.supervisor import Supervisor
 from onboard.service.config import ServiceConfig
@@ -60,7 +64,7 @@ from onboard.service.switch_coordinator import PRESET_NAMES, SwitchCoordinator
 from onboard.teleop.controller import TeleopController
 from onboard.teleop.operator_input import OperatorInput
 
-SEV_WARNING, SEV_CRITICAL = MAV_SEVERITY_WARNING, MAV_SEVERITY_CRITICAL
+SEV_WARNING, SEV_CRITICAL, SEV_INFO = MAV_SEVERITY_WARNING, MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
 
 
@@ -76,6 +80,15 @@ class LoopStats:
     tick_s: list[float] = field(default_factory=list)  # ticks' compute time (s), for the bench
     phase_s: dict[str, list[float]] = field(default_factory=dict)  # per phase of the tick (s)
     period_s: list[float] = field(default_factory=list)  # time between the starts of consecutive ticks (s)
+
+    def summary(self) -> str:
+        """Medians and p99 (ms) of the tick, each phase and the period, for the shutdown line."""
+        def q(v: list[float]) -> str:
+            a = np.asarray(v) * 1e3
+            return f"{np.median(a):.2f}/{np.percentile(a, 99):.2f}" if a.size else "-"
+        parts = [f"tick {q(self.tick_s)}", f"period {q(self.period_s)}"]
+        parts += [f"{k} {q(v)}" for k, v in self.phase_s.items()]
+        return "median/p99 ms: " + ", ".join(parts)
 
     def add_phase(self, name: str, dt_s: float) -> None:
         lst = self.phase_s.setdefault(name, [])
@@ -126,12 +139,14 @@ class OnboardService:
         self.link: MavlinkEndpoint | None = None
         self._master_idx = np.zeros(0, dtype=int)
         self._csp = np.zeros(0, dtype=bool)
+        self.measured_age_ticks = np.zeros(0)
         self._track_idx: list[int] = []
         self.q_setpoint = np.zeros(0)
         self.q_measured = np.zeros(0)
         self.track_setpoint = np.zeros(2)
         self._stopping = ""              # why the drives were quick-stopped (e-stop, protective stop, error)
         self._reseed_when_enabled = False
+        self._homing: set[str] = set()   # joints whose homing the operator started (reported when done)
         self._errors = 0                 # exceptions caught inside ticks
         self._last_error_report_s = -math.inf
         self.exit_code = 0
@@ -150,6 +165,9 @@ class OnboardService:
         """Load and validate, bring the drives up, start the link; returns the start-up time (s)."""
         t0 = time.monotonic()
         cfg = self.cfg
+        # the generated MAVLink dialect first: compiling it (no bytecode cache with PYTHONDONTWRITEBYTECODE) holds
+        # the GIL for about 0.5 s, which would starve the in-process twin's heartbeats once it runs
+        load_dialect()
         try:
             self.model = RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf))
             self.presets = Presets(self.model, cfg.model.path(cfg.model.presets))
@@ -174,6 +192,7 @@ class OnboardService:
         self._master_idx = np.array([self.model.q_index(j) if j in self.model.joint_names else -1
                                      for j in self.master.joint_names])
         self._csp = self._master_idx >= 0
+        self.measured_age_ticks = np.zeros(self.model.nq)  # per joint: ticks since its drive's last TPDO
         self._track_idx = [self.master.joint_names.index(j) for j in TRACK_JOINTS]
         for load in self.master.bus_loads.values():
             self.event("INFO", load.describe())
@@ -202,7 +221,7 @@ class OnboardService:
         gc.freeze()
         # bring-up last: from here on the drives watch the master's heartbeat, which the loop produces
         try:
-            fb = self.master.bring_up()
+            fb = self.master.bring_up(allow_unreferenced=True)   # unreferenced joints: held until homed
         except Exception as e:
             raise StartupError(f"drive bring-up: {e}") from e
         q_meas = self._measured_q(fb, q0)
@@ -217,7 +236,12 @@ class OnboardService:
         self.q_measured = q_meas.copy()
         self.track_setpoint = np.zeros(2)
         self.startup_s = time.monotonic() - t0
-        self.event("INFO", f"ready in {self.startup_s:.2f} s: {len(self.master.joint_names)} drives enabled, "
+        unreferenced = [j for j, r in zip(fb.joint_names, fb.referenced, strict=False) if not r]
+        if unreferenced:
+            self.event("WARNING", f"not referenced: {', '.join(unreferenced)}; every drive stays disabled until "
+                                  "they are homed (DUALARM_CMD_HOME, ground station F10)")
+        drives = "drives held (not referenced)" if unreferenced else "drives enabled"
+        self.event("INFO", f"ready in {self.startup_s:.2f} s: {len(self.master.joint_names)} {drives}, "
                            f"MAVLink on {self.mavlink_url}, log {self.log_path}")
         return self.startup_s
 
@@ -228,9 +252,9 @@ class OnboardService:
             # python-can's virtual interface: one channel per bus, unique to this process and run
             run = uuid.uuid4().hex[:8]
             chans = {name: f"sim-{run}-{name}" for name in self.cfg.motors.buses}
-            master_buses = {n: can.Bus(interface="virtual", channel=c, receive_own_messages=False)
+            master_buses = {n: FastVirtualBus(channel=c, receive_own_messages=False)
                             for n, c in chans.items()}
-            sim_buses = {n: can.Bus(interface="virtual", channel=c, receive_own_messages=False)
+            sim_buses = {n: FastVirtualBus(channel=c, receive_own_messages=False)
                          for n, c in chans.items()}
             initial = {j: float(q0[self.model.q_index(j)]) for j in self.model.joint_names}
             self.sim_robot = SimulatedRobot(self.cfg.motors, buses=sim_buses, realtime=self.sim_realtime,
@@ -263,9 +287,24 @@ class OnboardService:
         return {j: float(w[self.model.q_index(j)]) for j in self.model.joint_names}
 
     def _measured_q(self, fb, base: np.ndarray) -> np.ndarray:
+        """The drives' positions in model order; a joint without a position reference reads ``base`` (its
+        reading is counts from wherever it powered up, not a joint angle)."""
         q = np.array(base, dtype=float)
-        q[self._master_idx[self._csp]] = fb.positions[self._csp]
+        use = self._csp.copy()
+        if len(fb.referenced) == len(use):
+            use &= np.asarray(fb.referenced, dtype=bool)
+        q[self._master_idx[use]] = fb.positions[use]
         return q
+
+    def _age_measured(self, fb) -> None:
+        """Per joint (model order), how many ticks old its reading is: 0 when its drive's TPDO arrived for this
+        cycle, one more for every cycle without one (the supervisor judges an old reading against the setpoints
+        of its time, ``measured.py``)."""
+        if len(fb.fresh) != len(self._csp):
+            return
+        idx = self._master_idx[self._csp]
+        fresh = np.asarray(fb.fresh, dtype=bool)[self._csp]
+        self.measured_age_ticks[idx] = np.where(fresh, 0, self.measured_age_ticks[idx] + 1)
 
     # ------------------------------------------------------------------ the loop
     def request_stop(self) -> None:
@@ -275,6 +314,8 @@ class OnboardService:
         """The fixed-rate loop until stopped (signal, ``--duration``); then shut down. Returns the exit code."""
         period = self.dt_s
         sys.setswitchinterval(self.cfg.loop.gil_switch_interval_s)
+        if self.sim_robot is not None:
+            self.sim_robot.backup_after_s = 2 * period   # the loop drives the twin; its thread when the loop waits
         self.started_s = time.monotonic()
         next_t = self.started_s
         last_report = self.started_s
@@ -318,6 +359,8 @@ class OnboardService:
             self.event("FATAL", f"control loop error: {type(e).__name__}: {e}")
             raise
         finally:
+            if self.sim_robot is not None:
+                self.sim_robot.backup_after_s = None   # the shut-down sequence waits on the drives: the thread
             self.shutdown()
         return self.exit_code
 
@@ -328,8 +371,12 @@ class OnboardService:
         stamp_ns = time.time_ns()
         clock = time.perf_counter
         t0 = clock()
+        if self.sim_robot is not None:   # the in-process twin, driven by the loop (its thread is the backup)
+            self.sim_robot.assist(now, after_s=0.0)
+        t_twin = clock()
         fb = self.master.feedback()
         self.q_measured = self._measured_q(fb, self.q_setpoint)
+        self._age_measured(fb)
         inp = self.link.take_input()
         if not self.link_ok(now):
             inp = None
@@ -360,7 +407,8 @@ class OnboardService:
         t2 = clock()
         # the measured configuration is guarded while the drives follow (not during a stop or a re-enable)
         following = fb.enabled and not self._stopping and not self._reseed_when_enabled
-        out = self.supervisor.tick(request, inp, now, hb_age, self.q_measured if following else None)
+        out = self.supervisor.tick(request, inp, now, hb_age, self.q_measured if following else None,
+                                   self.measured_age_ticks)
         t3 = clock()
         for ev in op.take_events():
             self.event("WARNING" if ("E-STOP" in ev or "FAULT" in ev or "STOP" in ev) else "INFO", f"operator: {ev}")
@@ -381,9 +429,12 @@ class OnboardService:
         fb = self.master.cycle(pos_targets, vel_targets)
         t4 = clock()
         self._report(stamp_ns, now, out, fb, request, inp, hb_age)
+        self._watch_homing(fb)
         t5 = clock()
         st = self.stats
-        st.add_phase("input_commands", t1 - t0)
+        if self.sim_robot is not None:
+            st.add_phase("twin", t_twin - t0)
+        st.add_phase("input_commands", t1 - t_twin)
         st.add_phase("motion_source", t2 - t1)
         st.add_phase("supervisor", t3 - t2)
         st.add_phase("can_cycle", t4 - t3)
@@ -513,6 +564,9 @@ class OnboardService:
         elif cmd.kind == "fault_reset":
             v = self._fault_reset(cmd.source_sysid, inp)
             self.link.ack(cmd, MAV_RESULT_ACCEPTED if v.ok else MAV_RESULT_TEMPORARILY_REJECTED, text=v.reason)
+        elif cmd.kind == "home":
+            result, why = self._home(cmd.source_sysid, inp, cmd.joint)
+            self.link.ack(cmd, result, text=why)
         elif cmd.kind == "preset":
             self.coordinator.from_command(cmd, self.q_setpoint, self.tick)
         elif cmd.kind == "cancel":
@@ -572,6 +626,54 @@ class OnboardService:
         self.event("WARNING", f"fault reset by sysid {sysid} ({had}); the drives re-enable, then the setpoints "
                               "are re-seeded from the measured positions")
         return v
+
+    def _home(self, sysid: int, inp: OperatorInput | None, joint: str | None) -> tuple[int, str | None]:
+        """Operator request: reference the unreferenced joints (or ``joint``) by their homing method
+        (``DriveMaster.home``). Only from rest: no e-stop latched, no switch running, sticks neutral and no
+        motion button held, no drive fault other than "not referenced" (that one needs a fault reset first).
+        Homing walks every drive back to OPERATION ENABLED; the setpoints are then re-seeded from the measured
+        positions, as after a fault reset. Returns (MAV_RESULT, reason)."""
+        op = self.supervisor.operator
+        if op.estop_latched:
+            return MAV_RESULT_TEMPORARILY_REJECTED, "homing refused: e-stop latched (release and reset it first)"
+        if self.coordinator.running:
+            return MAV_RESULT_TEMPORARILY_REJECTED, "homing refused: a configuration switch is running"
+        why = quiet(inp, op.neutral_tolerance)
+        if why:
+            return MAV_RESULT_TEMPORARILY_REJECTED, f"homing refused: {why}"
+        others = [str(f) for f in _drive_faults(self.master.faults) if f.reason is not FaultReason.NOT_REFERENCED]
+        if op.fault and op.fault != DRIVE_FAULT:
+            others.insert(0, f"{op.fault}: {op.fault_detail}")
+        if others:
+            return MAV_RESULT_TEMPORARILY_REJECTED, f"homing refused: fault reset first ({others[0]})"[:120]
+        fb = self.master.feedback()
+        before = {j for j, r in zip(fb.joint_names, fb.referenced, strict=False) if not r}
+        try:
+            started = self.master.home([joint] if joint is not None else None)
+        except MotorsError as e:   # e.g. no drive configured for that joint
+            return MAV_RESULT_DENIED, f"homing refused: {e}"
+        if not started:
+            what = (f"{joint} is referenced already or has no homing method (referencing = \"homing\")"
+                    if joint is not None else "no joint needs homing")
+            return MAV_RESULT_FAILED, f"homing: {what}"
+        self._homing = ({joint} if joint is not None else before) | self._homing
+        if op.fault:
+            op.reset_fault(sysid, inp)   # the NOT_REFERENCED latch; a failed homing latches it again
+        self._stopping = ""
+        self._reseed_when_enabled = True
+        self.event("WARNING", f"homing started by sysid {sysid}: {', '.join(sorted(self._homing))}")
+        return MAV_RESULT_ACCEPTED, "homing started"
+
+    def _watch_homing(self, fb) -> None:
+        """Report each homed joint once it is referenced (a failed homing is a drive fault, reported as one)."""
+        if not self._homing:
+            return
+        unreferenced = {j for j, r in zip(fb.joint_names, fb.referenced, strict=False) if not r}
+        failed = {f.joint for f in fb.faults if f.reason is FaultReason.NOT_REFERENCED}
+        for j in sorted(self._homing - unreferenced):
+            self.event("INFO", f"{j} referenced (homing done)")
+            self.link.statustext(SEV_INFO, f"{j} referenced"[:50])
+        self._homing -= (self._homing - unreferenced) | failed
 
     def _arm(self, sysid: int, inp: OperatorInput | None):
         op = self.supervisor.operator
@@ -693,7 +795,14 @@ class OnboardService:
             if self.recorder is not None:
                 ticks, over = self.stats.ticks, self.stats.overruns
                 self.event("INFO", f"shutdown: {ticks} ticks, {over} overruns, worst tick "
-                                   f"{self.stats.max_tick_s * 1e3:.2f} ms")
+                                   f"{self.stats.max_tick_s * 1e3:.2f} ms; {self.stats.summary()}")
+                if self.sim_robot is not None:
+                    r = self.sim_robot
+                    self.event("INFO", f"twin: {r.steps} iterations ({r.assists} by the loop, {r.coalesced_syncs} "
+                                       f"SYNCs answered by a later one), {r.physics_steps} "
+                                       f"physics steps, longest "
+                                       f"gap {r.max_gap_s * 1e3:.1f} ms, {r.overruns} stalls beyond the catch-up "
+                                       f"({r.lost_s:.3f} s given up)")
                 self.recorder.close()
                 self.recorder = None
 

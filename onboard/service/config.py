@@ -12,6 +12,7 @@ from onboard.config import (
     ConfigError,
     LoopConfig,
     ModelConfig,
+    RobotConfig,
     load_section,
     read_toml,
     to_dict,
@@ -31,6 +32,7 @@ _JOINTS = ("long_arm_turret", "long_arm_shoulder", "long_arm_elbow", "long_arm_w
 SECTIONS: dict[str, type] = {
     "loop": LoopConfig,
     "model": ModelConfig,
+    "robot": RobotConfig,
     "teleop": TeleopConfig,
     "safety": SafetyConfig,
     "planning": PlannerConfig,
@@ -44,6 +46,7 @@ SECTIONS: dict[str, type] = {
 class ServiceConfig:
     loop: LoopConfig
     model: ModelConfig
+    robot: RobotConfig
     teleop: TeleopConfig
     safety: SafetyConfig
     planning: PlannerConfig
@@ -85,4 +88,8 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ConfigError(f"unknown configuration section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
-    return ServiceConfig(**{name: load_section(cls, data.get(name), name) for name, cls in SECTIONS.items()})
+    cfg = ServiceConfig(**{name: load_section(cls, data.get(name), name) for name, cls in SECTIONS.items()})
+    if cfg.robot.arms and cfg.teleop.initial_arm not in cfg.robot.arms:
+        raise ConfigError(f"teleop.initial_arm = {cfg.teleop.initial_arm!r} is not one of [robot].arms "
+                          f"({', '.join(cfg.robot.arms)})")
+    return cfg

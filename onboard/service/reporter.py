@@ -107,8 +107,10 @@ def telemetry_snapshot(model: RobotModel, q_setpoint: np.ndarray, status, fb, in
     counters = master.counters
     loads = [bl.load for bl in master.bus_loads.values()]
     now = time.monotonic()
-    return TelemetrySnapshot(
-        joint_positions=dict(zip(fb.joint_names, map(float, fb.positions), strict=True)),
+    referenced = fb.referenced if len(fb.referenced) == len(fb.joint_names) else (True,) * len(fb.joint_names)
+    return TelemetrySnapshot(   # an unreferenced joint's reading is not a joint angle: sent as NaN (unknown)
+        joint_positions={j: float(p) if r else math.nan
+                         for j, p, r in zip(fb.joint_names, fb.positions, referenced, strict=True)},
         joint_velocities=dict(zip(fb.joint_names, map(float, fb.velocities), strict=True)),
         long_tool_m=tuple(m.frame_position("long_arm_tool")),
         short_tool_m=tuple(m.frame_position("short_arm_tool")),
@@ -134,5 +136,6 @@ def telemetry_snapshot(model: RobotModel, q_setpoint: np.ndarray, status, fb, in
         can_emcy_count=sum(1 for f in fb.faults if "EMCY" in str(f)),
         can_nodes_ok_mask=int(sum(1 << i for i, s in enumerate(fb.fresh) if s)),
         can_nodes_expected=len(fb.joint_names),
+        unreferenced_joints=frozenset(j for j, r in zip(fb.joint_names, fb.referenced, strict=False) if not r),
         cpu_load=min(1.0, max_tick_s / dt_s),
     )

@@ -1,0 +1,119 @@
+"""The twin keeps the wall clock's time (sim/robot.py): an iteration that comes late steps the physics once per
+period it owes (up to _MAX_CATCH_UP), so a starved twin's joints are where real drives would be, not behind
+their own targets; a longer stall is counted, with the time given up."""
+
+from __future__ import annotations
+
+import time
+
+import can
+import pytest
+
+from onboard.motors.config import MotorsConfig
+from sim import robot as sim_robot
+from sim.robot import SimulatedRobot
+
+
+@pytest.fixture
+def twin():
+    cfg = MotorsConfig()
+    buses = {n: can.Bus(interface="virtual", channel=f"rt-{n}-{time.monotonic_ns()}") for n in cfg.buses}
+    r = SimulatedRobot(cfg, buses=buses, realtime=True, physics_hz=1000.0)
+    yield r
+    r.stop()
+    for b in buses.values():
+        b.shutdown()
+
+
+def _starve(r: SimulatedRobot, extra_s: float) -> None:
+    """Every iteration takes ``extra_s`` longer (the GIL held elsewhere, a loaded host)."""
+    inner = r._iteration
+
+    def slow(now: float, steps: int = 1) -> None:
+        time.sleep(extra_s)
+        inner(now, steps)
+
+    r._iteration = slow
+
+
+def test_a_starved_twin_steps_its_physics_as_often_as_the_clock_says(twin):
+    _starve(twin, 0.004)                               # at most ~250 iterations a second instead of 1000
+    t0 = time.monotonic()
+    twin.start()
+    time.sleep(1.0)
+    twin.stop()
+    elapsed = time.monotonic() - t0
+    assert twin.steps < 0.4 * elapsed * 1000           # starved: far fewer iterations than periods
+    # the physics kept the clock's time (without the catch-up it is twin.steps periods)
+    assert twin.physics_steps == pytest.approx(elapsed * 1000, rel=0.1)
+    assert twin.overruns == 0 and twin.lost_s == 0.0
+
+
+def test_a_stall_longer_than_the_catch_up_is_counted_and_the_time_given_up(twin):
+    inner = twin._iteration
+    stalled = {"done": False}
+
+    def stall_once(now: float, steps: int = 1) -> None:
+        if not stalled["done"] and twin.steps == 50:
+            stalled["done"] = True
+            time.sleep(0.2)                            # 200 ms: 150 periods more than _MAX_CATCH_UP
+        inner(now, steps)
+
+    twin._iteration = stall_once
+    twin.start()
+    time.sleep(0.6)
+    twin.stop()
+    assert stalled["done"]
+    assert twin.overruns >= 1
+    given_up = 0.2 - sim_robot._MAX_CATCH_UP * twin.dt_s
+    assert twin.lost_s == pytest.approx(given_up, abs=0.03)
+
+
+def test_assist_runs_the_iteration_when_the_twins_thread_is_starved_and_not_otherwise(twin, monkeypatch):
+    """The service's loop calls assist() every tick: while the twin's thread oversleeps (the GIL given to others
+    for 200 ms at a time) the loop runs the iterations and the physics keeps the clock's time; while the
+    thread runs, assist() does nothing; after stop() it does nothing."""
+    real_sleep = time.sleep
+    assert not twin.assist()                            # not started
+    twin.start()
+    real_sleep(0.2)
+    assert not twin.assist(after_s=0.5)                 # the thread ran within the last 0.5 s
+    monkeypatch.setattr(sim_robot.time, "sleep", lambda s: real_sleep(0.2))
+    real_sleep(0.25)                                    # the thread is now in its 200 ms sleeps
+    t0, p0 = time.monotonic(), twin.physics_steps
+    ran = 0
+    while time.monotonic() - t0 < 1.0:
+        ran += twin.assist()
+        real_sleep(0.005)
+    elapsed = time.monotonic() - t0
+    assert ran > 50 and twin.assists >= ran
+    assert twin.physics_steps - p0 == pytest.approx(elapsed * 1000, rel=0.15)
+    monkeypatch.setattr(sim_robot.time, "sleep", real_sleep)
+    twin.stop()
+    assert not twin.assist()
+
+
+def test_with_a_backup_time_the_thread_only_runs_when_nobody_else_has():
+    """backup_after_s (set by the service's loop while it drives the twin with assist every tick): the twin's
+    thread runs an iteration only when none ran for that long, and the physics still keeps the clock's time."""
+    cfg = MotorsConfig()
+    buses = {n: can.Bus(interface="virtual", channel=f"rt3-{n}-{time.monotonic_ns()}") for n in cfg.buses}
+    r = SimulatedRobot(cfg, buses=buses, realtime=True, physics_hz=1000.0)
+    try:
+        r.backup_after_s = 0.05
+        r.start()
+        t0, s0, p0 = time.monotonic(), r.steps, r.physics_steps
+        time.sleep(1.0)                                   # nobody assists: the thread every 50 ms
+        el = time.monotonic() - t0
+        assert 10 <= r.steps - s0 <= 1.2 * el / 0.05 + 2
+        assert r.physics_steps - p0 == pytest.approx(el * 1000, rel=0.1)
+        t0, s0, a0 = time.monotonic(), r.steps, r.assists
+        while time.monotonic() - t0 < 0.5:                # the "loop" drives it every 5 ms
+            r.assist(after_s=0.0)
+            time.sleep(0.005)
+        assert r.assists - a0 >= 50
+        assert r.steps - s0 - (r.assists - a0) <= 2       # the thread did (almost) nothing meanwhile
+    finally:
+        r.stop()
+        for b in buses.values():
+            b.shutdown()
