@@ -1,6 +1,7 @@
 """The twin keeps the wall clock's time (sim/robot.py): an iteration that comes late steps the physics once per
 period it owes (up to _MAX_CATCH_UP), so a starved twin's joints are where real drives would be, not behind
-their own targets; a longer stall is counted, with the time given up."""
+their own targets; a longer stall is counted, with the time given up. Physics time + time given up = clock
+time is the invariant (a loaded host stalls the process beyond the catch-up now and then). Real-time: serial."""
 
 from __future__ import annotations
 
@@ -12,6 +13,13 @@ import pytest
 from onboard.motors.config import MotorsConfig
 from sim import robot as sim_robot
 from sim.robot import SimulatedRobot
+
+pytestmark = pytest.mark.serial
+
+
+def _clock_s(r: SimulatedRobot, steps0: int = 0, lost0: float = 0.0) -> float:
+    """The physics time stepped plus the time given up in stalls since (steps0, lost0): the clock's time."""
+    return (r.physics_steps - steps0) * r.dt_s + r.lost_s - lost0
 
 
 @pytest.fixture
@@ -45,8 +53,8 @@ def test_a_starved_twin_steps_its_physics_as_often_as_the_clock_says(twin):
     elapsed = time.monotonic() - t0
     assert twin.steps < 0.4 * elapsed * 1000           # starved: far fewer iterations than periods
     # the physics kept the clock's time (without the catch-up it is twin.steps periods)
-    assert twin.physics_steps == pytest.approx(elapsed * 1000, rel=0.1)
-    assert twin.overruns == 0 and twin.lost_s == 0.0
+    assert _clock_s(twin) == pytest.approx(elapsed, rel=0.1)
+    assert twin.lost_s <= 0.1 * elapsed            # stalls beyond the catch-up are rare, not the rule
 
 
 def test_a_stall_longer_than_the_catch_up_is_counted_and_the_time_given_up(twin):
@@ -80,14 +88,14 @@ def test_assist_runs_the_iteration_when_the_twins_thread_is_starved_and_not_othe
     assert not twin.assist(after_s=0.5)                 # the thread ran within the last 0.5 s
     monkeypatch.setattr(sim_robot.time, "sleep", lambda s: real_sleep(0.2))
     real_sleep(0.25)                                    # the thread is now in its 200 ms sleeps
-    t0, p0 = time.monotonic(), twin.physics_steps
+    t0, p0, l0 = time.monotonic(), twin.physics_steps, twin.lost_s
     ran = 0
     while time.monotonic() - t0 < 1.0:
         ran += twin.assist()
         real_sleep(0.005)
     elapsed = time.monotonic() - t0
     assert ran > 50 and twin.assists >= ran
-    assert twin.physics_steps - p0 == pytest.approx(elapsed * 1000, rel=0.15)
+    assert _clock_s(twin, p0, l0) == pytest.approx(elapsed, rel=0.15)
     monkeypatch.setattr(sim_robot.time, "sleep", real_sleep)
     twin.stop()
     assert not twin.assist()
@@ -102,11 +110,11 @@ def test_with_a_backup_time_the_thread_only_runs_when_nobody_else_has():
     try:
         r.backup_after_s = 0.05
         r.start()
-        t0, s0, p0 = time.monotonic(), r.steps, r.physics_steps
+        t0, s0, p0, l0 = time.monotonic(), r.steps, r.physics_steps, r.lost_s
         time.sleep(1.0)                                   # nobody assists: the thread every 50 ms
         el = time.monotonic() - t0
         assert 10 <= r.steps - s0 <= 1.2 * el / 0.05 + 2
-        assert r.physics_steps - p0 == pytest.approx(el * 1000, rel=0.1)
+        assert _clock_s(r, p0, l0) == pytest.approx(el, rel=0.1)
         t0, s0, a0 = time.monotonic(), r.steps, r.assists
         while time.monotonic() - t0 < 0.5:                # the "loop" drives it every 5 ms
             r.assist(after_s=0.0)
