@@ -136,6 +136,26 @@ def test_drive_refusing_to_enable_fails_bring_up_naming_node_joint_and_state():
         assert "CAN node 9 (rear_flipper) on bus arm_short_base stuck in SWITCH_ON_DISABLED" in str(e)
 
 
+def test_each_bring_up_phase_has_its_own_timeout():
+    """A configuration that uses its whole budget (18 drives take 1.6-1.9 s here quiet, 2.4-3.4 s on a loaded
+    host) leaves the enabling its own ``timeout_s``: with one deadline for the whole bring-up the drives were
+    named "stuck in SWITCH_ON_DISABLED" when the configuration had eaten the time."""
+    with SimRig() as rig:
+        m = rig.master
+        real = m._configure
+
+        def configure_until_its_deadline(nodes, deadline):
+            real(nodes, deadline)
+            while m._clock() < deadline + 0.05:   # the rest of the phase's budget and a little more
+                m._poll()
+
+        m._configure = configure_until_its_deadline
+        fb = m.bring_up(timeout_s=4.0)
+        assert fb.enabled
+        assert m.bringup_phases_s["configuration"] >= 4.0
+        assert set(m.bringup_phases_s) == {"boot-up", "configuration", "enabling"}
+
+
 def test_silent_node_fails_bring_up_naming_it():
     from onboard.motors.errors import NodeNotResponding
     from onboard.motors.master import DriveMaster

@@ -7,6 +7,7 @@ Real time on python-can's virtual bus (marked serial); deadlines are generous mu
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
 import can
@@ -76,7 +77,7 @@ def test_a_rebooted_drive_is_reconfigured_at_once_and_enabled_only_on_a_fault_re
         assert not fb.enabled and d.nmt is DriveNmt.PRE_OPERATIONAL and d.state is DriveState.SWITCH_ON_DISABLED
         rig.master.fault_reset()
         fb = rig.run(3.0, until=lambda f: f.enabled)
-        assert fb.enabled and not fb.faults
+        assert fb.enabled and not fb.faults, ([str(f) for f in fb.faults], d.nmt, d.state, list(d.events)[-8:])
         assert d.nmt is DriveNmt.OPERATIONAL and d.state is DriveState.OPERATION_ENABLED
 
 
@@ -166,6 +167,38 @@ def test_an_unreferenced_joint_is_homed_on_request_and_then_reported_in_si():
         assert fb.position("front_flipper") == pytest.approx(rig.sim.joint_positions()["front_flipper"], abs=1e-3)
         assert rig.sim.drives["front_flipper"].mode == 8 and rig.sim.drives["front_flipper"].referenced
         assert rig.master.home() is False  # nothing left to home
+
+
+def test_a_fault_reset_during_the_reconfiguration_starts_the_drive_once_it_is_configured():
+    """The operator resets while the rebooted drive is still being configured: the drive is started and
+    enabled as soon as the worker finishes (before, the reset was ignored for it: no start, no fault, the robot
+    silently never enabled; ``fault_reset`` only started drives whose worker had already ended)."""
+    joint = "short_arm_wrist2"
+    with SimRig() as rig:
+        rig.master.bring_up()
+        rig.run(0.2)
+        node = rig.master._by_joint[joint]
+        real = rig.master._configure_one
+        release = threading.Event()
+
+        def configure_then_wait(n):
+            real(n)
+            if n is node:
+                release.wait(5.0)                    # the worker ends only when the test lets it
+
+        rig.master._configure_one = configure_then_wait
+        rig.sim.power_cycle(joint)
+        fb = rig.run(1.0, until=lambda f: any(x.reason is FaultReason.DRIVE_REBOOTED for x in f.faults))
+        rig.run(0.5)                                 # the other drives have quick-stopped
+        assert node.reconfig is not None and node.reconfig.is_alive()
+        rig.master.fault_reset()                     # while its worker still runs
+        assert not rig.run(0.1).enabled              # not before its configuration is done
+        release.set()
+        fb = rig.run(4.0, until=lambda f: f.enabled)
+        d = rig.sim.drives[joint]
+        assert fb.enabled and not fb.faults, [str(f) for f in fb.faults]
+        assert d.nmt is DriveNmt.OPERATIONAL and d.state is DriveState.OPERATION_ENABLED
+        assert d.od.get(0x60A9) == 0xFEB44700                             # configured, not vendor defaults
 
 
 def test_bring_up_can_hold_unreferenced_joints_instead_of_refusing_so_the_operator_can_home_them():

@@ -57,6 +57,7 @@ class DriveImage:
         self.reconfig: threading.Thread | None = None
         self.reconfig_error: BaseException | None = None
         self.needs_start = False
+        self.start_when_configured = False  # fault_reset() came while the reconfiguration still ran
         # homing on request: None, "mode" (0x6060 = 6 being set), "start" (send bit 4 once enabled),
         # "running", "attained", then back to None once the mode is restored and 0x2010 reads 1
         self.homing: str | None = None

@@ -151,6 +151,8 @@ class DriveMaster:
         self._last_feedback: Feedback | None = None
         self._closed = False
         self.bringup_report: dict[str, Any] = {}
+        self.bringup_phases_s: dict[str, float] = {}   # seconds per bring-up phase (last bring-up)
+        self._enable_timeout_s: float | None = None     # during bring-up: its phase timeout (else the config's)
         self._monitor = Monitor(self)
 
     # ------------------------------------------------------------------ public API
@@ -180,9 +182,13 @@ class DriveMaster:
         decision). ``allow_unreferenced``: when the only latched faults are NOT_REFERENCED, return the feedback
         with every drive held disabled (``Feedback.enabled`` False, ``referenced`` naming the joints) instead
         of raising, so the operator can see them and ask for homing (``home()``). ``bringup_report`` holds
-        what was checked and set per drive afterwards."""
+        what was checked and set per drive afterwards. ``timeout_s`` (default ``bring_up_timeout_s``) is given to
+        each of the three phases (boot-up, configuration, enabling) in turn, so a slow configuration of many
+        drives does not eat the enabling's time; ``bringup_phases_s`` holds how long each took."""
         timeout_s = self.config.bring_up_timeout_s if timeout_s is None else timeout_s
-        deadline = self._clock() + timeout_s
+        t_phase = self._clock()
+        deadline = t_phase + timeout_s
+        self.bringup_phases_s = {}
         self._stop_periodic_sync()
         self._armed = False
         self._want_enabled = False
@@ -210,9 +216,14 @@ class DriveMaster:
                     n.bus,
                     n.node_id,
                 )
+        now = self._clock()
+        self.bringup_phases_s["boot-up"], t_phase = now - t_phase, now
         # 2. configuration, every drive in its own worker; this thread drains the buses
-        self._configure(self._nodes, deadline)
+        self._configure(self._nodes, now + timeout_s)
         self.bringup_report = self._make_report()
+        now = self._clock()
+        self.bringup_phases_s["configuration"], t_phase = now - t_phase, now
+        deadline = now + timeout_s
         # 3. NMT start -> OPERATIONAL, SYNC, then 4. CiA 402 state machine through RPDO controlwords
         for node in self._nodes:
             self._send_nmt(node, NmtCommand.START)
@@ -223,6 +234,7 @@ class DriveMaster:
             node.last_heartbeat_s = now if node.last_heartbeat_s is None else node.last_heartbeat_s
             node.reset_edge = False
             node.needs_start = False
+            node.start_when_configured = False
         self._armed = True
         self._start_periodic_sync()
         self._want_enabled = True
@@ -241,50 +253,59 @@ class DriveMaster:
         next_t = self._clock()
         reset_sent: set[str] = set()
         fresh_cycles = np.zeros(len(self._nodes), dtype=int)   # cycles with actual values, per drive
-        while True:
-            if reset_faults:
-                for node in self._nodes:
-                    if node.state is _S.FAULT and node.joint not in reset_sent:
-                        node.reset_edge = True
-                        reset_sent.add(node.joint)
-            fb = self.cycle()
-            fresh_cycles += fb.fresh.astype(bool)
-            if self._faults and allow_unreferenced and all(
-                    f.reason is FaultReason.NOT_REFERENCED for f in self._faults):
-                # held, not raised: once every drive has sent its actual values twice since NMT start
-                if np.all(fresh_cycles >= 2):
+        # the monitor's ENABLE_TIMEOUT waits twice as long as this phase, so the phase's own error below
+        # (DriveDidNotEnable, naming the state) is what a drive that never enables gets
+        self._enable_timeout_s = 2 * timeout_s
+        try:
+            while True:
+                if reset_faults:
+                    for node in self._nodes:
+                        if node.state is _S.FAULT and node.joint not in reset_sent:
+                            node.reset_edge = True
+                            reset_sent.add(node.joint)
+                fb = self.cycle()
+                fresh_cycles += fb.fresh.astype(bool)
+                if self._faults and allow_unreferenced and all(
+                        f.reason is FaultReason.NOT_REFERENCED for f in self._faults):
+                    # held, not raised: once every drive has sent its actual values twice since NMT start,
+                    # on a cycle where each one's are fresh (the caller seeds from this feedback's positions)
+                    if np.all(fresh_cycles >= 2) and np.all(fb.fresh):
+                        self.bringup_phases_s["enabling"] = self._clock() - t_phase
+                        return fb
+                elif self._faults:
+                    f = self._faults[0]
+                    n = self._by_joint.get(f.joint or "") or self._nodes[0]
+                    raise FaultDuringBringUp(
+                        f"bring-up stopped by a fault: {f}; check the named drive, then call bring_up() again",
+                        n.joint,
+                        n.bus,
+                        n.node_id,
+                    )
+                if fb.enabled:
+                    self.bringup_phases_s["enabling"] = self._clock() - t_phase
                     return fb
-            elif self._faults:
-                f = self._faults[0]
-                n = self._by_joint.get(f.joint or "") or self._nodes[0]
-                raise FaultDuringBringUp(
-                    f"bring-up stopped by a fault: {f}; check the named drive, then call bring_up() again",
-                    n.joint,
-                    n.bus,
-                    n.node_id,
-                )
-            if fb.enabled:
-                return fb
-            if self._clock() > deadline:
-                stuck = [n for n in self._nodes if n.state is not _S.OPERATION_ENABLED]
-                n = stuck[0]
-                emcy = f"; last {n.last_emcy.description}" if n.last_emcy else ""
-                hint = (
-                    "call fault_reset() or bring_up(reset_faults=True) after clearing the cause"
-                    if n.state is _S.FAULT
-                    else "check the drive's enable inputs (STO) and its fault log"
-                )
-                others = ", ".join(f"{m.joint}={m.state.value}" for m in stuck)
-                raise DriveDidNotEnable(
-                    f"{n.name} stuck in {n.state.value} after {timeout_s:.2f} s{emcy}; {hint} "
-                    f"(not enabled: {others})",
-                    n.joint,
-                    n.bus,
-                    n.node_id,
-                    n.state.value,
-                )
-            next_t += period
-            self._sleep_until(next_t)
+                if self._clock() > deadline:
+                    stuck = [n for n in self._nodes if n.state is not _S.OPERATION_ENABLED]
+                    n = stuck[0]
+                    emcy = f"; last {n.last_emcy.description}" if n.last_emcy else ""
+                    hint = (
+                        "call fault_reset() or bring_up(reset_faults=True) after clearing the cause"
+                        if n.state is _S.FAULT
+                        else "check the drive's enable inputs (STO) and its fault log"
+                    )
+                    others = ", ".join(f"{m.joint}={m.state.value}" for m in stuck)
+                    raise DriveDidNotEnable(
+                        f"{n.name} stuck in {n.state.value} after {timeout_s:.2f} s{emcy}; {hint} "
+                        f"(not enabled: {others})",
+                        n.joint,
+                        n.bus,
+                        n.node_id,
+                        n.state.value,
+                    )
+                next_t += period
+                self._sleep_until(next_t)
+        finally:
+            self._enable_timeout_s = None
 
     def cycle(self, position_targets: Targets = None, velocity_targets: Targets = None) -> Feedback:
         """One synchronous cycle (module docstring). Non-blocking.
@@ -336,18 +357,30 @@ class DriveMaster:
             node.reset_edge = node.state in (_S.FAULT, _S.FAULT_REACTION_ACTIVE)
             node.recovering_since_s = now
             node.missed_cycles = 0
-            if node.needs_start and node.reconfig is not None and not node.reconfig.is_alive():
-                if node.reconfig_error is None:
-                    self._send_nmt(node, NmtCommand.START)
-                    node.needs_start = False
-                    node.reconfig = None
-                else:
-                    self._latch(
-                        FaultReason.RECONFIGURATION_FAILED,
-                        node,
-                        f"{node.reconfig_error}; power-cycle the drive or call bring_up() again",
-                        now,
-                    )
+            if node.needs_start:
+                # started now if its reconfiguration is done, else as soon as it is (the monitor's cycle)
+                node.start_when_configured = True
+                self.start_if_reconfigured(node, now)
+
+    def start_if_reconfigured(self, node: DriveImage, now: float) -> None:
+        """A rebooted drive the operator has reset (``start_when_configured``): NMT start once its
+        reconfiguration worker has finished, or RECONFIGURATION_FAILED with the worker's error."""
+        if not (node.needs_start and node.start_when_configured) or node.reconfig is None \
+                or node.reconfig.is_alive():
+            return
+        node.start_when_configured = False
+        if node.reconfig_error is None:
+            node.last_heartbeat_s = now   # its configured producer runs from here (monitoring.py)
+            self._send_nmt(node, NmtCommand.START)
+            node.needs_start = False
+            node.reconfig = None
+        else:
+            self._latch(
+                FaultReason.RECONFIGURATION_FAILED,
+                node,
+                f"{node.reconfig_error}; power-cycle the drive or call bring_up() again",
+                now,
+            )
 
     def home(self, joints: Sequence[str] | None = None, timeout_s: float = 10.0) -> bool:
         """Operator request: homing on the unreferenced ``referencing = "homing"`` joints (``homing.py``)."""
@@ -463,6 +496,7 @@ class DriveMaster:
         if node.reconfig is not None and node.reconfig.is_alive():
             return
         node.needs_start = True
+        node.start_when_configured = False
         node.reconfig_error = None
 
         def work() -> None:

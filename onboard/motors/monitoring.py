@@ -271,7 +271,11 @@ class Monitor:
                     now,
                 )
         node.tpdo_count = 0
-        if node.last_heartbeat_s is not None and now - node.last_heartbeat_s > cfg.heartbeat_timeout_s:
+        # a rebooted drive being configured again has its vendor heartbeat producer (often off) until the
+        # worker writes 0x1017: its consumer time counts again once it is configured (start_if_reconfigured)
+        reconfiguring = node.needs_start and node.reconfig is not None and node.reconfig.is_alive()
+        if node.last_heartbeat_s is not None and not reconfiguring \
+                and now - node.last_heartbeat_s > cfg.heartbeat_timeout_s:
             m._latch(
                 FaultReason.HEARTBEAT_LOST,
                 node,
@@ -280,6 +284,7 @@ class Monitor:
                 now,
             )
         if node.needs_start:
+            m.start_if_reconfigured(node, now)
             return
         if node.recovering_since_s is None and node.nmt not in (NmtState.OPERATIONAL, NmtState.UNKNOWN):
             m._latch(FaultReason.NMT_STATE, node, f"heartbeat reports {node.nmt.name}, not OPERATIONAL", now)
@@ -297,7 +302,8 @@ class Monitor:
                 node.recovering_since_s = None
                 node.hold_raw = node.value_raw if node.csp else 0
                 node.target_raw = node.hold_raw
-            elif m._want_enabled and now - node.recovering_since_s > m.config.bring_up_timeout_s:
+            elif m._want_enabled and now - node.recovering_since_s > (
+                    m._enable_timeout_s if m._enable_timeout_s is not None else m.config.bring_up_timeout_s):
                 m._latch(
                     FaultReason.ENABLE_TIMEOUT,
                     node,

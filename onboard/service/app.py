@@ -229,7 +229,10 @@ class OnboardService:
         derived = {"following_error_bound": dict(zip(self.model.joint_names,
                                                      self.supervisor.following_error_bounds.tolist(), strict=True)),
                    "drive_following_error_window": self._following_error_windows(),
-                   "bringup_report": getattr(self.master, "bringup_report", None)}
+                   "bringup_report": getattr(self.master, "bringup_report", None),
+                   "bringup_phases_s": dict(getattr(self.master, "bringup_phases_s", {}))}
+        self.event("INFO", "drive bring-up: " + ", ".join(
+            f"{k} {v:.2f} s" for k, v in getattr(self.master, "bringup_phases_s", {}).items()))
         self.reporter.config({**self.cfg.to_log_dict(), "derived": derived},
                              source="configuration + derived (onboard/safety/measured.py)")
         self.q_setpoint = q_meas.copy()
