@@ -70,10 +70,13 @@ def test_sigterm_closes_the_file_with_summary_and_index(tmp_path: Path) -> None:
 
 def test_file_cut_mid_chunk_reports_the_torn_chunk_time_span(tmp_path: Path) -> None:
     path = tmp_path / "whole.mcap"
+    from onboard.record.config import RecordConfig
     from onboard.record.recorder import Recorder
     from onboard.record.synthetic import write_synthetic_run
 
-    with Recorder(path) as rec:
+    # the recorder stamps its own /recorder/stats with the wall clock; a run on a synthetic clock (2023) must not
+    # get one in the middle (a slow host took over a second to write it: a chunk then ended in 2026)
+    with Recorder(path, RecordConfig(stats_interval_s=60.0)) as rec:
         write_synthetic_run(rec, duration_s=3.0, t0_ns=1_700_000_000_000_000_000)
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
