@@ -164,6 +164,12 @@ class LoopConfig:
     # (500 Hz in the service: the emulated drives and pybullet share the service's Python process and GIL; at
     # 1 kHz they lose steps on a loaded 2-core machine and the joints lag into following-error faults)
     sim_physics_hz: float = dataclasses.field(default=500.0, metadata=rng(240.0, 2000.0))
+    # --sim only: the CAN heartbeat consumer times (both ways) at least 0.4 s and the PDO timeout at least 60
+    # cycles (sim/rig.py TOLERANT_*), for a twin sharing a virtual machine whose hypervisor takes the CPU away in
+    # bursts (26 % steal measured on this project's 2-core machines, whole-process stalls of 100-300 ms, in which
+    # the twin's heartbeats and TPDOs stop with everything else). The tests and the demo set it; a robot has
+    # no twin and always runs its configured times
+    sim_tolerant_timeouts: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

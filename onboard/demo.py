@@ -255,7 +255,11 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
     env = dict(os.environ, MAVLINK20="1", SDL_VIDEODRIVER=os.environ.get("SDL_VIDEODRIVER", "dummy"),
                PYTHONPATH=str(REPO_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     py = sys.executable
-    onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", "--mavlink", f"udpin:127.0.0.1:{port}",
+    # the simulated robot on a shared machine: tolerant CAN timeouts (LoopConfig.sim_tolerant_timeouts)
+    overrides = out_dir / "demo_overrides.toml"
+    overrides.write_text("[loop]\nsim_tolerant_timeouts = true\n")
+    onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", "--config", str(overrides),
+                   "--mavlink", f"udpin:127.0.0.1:{port}",
                    "--log", str(log_path), "--params", str(out_dir / "params.json"),
                    "--duration", str(steps[-1].until_s + 60)]
     if gui:

@@ -9,8 +9,8 @@ What the twin does that a master must configure (every default comes from the dr
   encoder's resolution (commissioned; read-only over CAN).
 - Interpolation (0x60C2): a CSP target is approached linearly over the interpolation period; the drive
   compares the median and the mean of 32 SYNC intervals with that period and faults (EMCY 0xFF01) when both
-  differ by more than 4x (a loaded host's loop may run at half its rate or catch up in bursts; a wrong 0x60C2 is
-  off by far more).
+  differ by more than ``sync_period_factor`` (4x; a loaded host's loop may run at half its rate or catch up in
+  bursts; a wrong 0x60C2 is off by a power of ten or more; a twin on a CPU-starved VM is given 8x).
 - SYNC monitoring (0x1006): with a cycle period set, no SYNC for 100 periods while enabled is a fault (0xFF02).
 - Stopping: quick stop 0x605A (0 coast, 1 slow-down ramp 0x6084, 2/3 quick-stop ramp 0x6085, each then SWITCH
   ON DISABLED; 5/6/7/8 the same ramps and stay in QUICK STOP ACTIVE, from where transition 16 re-enables),
@@ -101,6 +101,7 @@ class DriveEmulator:
         self.velocity_target = 0.0
         self.last_sync_s: float | None = None
         self._sync_intervals: deque[float] = deque(maxlen=_SYNC_WINDOW)
+        self.sync_period_factor = 4.0   # 0xFF01 when the SYNC interval is off 0x60C2 by more than this factor
         self._fe_since_s: float | None = None
         self.following_error = False
         self.limit_active = False
@@ -518,7 +519,7 @@ class DriveEmulator:
         median = sorted(self._sync_intervals)[_SYNC_WINDOW // 2]
         mean = sum(self._sync_intervals) / len(self._sync_intervals)
         t_ip = self._interpolation_period_s()
-        lo, hi = t_ip / 4.0, 4.0 * t_ip
+        lo, hi = t_ip / self.sync_period_factor, self.sync_period_factor * t_ip
         # both out of range: a late master's catch-up burst moves only the median, a stall only the mean
         if not (lo <= median <= hi or lo <= mean <= hi):
             self.events.append(

@@ -26,7 +26,8 @@ TOLERANT_HEARTBEAT_S = 0.4
 TOLERANT_PDO_CYCLES = 60
 
 
-def _tolerant(config: MotorsConfig) -> MotorsConfig:
+def tolerant_motors(config: MotorsConfig) -> MotorsConfig:
+    """Heartbeat consumer times (both ways) >= TOLERANT_HEARTBEAT_S, PDO timeout >= TOLERANT_PDO_CYCLES."""
     nodes = {
         j: dataclasses.replace(
             n,
@@ -60,7 +61,7 @@ class SimRig:
         seen there; tests of those times read them from ``rig.config``. Benchmarks pass False."""
         base = config or MotorsConfig()
         if tolerant:
-            base = _tolerant(base)
+            base = tolerant_motors(base)
         self.config = base.with_channels(f"rig-{uuid.uuid4().hex[:10]}")
         self.sim = SimulatedRobot(
             self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware

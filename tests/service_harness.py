@@ -182,11 +182,18 @@ class ServiceRun:
     def __init__(self, tmp_path: Path, overrides: dict | None = None, signing_key: bytes | None = None) -> None:
         self.port = free_udp_port()
         self.log_path = tmp_path / "run.mcap"
-        self.cfg = load_config(overrides=overrides)
+        # the twin shares a VM whose hypervisor steals the CPU in bursts: tolerant CAN timeouts (LoopConfig)
+        tolerant = {"loop": {"sim_tolerant_timeouts": True}}
+        self.cfg = load_config(overrides=tolerant if overrides is None else {
+            **overrides, "loop": {**tolerant["loop"], **overrides.get("loop", {})}})
         self.svc = OnboardService(self.cfg, sim=True, mavlink_url=f"udpin:127.0.0.1:{self.port}",
                                   log_path=self.log_path, signing_key=signing_key,
                                   param_file=tmp_path / "params.json")
-        self.startup_s = self.svc.start()
+        try:
+            self.startup_s = self.svc.start()
+        except BaseException:
+            self.svc.shutdown()   # a failed start must not leave its twin and link threads in the test process
+            raise
         self.thread = threading.Thread(target=self._run, daemon=True, name="service-loop")
         self.error: BaseException | None = None
         self.exit_code: int | None = None

@@ -17,6 +17,7 @@ MAVLink I/O, the planner, the recorder and the simulator run in their own thread
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import sys
@@ -66,6 +67,7 @@ from onboard.teleop.operator_input import OperatorInput
 
 SEV_WARNING, SEV_CRITICAL, SEV_INFO = MAV_SEVERITY_WARNING, MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
+BACKUP_PERIODS = 4   # the in-process twin's own thread runs only when the loop has not driven it for this many periods
 
 
 class StartupError(RuntimeError):
@@ -164,6 +166,9 @@ class OnboardService:
     def start(self) -> float:
         """Load and validate, bring the drives up, start the link; returns the start-up time (s)."""
         t0 = time.monotonic()
+        if self.sim and self.cfg.loop.sim_tolerant_timeouts:   # the twin and the master both use them
+            from sim.rig import tolerant_motors
+            self.cfg = dataclasses.replace(self.cfg, motors=tolerant_motors(self.cfg.motors))
         cfg = self.cfg
         # the generated MAVLink dialect first: compiling it (no bytecode cache with PYTHONDONTWRITEBYTECODE) holds
         # the GIL for about 0.5 s, which would starve the in-process twin's heartbeats once it runs
@@ -262,7 +267,11 @@ class OnboardService:
             initial = {j: float(q0[self.model.q_index(j)]) for j in self.model.joint_names}
             self.sim_robot = SimulatedRobot(self.cfg.motors, buses=sim_buses, realtime=self.sim_realtime,
                                             initial_positions=initial,
-                                            physics_hz=self.cfg.loop.sim_physics_hz).start()
+                                            physics_hz=self.cfg.loop.sim_physics_hz)
+            if self.cfg.loop.sim_tolerant_timeouts:   # a loop slowed by the VM's steal: 8x, still far from 10x
+                for d in self.sim_robot.drives.values():
+                    d.sync_period_factor = 8.0
+            self.sim_robot.start()
             self._sim_buses = sim_buses
             self.sim_channels = chans  # bus name -> virtual channel (tests and benchmarks listen there)
             self._owned_buses = list(master_buses.values())
@@ -318,7 +327,8 @@ class OnboardService:
         period = self.dt_s
         sys.setswitchinterval(self.cfg.loop.gil_switch_interval_s)
         if self.sim_robot is not None:
-            self.sim_robot.backup_after_s = 2 * period   # the loop drives the twin; its thread when the loop waits
+            # the loop drives the twin; its own thread only if the loop stalls
+            self.sim_robot.backup_after_s = BACKUP_PERIODS * period
         self.started_s = time.monotonic()
         next_t = self.started_s
         last_report = self.started_s
@@ -774,26 +784,38 @@ class OnboardService:
 
     # ------------------------------------------------------------------ shutdown
     def shutdown(self) -> None:
-        """Hold, disable the drives, stop the threads, close the log."""
+        """Hold, disable the drives, stop the threads, close the log. Each step runs whatever the ones before it
+        raised (a failed start has no setpoint to hold: the drives, the link and the twin's thread must still be
+        released, or they keep running in this process); the first error is raised after the log is closed."""
+        errors: list[BaseException] = []
+
+        def step(fn) -> None:  # noqa: ANN001
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001 - raised after the rest is released
+                errors.append(e)
+
+        def hold() -> None:
+            for _ in range(3):
+                self.master.cycle(np.where(self._csp, self.q_setpoint[np.maximum(self._master_idx, 0)],
+                                           np.nan), np.where(self._csp, np.nan, 0.0))
+
         try:
             if self.master is not None:
-                try:
-                    for _ in range(3):
-                        self.master.cycle(np.where(self._csp, self.q_setpoint[np.maximum(self._master_idx, 0)],
-                                                   np.nan), np.where(self._csp, np.nan, 0.0))
-                    self.master.disable()
-                finally:
-                    self.master.shutdown()
+                if self.q_setpoint.size and self._master_idx.size:   # brought up: hold where it is
+                    step(hold)
+                step(self.master.disable)
+                step(self.master.shutdown)
             if self.switch is not None:
-                self.switch.cancel("service shutdown")
+                step(lambda: self.switch.cancel("service shutdown"))
             if self.link is not None:
-                self.link.stop()
+                step(self.link.stop)
             if self.sim_robot is not None:
-                self.sim_robot.stop()
+                step(self.sim_robot.stop)
                 for b in getattr(self, "_sim_buses", {}).values():
-                    b.shutdown()
+                    step(b.shutdown)
             for b in getattr(self, "_owned_buses", []):
-                b.shutdown()
+                step(b.shutdown)
         finally:
             if self.recorder is not None:
                 ticks, over = self.stats.ticks, self.stats.overruns
@@ -808,6 +830,8 @@ class OnboardService:
                                        f"({r.lost_s:.3f} s given up)")
                 self.recorder.close()
                 self.recorder = None
+        if errors:
+            raise errors[0]
 
 
 _PRESET_EDGES = frozenset(f"preset_{n}" for n in PRESET_NAMES)

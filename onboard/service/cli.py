@@ -53,7 +53,10 @@ def main(argv: list[str] | None = None) -> int:
         startup = svc.start()
     except StartupError as e:
         print(f"onboard: start-up failed: {e}", file=sys.stderr)
-        svc.shutdown()
+        try:
+            svc.shutdown()
+        except Exception as e2:  # noqa: BLE001 - the start-up error is the one to report; this one is named
+            print(f"onboard: releasing after the failed start: {type(e2).__name__}: {e2}", file=sys.stderr)
         return 1
     print(f"onboard: ready in {startup:.2f} s (MAVLink {svc.mavlink_url}, log {svc.log_path})", flush=True)
     code = svc.run()
