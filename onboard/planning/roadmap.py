@@ -87,9 +87,11 @@ class Roadmap:
         for _ in range(len(self.nodes)):
             uf.add()
         self.adjacency: list[list[tuple[int, float]]] = [[] for _ in range(len(self.nodes))]
-        for a, b in self.edges.tolist():
+        # edge lengths in one numpy call (per edge it was most of a cached load: 0.2 s of GIL at start-up)
+        lengths = np.linalg.norm(self.nodes[self.edges[:, 0]] - self.nodes[self.edges[:, 1]], axis=1) \
+            if len(self.edges) else np.zeros(0)
+        for (a, b), w in zip(self.edges.tolist(), lengths.tolist(), strict=True):
             uf.union(a, b)
-            w = float(np.linalg.norm(self.nodes[a] - self.nodes[b]))
             self.adjacency[a].append((b, w))
             self.adjacency[b].append((a, w))
         self.component = np.array([uf.find(i) for i in range(len(self.nodes))], dtype=int)
