@@ -43,6 +43,9 @@ class UnknownUrdfJoint(KeyError):
         return str(self.args[0])
 
 
+SOLVER_ITERATIONS = 10
+
+
 class JointPhysics:
     """One pybullet DIRECT client with the robot; all calls from one thread."""
 
@@ -58,6 +61,9 @@ class JointPhysics:
         c = self.client
         pb.setTimeStep(dt_s, physicsClientId=c)
         pb.setGravity(0, 0, -9.81 if gravity else 0.0, physicsClientId=c)
+        # the solver only resolves the joint motors (no contacts: no ground, no self-collision): 10 iterations
+        # instead of pybullet's 50 take a step from 400 to 230 us here (SOLVER_ITERATIONS, bench/bench_sim.py)
+        pb.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, physicsClientId=c)
         self.robot = pb.loadURDF(str(urdf_path), useFixedBase=True, physicsClientId=c)
         by_name: dict[str, int] = {}
         info: dict[str, tuple] = {}
