@@ -302,7 +302,7 @@ class DriveMaster:
                         n.node_id,
                         n.state.value,
                     )
-                next_t += period
+                next_t = self._next_cycle(next_t, period)
                 self._sleep_until(next_t)
         finally:
             self._enable_timeout_s = None
@@ -429,7 +429,7 @@ class DriveMaster:
                         for n in self._nodes
                     ):
                         break
-                    next_t += self.config.cycle_period_s
+                    next_t = self._next_cycle(next_t, self.config.cycle_period_s)
                     self._sleep_until(next_t)
             self._stop_periodic_sync()
             if self.config.clear_consumer_on_shutdown:
@@ -637,6 +637,13 @@ class DriveMaster:
         self._heartbeat(now)
         if sum(b.counters.rx_frames for b in self._buses.values()) == before:
             time.sleep(0.0003)
+
+    def _next_cycle(self, next_t: float, period: float) -> float:
+        """The next bring-up or shutdown cycle's start: one period on, or now if that is already past. After a
+        stall the missed cycles are dropped, not run back to back: each cycle without a TPDO counts towards
+        PDO_TIMEOUT, and a burst of cycles that the drives cannot answer in between would count time that did
+        not pass (the service's loop drops them too)."""
+        return max(next_t + period, self._clock())
 
     def _sleep_until(self, t: float) -> None:
         dt = t - self._clock()
