@@ -46,15 +46,6 @@ def hud(op: Operator) -> HudState:
     return s
 
 
-def wait(pred, timeout_s: float, what: str) -> None:
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-
-
 def enabled(r: ServiceRun) -> list[str]:
     return [j for j in r.svc.master.joint_names if r.svc.sim_robot.drive_state(j) is State.OPERATION_ENABLED]
 
@@ -62,7 +53,7 @@ def enabled(r: ServiceRun) -> list[str]:
 def test_unreferenced_flipper_holds_every_drive_until_the_operator_homes_it(run):
     op, sim = run.op, run.svc.sim_robot
     drive = sim.drives[FLIPPER]
-    wait(lambda: hud(op).unreferenced, 3.0, "a DUALARM_SYSTEM_STATUS naming the unreferenced joint")
+    run.wait_for(lambda: hud(op).unreferenced, 3.0, "a DUALARM_SYSTEM_STATUS naming the unreferenced joint")
     assert hud(op).unreferenced == (FLIPPER,)
     assert not drive.referenced and enabled(run) == [], "a drive was enabled before the flipper was referenced"
     assert op.arm() != ACCEPTED, "armed with an unreferenced joint"
@@ -83,9 +74,9 @@ def test_unreferenced_flipper_holds_every_drive_until_the_operator_homes_it(run)
     assert op.command(CMD_HOME, float(JOINT_NAMES.index("long_arm_turret")))[-1].result == FAILED
 
     assert op.command(CMD_HOME, float(JOINT_NAMES.index(FLIPPER)))[-1].result == ACCEPTED
-    wait(lambda: drive.referenced and drive.mode == 8 and len(enabled(run)) == len(run.svc.master.joint_names),
-         10.0, "the flipper referenced, back in CSP (mode 8), and every drive enabled")
-    wait(lambda: not hud(op).unreferenced, 3.0, "telemetry without unreferenced joints")
+    run.wait_for(lambda: drive.referenced and drive.mode == 8 and len(enabled(run)) == len(run.svc.master.joint_names),
+                 10.0, "the flipper referenced, back in CSP (mode 8), and every drive enabled")
+    run.wait_for(lambda: not hud(op).unreferenced, 3.0, "telemetry without unreferenced joints")
     fb = run.svc.master.feedback()
     assert fb.position(FLIPPER) == pytest.approx(sim.joint_positions()[FLIPPER], abs=1e-3)
     assert any(f"{FLIPPER} referenced" in t for t in op.statustexts())
