@@ -155,7 +155,8 @@ class Monitor:
                     c.malformed += 1
                     continue
                 assert node.sdo is not None
-                node.sdo.on_frame(data, now)
+                if not node.sdo.on_frame(data, now):
+                    c.out_of_order += 1   # an SDO answer nobody asked for: dropped
         if reopen:
             self._reopen(b)
 

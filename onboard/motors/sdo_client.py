@@ -50,9 +50,16 @@ class DriveSdo:
         self.client.RESPONSE_TIMEOUT = timeout_s
         self.client.MAX_RETRIES = 1
         self.lock = threading.Lock()  # one transfer at a time per drive (CiA 301: one SDO channel)
+        self.in_transfer = False      # set while a transfer waits for the drive's answers
 
-    def on_frame(self, data: bytes | bytearray, timestamp: float) -> None:
+    def on_frame(self, data: bytes | bytearray, timestamp: float) -> bool:
+        """Hand a server -> client frame to the transfer in progress; False (dropped) if none is: an answer
+        nobody asked for (a late answer to a transfer that timed out, another client on the channel) must not
+        be taken as the answer to the next request."""
+        if not self.in_transfer:
+            return False
         self.client.on_response(0x580 + self.node_id, data, timestamp)
+        return True
 
     def _var(self, index: int, sub: int) -> canopen.objectdictionary.ODVariable:
         var = self.od.get_variable(index, sub)
@@ -74,6 +81,7 @@ class DriveSdo:
             self._transfer(lambda: self.client.download(index, sub, data), index, sub, "write")
 
     def _transfer(self, fn: Callable, index: int, sub: int, what: str):  # noqa: ANN202
+        self.in_transfer = True
         try:
             return fn()
         except SdoAbortedError as e:
@@ -87,3 +95,5 @@ class DriveSdo:
                 "(abort 0x05040000 sent)",
                 None,
             ) from e
+        finally:
+            self.in_transfer = False
