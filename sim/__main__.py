@@ -1,4 +1,4 @@
-"""The twin in its own process: ``python -m sim --can udp_multicast:239.74.163.2,239.74.163.3``.
+"""The twin in its own process: ``python -m sim --can udp_multicast:239.74.163.2@43113,239.74.163.3@43114``.
 
 Runs the emulated drives (from their EDS vendor defaults) and the pybullet physics on cross-process buses, one
 channel per configured bus, until interrupted; then ``onboard run --can <the same spec>`` drives it as it would

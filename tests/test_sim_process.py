@@ -102,3 +102,14 @@ def test_the_twin_in_its_own_process_is_driven_over_udp_multicast_and_its_death_
         master.shutdown(timeout_s=0.2)
         for b in buses.values():
             b.shutdown()
+
+
+def test_udp_multicast_buses_sharing_a_port_are_refused_with_the_reason():
+    """On Linux a socket bound to a port receives the datagrams of every group joined on that port: two buses
+    on one port hear each other and two drives with one node id (one per bus) both answer an SDO request
+    (seen: 'Node returned a value for 0x1000:00 instead' in the bring-up's identity check)."""
+    cfg = MotorsConfig()
+    with pytest.raises(ValueError, match="must each have their own port"):
+        open_buses("udp_multicast:239.74.163.2,239.74.163.3", cfg.buses)
+    with pytest.raises(ValueError, match="must each have their own port"):
+        open_buses("udp_multicast:239.74.163.2@43113,239.74.163.3", cfg.buses)

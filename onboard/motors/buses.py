@@ -3,7 +3,7 @@ configured bus in the order of ``[motors.buses]``.
 
 - ``socketcan:can0,can1``: the robot's SocketCAN interfaces;
 - ``virtual:a,b``: python-can's in-process bus (tests);
-- ``udp_multicast:239.74.163.2,239.74.163.3``: python-can's cross-process bus (the twin in its own process,
+- ``udp_multicast:239.74.163.2@43113,239.74.163.3@43114``: python-can's cross-process bus (the twin in its own process,
   ``python -m sim``), one IPv4/IPv6 multicast group per bus, optionally ``GROUP@PORT`` (default port 43113).
 """
 
@@ -16,6 +16,7 @@ import can
 from onboard.config import ConfigError
 
 INTERFACES = ("socketcan", "virtual", "udp_multicast")
+UDP_MULTICAST_DEFAULT_PORT = 43113   # python-can's UdpMulticastBus.DEFAULT_PORT
 
 
 class CanSpecError(ConfigError):
@@ -55,6 +56,15 @@ def open_buses(spec: str, buses: Mapping[str, object]) -> dict[str, can.BusABC]:
         raise CanSpecError(
             f"--can gives {len(channels)} channel(s) for {len(names)} configured bus(es) ({', '.join(names)})"
         )
+    if iface == "udp_multicast":
+        ports = [int(ch.partition("@")[2] or UDP_MULTICAST_DEFAULT_PORT) for ch in channels]
+        if len(set(ports)) != len(ports):
+            # Linux delivers a datagram to every socket bound to its port that joined any group
+            # (IP_MULTICAST_ALL): the buses would hear each other, and two drives with one node id both answer
+            raise CanSpecError(
+                f"--can {spec!r}: udp_multicast buses must each have their own port (GROUP@PORT): on one port "
+                "every bus receives every other bus's frames"
+            )
     out: dict[str, can.BusABC] = {}
     try:
         for name, ch in zip(names, channels, strict=True):

@@ -17,7 +17,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mavlink", default=None, help="MAVLink URL (default udpin:0.0.0.0:14550)")
     ap.add_argument("--can", default=None,
                     help="buses, one channel per configured bus: socketcan:can0,can1 on the robot, "
-                         "udp_multicast:GROUP1,GROUP2 for the twin in its own process (python -m sim)")
+                         "udp_multicast:GROUP1@PORT1,GROUP2@PORT2 (a port each) for the twin in its own process "
+                         "(python -m sim)")
     ap.add_argument("--log", default=None, help="MCAP file (default logs/<UTC>.mcap)")
     ap.add_argument("--signing-key", default=None,
                     help="MAVLink 2 signing: a 32-byte key file, or a keyring file (one 'SYSID KEY' a line, KEY 64 "
