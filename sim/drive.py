@@ -768,6 +768,11 @@ class DriveEmulator:
             self.outbox.append((p.EMCY + self.node_id, p.emcy_frame(code, reg)))
         self.events.append((now, f"emcy 0x{code:04X}"))
 
+    def restart_sync_timing(self) -> None:
+        """Forget the SYNC spacing seen so far (the twin's time source changed: lockstep)."""
+        self._last_sync_stamp = None
+        self._sync_intervals.clear()
+
     def _boot(self, now: float) -> None:
         if self.od.has(0x2010):
             self.od.set(0x2010, 0, int(self.referenced))

@@ -66,6 +66,8 @@ class SimRig:
         self.sim = SimulatedRobot(
             self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware
         )
+        # the master keeps the twin's time (the wall clock unless a lockstep run held the twin back)
+        master_kwargs.setdefault("clock", self.sim.clock)
         self.master = DriveMaster(self.config, buses=master_buses, frame_hook=frame_hook, **master_kwargs)
         self.period_s = self.config.cycle_period_s
         self.cycle_starts_s: list[float] = []
@@ -91,9 +93,17 @@ class SimRig:
         duration_s: float,
         targets: TargetsFn | None = None,
         until: Callable[[Feedback], bool] | None = None,
+        lockstep: bool = False,
     ) -> Feedback:
         """Cycle the master at ``cycle_hz`` for ``duration_s`` (or until ``until(feedback)``), with
-        ``targets(t_since_start, last_feedback) -> (position_targets, velocity_targets)``."""
+        ``targets(t_since_start, last_feedback) -> (position_targets, velocity_targets)``.
+
+        ``lockstep``: the twin (and the master, which keeps the twin's clock) advance exactly one cycle period
+        per cycle, at most at the wall clock's pace: for what the drives do in their own time (a ramp, tracking)
+        on a host too slow to run the cycle in real time, where a late cycle would otherwise find the drives
+        holding their last target. Timeouts measured on the wall clock need the real-time run."""
+        if lockstep:
+            return self._run_lockstep(duration_s, targets, until)
         fb = self.master.feedback()
         t0 = time.monotonic()
         next_t = t0
@@ -113,6 +123,34 @@ class SimRig:
                 time.sleep(delay)
             else:
                 next_t = time.monotonic()
+
+    def _run_lockstep(
+        self, duration_s: float, targets: TargetsFn | None, until: Callable[[Feedback], bool] | None
+    ) -> Feedback:
+        fb = self.master.feedback()
+        t0 = self.sim.begin_lockstep()
+        try:
+            next_wall = time.monotonic()
+            n = 0
+            while True:
+                t = n * self.period_s
+                self.cycle_starts_s.append(t0 + t)
+                pos, vel = targets(t, fb) if targets else (None, None)
+                fb = self.master.cycle(pos, vel)  # type: ignore[arg-type]
+                self.sim.step_period(self.period_s)
+                n += 1
+                if until is not None and until(fb):
+                    return fb
+                if t >= duration_s:
+                    return fb
+                next_wall += self.period_s   # never faster than real time
+                delay = next_wall - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                else:
+                    next_wall = time.monotonic()
+        finally:
+            self.sim.end_lockstep()
 
     def hold_targets(self, fb: Feedback) -> np.ndarray:
         return fb.positions.copy()

@@ -117,6 +117,11 @@ class SimulatedRobot:
         self.tx_errors = 0
         self.unrouted_frames = 0
         self.error: BaseException | None = None
+        # the twin's own time (s); the wall clock unless a lockstep run (step_period) held it back: then the
+        # wall clock minus the time the twin was held, so its time goes on without a jump when it is released
+        self._clock_offset_s = 0.0
+        self.lockstep = False      # while True the twin's thread and assist() leave it to step_period()
+        self._lock_t = 0.0
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -198,10 +203,15 @@ class SimulatedRobot:
     def _run(self) -> None:
         try:
             with self._iter_lock:
-                self._next_t = self._last_iter_s = time.monotonic()
+                self._next_t = self._last_iter_s = self.clock()
             while not self._stop.is_set():
+                if self.lockstep:
+                    time.sleep(0.001)
+                    continue
                 with self._iter_lock:
-                    now = time.monotonic()
+                    if self.lockstep:
+                        continue
+                    now = self.clock()
                     backup = self.backup_after_s
                     if backup is not None and self.realtime:    # another thread drives the twin (assist)
                         due = now - self._last_iter_s >= backup
@@ -211,7 +221,7 @@ class SimulatedRobot:
                         self._pass(now)
                     wake = self._next_t if backup is None else self._last_iter_s + backup
                 if self.realtime:
-                    delay = wake - time.monotonic()
+                    delay = wake - self.clock()
                     if delay > 0:
                         time.sleep(delay)
         except BaseException as e:  # noqa: BLE001 - kept for the test or service to report
@@ -238,19 +248,59 @@ class SimulatedRobot:
         (it is starved of the GIL by the process it shares, e.g. the service's loop with ``onboard run --sim``):
         real drives do not wait for the master's interpreter. Skipped while the twin's thread is iterating, before
         start and after stop. True if it ran one."""
-        if self._thread is None or self._stop.is_set() or not self.realtime:
+        if self._thread is None or self._stop.is_set() or not self.realtime or self.lockstep:
             return False
         if not self._iter_lock.acquire(blocking=False):
             return False
         try:
-            now = time.monotonic() if now is None else now
-            if self._stop.is_set() or now - self._last_iter_s < after_s:
+            now = self.clock() if now is None or self._clock_offset_s else now
+            if self._stop.is_set() or self.lockstep or now - self._last_iter_s < after_s:
                 return False
             self._pass(now)
             self.assists += 1
             return True
         finally:
             self._iter_lock.release()
+
+    def clock(self) -> float:
+        """The twin's time (s): monotonic, the wall clock's pace outside lockstep runs, the time step_period()
+        reached inside them (a master given this clock then sees exactly the twin's time)."""
+        if self.lockstep:
+            return self._lock_t
+        return time.monotonic() - self._clock_offset_s
+
+    def begin_lockstep(self) -> float:
+        """Hold the twin's own pacing: from now on only :meth:`step_period` moves it, by exactly the time it is
+        given, however long the caller takes (a rig test's cycle on a host too slow to run it in real time).
+        Returns the twin's time. The drives and physics are the same; only whose clock paces them changes."""
+        with self._iter_lock:
+            self.lockstep = True
+            self._lock_t = max(self.clock(), self._next_t - self.dt_s)
+            for d in self._drive_list:
+                d.restart_sync_timing()
+            return self._lock_t
+
+    def step_period(self, period_s: float) -> float:
+        """In lockstep: run the iterations (one physics step each) that fill ``period_s`` of twin time, the first
+        of which drains what the master sent. Returns the twin's time after them."""
+        if not self.lockstep:
+            raise RuntimeError("step_period() outside begin_lockstep() / end_lockstep()")
+        with self._iter_lock:
+            for _ in range(max(1, round(period_s / self.dt_s))):
+                self._lock_t += self.dt_s
+                self.max_gap_s = max(self.max_gap_s, self._lock_t - self._last_iter_s)
+                self._last_iter_s = self._lock_t
+                self._iteration(self._lock_t, 1)
+            self._next_t = self._lock_t + self.dt_s
+            return self._lock_t
+
+    def end_lockstep(self) -> None:
+        """Back to the wall clock's pace, the twin's time going on from where the lockstep left it."""
+        with self._iter_lock:
+            if not self.lockstep:
+                return
+            self._clock_offset_s = time.monotonic() - self._lock_t
+            self.lockstep = False
 
     def _iteration(self, now: float, steps: int = 1) -> None:
         """One pass of the loop (module docstring); ``steps`` physics periods (more than one to catch up)."""
@@ -328,7 +378,8 @@ class SimulatedRobot:
             elif cob == protocol.SYNC:
                 self.coalesced_syncs += k != last_sync
                 for _, d in drives:
-                    d.handle_sync(now, msg.timestamp or None, respond=k == last_sync)
+                    stamp = None if self.lockstep or self._clock_offset_s else (msg.timestamp or None)
+                    d.handle_sync(now, stamp, respond=k == last_sync)
             elif protocol.HEARTBEAT < cob <= protocol.HEARTBEAT + 127:
                 for _, d in drives:
                     d.handle_heartbeat(cob - protocol.HEARTBEAT, data, now)

@@ -184,10 +184,12 @@ def test_quick_stop_ramps_at_the_configured_deceleration_then_brakes(monkeypatch
         fb = rig.master.bring_up()
         i = rig.index(joint)
         q0 = fb.positions.copy()
-        rig.run(0.4, lambda t, f: (q0 + np.eye(len(q0))[i] * 0.5 * t, None))
+        # lockstep: the quick stop must find the drive moving; a cycle late by more than the interpolation
+        # period (seen: every cycle of a clean-clone run here) finds it holding its last target, v0 ~ 0
+        rig.run(0.4, lambda t, f: (q0 + np.eye(len(q0))[i] * 0.5 * t, None), lockstep=True)
         rig.master.quick_stop("test e-stop")
         done = lambda f: f.state(joint).value == "SWITCH_ON_DISABLED" and f.brake(joint)  # noqa: E731
-        fb = rig.run(6.0, until=lambda f: done(f) or "q1" in rig.sim.drives[joint].last_ramp)
+        fb = rig.run(6.0, until=lambda f: done(f) or "q1" in rig.sim.drives[joint].last_ramp, lockstep=True)
         d = rig.sim.drives[joint]
         ramp = dict(d.last_ramp)
         a = rig.config.nodes[joint].quick_stop_decel
@@ -197,7 +199,7 @@ def test_quick_stop_ramps_at_the_configured_deceleration_then_brakes(monkeypatch
             assert travel > 2.0 * ideal, (ramp, ideal)
             return
         assert "q1" in ramp, (ramp, list(d.events)[-8:], [str(f) for f in fb.faults])
-        fb = rig.run(3.0, until=done)
+        fb = rig.run(3.0, until=done, lockstep=True)
         assert fb.state(joint).value == "SWITCH_ON_DISABLED" and fb.brake(joint)
         assert d.state is DriveState.SWITCH_ON_DISABLED and rig.sim.brake_applied(joint)
         assert abs(rig.sim.joint_positions()[joint] - ramp["q1"]) < 0.02

@@ -58,8 +58,10 @@ def test_trajectory_is_tracked_within_20_mrad_p99(rig):
     """Smooth 0.3 rad (30 mm for grippers) raised-cosine moves on every CSP joint, 4 rad/s on the tracks.
     Tolerance: a fresh sample is within 0.02 rad (2 mm) of the target it should match (the one latched at the
     SYNC before the sample, reached by interpolation at the sample) in 99 % of the cycles and within 0.05 rad
-    always (~4 mrad on a quiet machine; the margin is for lost physics steps on a loaded one); after settling
-    within 2 mrad of the final target."""
+    always (~4 mrad on a quiet machine); after settling within 2 mrad of the final target. Run in lockstep
+    (SimRig.run): on this 2-core VM the real-time cycle ran 2-3x late, the targets (a function of the wall
+    clock) jumped by up to 58 mrad between two cycles and the drives held between late SYNCs; in lockstep the
+    figure is the drives' and the master's, not the host's."""
     fb0 = rig.master.bring_up()
     csv = np.array([rig.config.nodes[j].mode == "csv" for j in rig.master.joint_names])
     grip = np.array(["gripper" in j for j in rig.master.joint_names])
@@ -78,7 +80,7 @@ def test_trajectory_is_tracked_within_20_mrad_p99(rig):
         v = np.where(csv, 4.0, 0.0)
         return q, v
 
-    fb = rig.run(1.4, targets)
+    fb = rig.run(1.4, targets, lockstep=True)   # the drives' own time: a late cycle is not a lag of theirs
     assert fb.enabled, [str(f) for f in fb.faults]
     err = np.percentile(np.array(errors), 99, axis=0)
     assert np.max(errors) < 0.05
