@@ -29,6 +29,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,9 @@ from pathlib import Path
 from onboard.config import REPO_ROOT
 
 RANDOM_SEED = 0  # seed of the random safe configuration (any seed works if the planner finds a path in 2 s)
+PACE_MARGIN = 1.3    # the script's slow-down over the measured one: the loop works harder in motion than idle
+PACE_MAX = 6.0
+_OVERRUN_LINE = re.compile(r"control loop: (\d+) overruns in (\d+) ticks")
 
 
 @dataclass
@@ -97,6 +101,33 @@ def scenario() -> list[Step]:
         {"at_s": 116.2, "press": ["BACK"]}], check="estop_reset"))
     s.append(Step("disarm", 118.0, 119.5, ("DISARMED",), [{"at_s": 118.2, "command": "disarm"}]))
     return s
+
+
+def scaled(steps: list[Step], k: float) -> list[Step]:
+    """The scenario with every time (step windows, script entries, button presses) multiplied by ``k``."""
+    if k == 1.0:
+        return steps
+    out = []
+    for st in steps:
+        script = []
+        for e in st.script:
+            e = dict(e, at_s=round(e["at_s"] * k, 3))
+            if "press" in e:
+                e["press_s"] = round(0.1 * k, 3)
+            script.append(e)
+        out.append(Step(st.name, round(st.at_s * k, 3), round(st.until_s * k, 3), st.expect, script, st.check))
+    return out
+
+
+def loop_pace(lines: list[tuple[float, str]], rate_hz: float) -> float | None:
+    """How many times slower than real time the service's loop ran, from its overrun reports (``control loop:
+    N overruns in M ticks``, each stamped with when it was read): nominal ticks / ticks run between the first
+    and the last report. None with fewer than two reports (a loop that keeps its rate reports none)."""
+    reports = [(t, int(m.group(2))) for t, line in lines if (m := _OVERRUN_LINE.search(line))]
+    if len(reports) < 2 or reports[-1][0] - reports[0][0] <= 0 or reports[-1][1] <= reports[0][1]:
+        return None
+    (t_a, n_a), (t_b, n_b) = reports[0], reports[-1]
+    return max(1.0, rate_hz * (t_b - t_a) / (n_b - n_a))
 
 
 def script_toml(steps: list[Step]) -> str:
@@ -246,7 +277,6 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     steps = scenario()
     script_path = out_dir / "demo_script.toml"
-    script_path.write_text(script_toml(steps))
     log_path, gs_json, plot_png, hud_png = (out_dir / "demo.mcap", out_dir / "groundstation.json",
                                             out_dir / "demo_plot.png", out_dir / "demo_hud.png")
     for p in (log_path, gs_json, plot_png, hud_png):
@@ -257,32 +287,46 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
     py = sys.executable
     # the simulated robot on a shared machine: tolerant CAN timeouts (LoopConfig.sim_tolerant_timeouts)
     overrides = out_dir / "demo_overrides.toml"
-    overrides.write_text("[loop]\nsim_tolerant_timeouts = true\n")
+    # and an overrun report each second: the demo paces its script by the loop's measured rate
+    overrides.write_text("[loop]\nsim_tolerant_timeouts = true\noverrun_report_s = 1.0\n")
     onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", "--config", str(overrides),
                    "--mavlink", f"udpin:127.0.0.1:{port}",
                    "--log", str(log_path), "--params", str(out_dir / "params.json"),
-                   "--duration", str(steps[-1].until_s + 60)]
+                   "--duration", str(steps[-1].until_s * PACE_MAX + 60)]
     if gui:
         onboard_cmd.append("--gui")
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     say(f"[demo] starting: {' '.join(onboard_cmd[2:])}")
     onboard = subprocess.Popen(onboard_cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
                                cwd=REPO_ROOT)
-    onboard_out: list[str] = []
+    from onboard.service.config import load_config
+
+    rate_hz = load_config().loop.rate_hz
+    lines: list[tuple[float, str]] = []   # every line of the service, stamped when read (a thread reads them)
+    reader = threading.Thread(target=_read_lines, args=(onboard.stdout, lines), daemon=True)
+    reader.start()
     try:
         t_end = time.monotonic() + 30
-        while time.monotonic() < t_end:
-            line = onboard.stdout.readline()
-            if not line and onboard.poll() is not None:
+        while time.monotonic() < t_end and onboard.poll() is None:
+            if any("ready in" in line for _, line in lines):
                 break
-            onboard_out.append(line)
-            if "ready in" in line:
-                say(f"[demo] {line.strip()}")
-                break
+            time.sleep(0.05)
         else:
+            if onboard.poll() is not None:
+                reader.join(5)
+                raise RuntimeError("onboard exited during start-up:\n" + "".join(x for _, x in lines))
             raise RuntimeError("onboard did not report ready within 30 s")
-        if onboard.poll() is not None:
-            raise RuntimeError("onboard exited during start-up:\n" + "".join(onboard_out))
+        say(f"[demo] {next(x for _, x in lines if 'ready in' in x).strip()}")
+        # the robot's pace: a host that runs the 200 Hz loop k times slower gets the script k times slower (the
+        # supervisor and teleop step by the nominal period each tick: the arms move k times slower, the same way)
+        n0 = len(lines)
+        time.sleep(4.5)
+        pace = loop_pace(lines[n0:], rate_hz)
+        k = 1.0 if pace is None else min(PACE_MAX, round(pace * PACE_MARGIN, 2))
+        steps = scaled(steps, k)
+        script_path.write_text(script_toml(steps))
+        say(f"[demo] the service's loop runs {'at its rate' if pace is None else f'{pace:.2f}x slower than real time'}"
+            f": script paced {k:g}x ({steps[-1].until_s:.0f} s)")
         gs_cmd = [py, "-m", "groundstation.cli", "--url", f"udpout:127.0.0.1:{port}", "--script", str(script_path),
                   "--record", str(gs_json), "--hud-png", str(hud_png)]
         if not gui:
@@ -296,11 +340,13 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
         if onboard.poll() is None:
             onboard.send_signal(signal.SIGINT)
         try:
-            rest, _ = onboard.communicate(timeout=30)
-            onboard_out.append(rest or "")
+            onboard.wait(timeout=30)
         except subprocess.TimeoutExpired:
             onboard.kill()
-            onboard_out.append("[demo] onboard did not stop within 30 s: killed\n")
+            onboard.wait(timeout=10)
+            lines.append((time.monotonic(), "[demo] onboard did not stop within 30 s: killed\n"))
+        reader.join(10)
+    onboard_out = [x for _, x in lines]
     (out_dir / "onboard.log").write_text("".join(onboard_out))
     for line in "".join(onboard_out).splitlines():
         if re.search(r"stopped after|ERROR|FATAL", line):
@@ -324,6 +370,11 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
     say(f"[demo] {'all steps as expected' if ok else 'SOME STEPS FAILED'}; log check "
         f"{'passed' if check == 0 else 'FOUND VIOLATIONS'}; onboard exit code {onboard.returncode}")
     return 0 if ok else 1
+
+
+def _read_lines(stream, out: list[tuple[float, str]]) -> None:  # noqa: ANN001
+    for line in iter(stream.readline, ""):
+        out.append((time.monotonic(), line))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ import pytest
 
 from onboard.demo import run_demo, scenario
 
-pytestmark = [pytest.mark.serial, pytest.mark.timeout(400)]
+pytestmark = [pytest.mark.serial, pytest.mark.timeout(1200)]  # paced to the host: up to 6x 120 s
 
 
 def test_the_demo_scenario_behaves_as_expected_at_every_step(tmp_path, capsys):
