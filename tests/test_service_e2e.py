@@ -43,7 +43,7 @@ def _tool_in_base(r: ServiceRun, arm: str = "long_arm") -> np.ndarray:
     return geometry_model().tool_position_in_arm_base(arm, q)   # not the loop's model (its FK data is in use)
 
 
-def test_start_up_reports_ready_under_two_seconds_and_holds_disarmed(run):
+def test_start_up_reports_ready_and_holds_disarmed(run):
     assert run.startup_s > 0.0  # how fast is a figure (./run bench service), not asserted: the suite shares 2 cores
     run.wait_for(lambda: "DISARMED" in run.codes(), 3.0, "DISARMED")
     q0 = run.svc.q_setpoint.copy()
