@@ -1,5 +1,6 @@
 """``onboard`` command line: ``onboard run ...`` (the service), ``onboard log ...`` (log tools), ``onboard model``
-(a summary) and ``onboard robot check`` (the setup assistant's check of a description)."""
+(a summary), ``onboard robot check`` (the setup assistant's check of a description) and ``onboard robot srdf``
+(its self-collision matrix)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print("usage: onboard run [options] | onboard log info|plot|check FILE | onboard model | "
-              "onboard robot check [--config FILE] [--png FILE]")
+              "onboard robot check [--config FILE] [--png FILE] | onboard robot srdf [--config FILE] [-o OUT]")
         return 0 if argv else 2
     cmd, rest = argv[0], argv[1:]
     if cmd == "run":

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -284,6 +285,16 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("check", help="validate the description and print a summary")
     c.add_argument("--config", help="TOML configuration (default: models/default.toml)")
     c.add_argument("--png", help="also draw the arms in their presets inside their walls")
+    from onboard.model import srdf_pairs as sp
+
+    g = sub.add_parser("srdf", help="compute the collision pairs to disable (adjacent / always / rigid / never)")
+    g.add_argument("--config", help="TOML configuration naming the URDF and SRDF (default: models/default.toml)")
+    g.add_argument("-o", "--out", help="write the SRDF here (default: print it); the configured SRDF is the input")
+    g.add_argument("--samples", type=int, default=sp.DEFAULT_SAMPLES)
+    g.add_argument("--seed", type=int, default=sp.DEFAULT_SEED)
+    g.add_argument("--never-margin", type=float, default=sp.DEFAULT_NEVER_MARGIN_M,
+                   help="a pair never closer than this (m) in the samples is disabled")
+    g.add_argument("--check", action="store_true", help="exit 1 if --out (or the configured SRDF) differs")
     args = ap.parse_args(argv)
     from onboard.config import ConfigError
     from onboard.service.config import load_config
@@ -293,6 +304,14 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, OSError) as e:
         print(f"1 problem(s):\n  - configuration: {e}")
         return 1
+    if args.cmd == "srdf":
+        try:
+            return sp.srdf_main(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf),
+                                Path(args.out) if args.out else None, args.samples, args.seed,
+                                args.never_margin, args.check)
+        except sp.SrdfPairsError as e:
+            print(f"onboard robot srdf: {e}", file=sys.stderr)
+            return 1
     report = check(cfg)
     for line in report.summary:
         print(line)
