@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
-from onboard.model.robot_model import ARMS, RobotModel, containing_cylinder
+from onboard.model.robot_model import RobotModel, containing_cylinder
 
 SLACK_M = 1e-5  # margin added to every threshold: a check's "valid" implies exact distance >= threshold
 KERNEL_MAX_SPHERES = 4  # per object; more, smaller spheres bound tighter (fewer exact tests, cheap in C++)
@@ -55,9 +55,9 @@ class Blocker:
 
 
 def planner_pairs(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
-    """(robot pairs, ground pairs) of both arms: the pairs the supervisor watches, SRDF-disabled ones excluded."""
-    robot = sorted(set(model.robot_pairs["long_arm"]) | set(model.robot_pairs["short_arm"]))
-    ground = sorted(set(model.group_ground_pairs["long_arm"]) | set(model.group_ground_pairs["short_arm"]))
+    """(robot pairs, ground pairs) of every arm: the pairs the supervisor watches, SRDF-disabled ones excluded."""
+    robot = sorted(set().union(*(model.robot_pairs[a] for a in model.arms)))
+    ground = sorted(set().union(*(model.group_ground_pairs[a] for a in model.arms)))
     return np.array(robot, dtype=int), np.array(ground, dtype=int)
 
 
@@ -98,7 +98,7 @@ class ClearanceCheck(ABC):
         link_a, link_b = self.model.pair_links[k]
         if link_a == "ground" or link_b == "ground":
             return Blocker("ground", link_b if link_a == "ground" else link_a, "ground")
-        if not link_a.startswith(ARMS):
+        if self.model.arm_of_link(link_a) is None:
             link_a, link_b = link_b, link_a
         return Blocker("pair", link_a, link_b)
 
@@ -262,6 +262,9 @@ def containing_capsules(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.n
             half = np.zeros(3)
             half[k] = h[k]
             r[i] = float(np.hypot(*np.delete(h, k)))
+        elif isinstance(s, coal.ConvexBase):      # a mesh's convex cover: the containing cylinder's capsule
+            axis, H, r[i] = containing_cylinder(s)
+            half = axis * H
         else:
             raise RuntimeError(f"collision shape {type(s).__name__} of {g.name}: no containing capsule")
         p0[i], p1[i] = np.array(g.placement.act(-half)), np.array(g.placement.act(half))
@@ -464,7 +467,7 @@ class CompiledMeasure:
         self.pairs = self.check.pairs                   # kernel index -> geom.collisionPairs index
         groups = np.zeros(len(self.pairs), dtype=np.int32)
         self.group_names: list[tuple[str, bool]] = []
-        for arm in ARMS:
+        for arm in model.arms:
             for ground in (False, True):
                 members = set(model.group_ground_pairs[arm] if ground else model.robot_pairs[arm])
                 bit = 1 << len(self.group_names)

@@ -35,6 +35,8 @@ import pinocchio as pin
 
 from onboard.config import DEFAULT_CONFIG_PATH, MODELS_DIR, RobotConfig, load_section, read_toml
 from onboard.model.description import RobotDescription
+from onboard.model.meshes import MeshCover, MeshError, containing_cylinder_of_points, convex_points, mesh_vertices
+from onboard.model.meshes import cover as mesh_cover
 
 URDF_PATH = MODELS_DIR / "dualarm.urdf"
 SRDF_PATH = MODELS_DIR / "dualarm.srdf"
@@ -104,8 +106,10 @@ def containing_cylinder(shape: coal.CollisionGeometry) -> tuple[np.ndarray, floa
         return np.array([0.0, 0.0, 1.0]), float(shape.halfLength), float(shape.radius)
     if isinstance(shape, coal.Sphere):
         return np.array([0.0, 0.0, 1.0]), 0.0, float(shape.radius)
+    if isinstance(shape, coal.ConvexBase):   # a mesh's convex cover (meshes.py): from its vertices
+        return containing_cylinder_of_points(convex_points(shape))
     raise ModelError(f"no bounding volume for collision shape {type(shape).__name__}; "
-                     "use box, cylinder, capsule or sphere")
+                     "use box, cylinder, capsule, sphere or a mesh")
 
 
 def read_disabled_pairs(srdf_path: Path) -> set[frozenset[str]]:
@@ -135,7 +139,10 @@ class RobotModel:
         self.urdf_path = urdf_path
         self.urdf_text = urdf_path.read_text()
         full = pin.buildModelFromUrdf(str(urdf_path))
-        full_geom = pin.buildGeomFromUrdf(full, str(urdf_path), pin.GeometryType.COLLISION, package_dirs=[])
+        # meshes: a relative file name is the URDF's folder's; package://NAME/... is looked up beside it
+        full_geom = pin.buildGeomFromUrdf(full, str(urdf_path), pin.GeometryType.COLLISION,
+                                          package_dirs=[str(urdf_path.resolve().parent),
+                                                        str(urdf_path.resolve().parent.parent)])
         lock = [full.getJointId(j) for j in description.tracks]
         q_lock = pin.neutral(full)
         self.model, self.geom = pin.buildReducedModel(full, full_geom, lock, q_lock)
@@ -165,9 +172,19 @@ class RobotModel:
         # contains its cylinder, so this is conservative by one radius at each end, and coal's capsule distance
         # is analytic (~30% faster than GJK on cylinders). Squat cylinders (turret, hubs, wrist roll) stay
         # cylinders, where a capsule would grow them too much. The URDF keeps cylinders: urdfdom drops <capsule>.
+        # Meshes become their convex covers (meshes.py: the hull, conservative; simplified if large, its margin
+        # stated in mesh_covers).
+        self.mesh_covers: dict[str, MeshCover] = {}
         for g in self.geom.geometryObjects:
             if isinstance(g.geometry, coal.Cylinder) and g.geometry.halfLength > 2.0 * g.geometry.radius:
                 g.geometry = coal.Capsule(g.geometry.radius, 2.0 * g.geometry.halfLength)
+            elif isinstance(g.geometry, coal.BVHModelBase):
+                try:
+                    cov = mesh_cover(mesh_vertices(g.geometry), f"{g.name} ({g.meshPath})")
+                except MeshError as e:
+                    raise ModelError(f"{urdf_path.name}: collision mesh of {_geom_link(g.name)}: {e}") from e
+                g.geometry = cov.shape
+                self.mesh_covers[g.name] = cov
         # ground plane z = 0 of base_link: a coal half-space (analytic distance to every primitive)
         ground = pin.GeometryObject(GROUND_NAME, 0, 0, pin.SE3.Identity(),
                                     coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0))
@@ -370,6 +387,10 @@ class RobotModel:
         return best_k
 
     # ------------------------------------------------------------------ configuration helpers
+    def arm_of_link(self, link: str) -> str | None:
+        """The arm whose first joint moves ``link`` (None: the base, or not a link)."""
+        return self._link_arm.get(link)
+
     def q_index(self, joint: str) -> int:
         try:
             return self._q_index[joint]

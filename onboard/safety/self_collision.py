@@ -79,13 +79,16 @@ def compiled_measure(model: RobotModel):
         from onboard.model.collision_check import CompiledMeasure
         from onboard.model.native.build import load_kernel
 
-        _COMPILED[model] = CompiledMeasure(model) if load_kernel() is not None else None
+        try:
+            _COMPILED[model] = CompiledMeasure(model) if load_kernel() is not None else None
+        except RuntimeError:   # a shape the kernel does not handle (a mesh's convex cover): the Python path
+            _COMPILED[model] = None
     return _COMPILED[model]
 
 
 class SelfCollision:
     def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float, compiled: bool | None = None) -> None:
-        """``compiled``: use the compiled measure (None: where it is available)."""
+        """``compiled``: use the compiled measure (None: where it is available and handles every shape)."""
         self.model, self.cfg, self.dt_s = model, cfg, dt_s
         self._parent_joint = [g.parentJoint for g in model.geom.geometryObjects]   # read once, not per tick
         self._ground_pairs = {a: list(model.group_ground_pairs[a]) for a in ARMS}

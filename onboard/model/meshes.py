@@ -1,0 +1,109 @@
+"""Mesh collision geometry (STL, OBJ, DAE: what Pinocchio's loader, assimp, reads) as convex covers.
+
+A robot description taken as published comes with mesh collision geometry. The supervisor does not use the
+meshes themselves but each mesh's **convex hull** (coal's qhull, ``BVHModel.buildConvexHull``):
+
+- a hull contains its mesh, so every distance to it is at most the distance to the mesh: conservative, the
+  arms stop early rather than late, by at most the mesh's concavity;
+- coal's distance between convex shapes is GJK on support points (microseconds), between triangle meshes a
+  BVH traversal (measured for issue 15 on public mobile dual-arm descriptions: 38 ms and 707 ms per
+  configuration for all pairs as BVHs, 0.17 ms and 13 ms as hulls);
+- a hull has a vertex set to bound with spheres and capsules, as the primitives have (``robot_model.py``).
+
+A hull with more than ``max_vertices`` vertices (a finely tessellated mesh: one published mesh kept 33k) is
+simplified, still conservatively: every vertex is moved outward to a corner of its cell in a grid of
+``cell`` = (largest hull extent) / ``GRID_CELLS``; the hull of those corners contains every cell of a vertex,
+so it contains the mesh, and it lies within ``cell * sqrt(3)`` of the original hull (stated as the cover's
+margin). The grid is refined until the vertex count fits or the margin would exceed ``MAX_MARGIN_M``, where the
+coarsest fitting cover is kept and its margin reported.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+
+MAX_HULL_VERTICES = 256
+GRID_CELLS = (64, 32, 16, 8)     # tried from fine to coarse until the hull fits MAX_HULL_VERTICES
+MAX_MARGIN_M = 0.05
+
+
+class MeshError(ValueError):
+    """A mesh that cannot be covered (no vertices, flat, qhull failed); the message names it."""
+
+
+@dataclass(frozen=True)
+class MeshCover:
+    shape: coal.ConvexBase
+    mesh_vertices: int
+    hull_vertices: int
+    margin_m: float          # how far the cover may reach beyond the mesh's own hull (0: the hull itself)
+
+
+def mesh_vertices(bvh: coal.CollisionGeometry) -> np.ndarray:
+    """(n, 3) vertices of a coal BVH model, in its own frame (the mesh file's, scaled)."""
+    pts = np.array([np.asarray(v, dtype=float) for v in bvh.vertices()], dtype=float).reshape(-1, 3)
+    if len(pts) == 0:
+        raise MeshError("the mesh has no vertices")
+    return pts
+
+
+def convex_points(shape: coal.ConvexBase) -> np.ndarray:
+    return np.array([np.asarray(p, dtype=float) for p in shape.points()], dtype=float).reshape(-1, 3)
+
+
+def _hull(points: np.ndarray, what: str) -> coal.ConvexBase:
+    extent = points.max(axis=0) - points.min(axis=0)
+    if np.sort(extent)[0] <= 1e-9 * max(1.0, float(extent.max())):
+        raise MeshError(f"{what}: the mesh is flat (extent {extent.round(6).tolist()} m): no volume to cover")
+    try:
+        vec = coal.StdVec_Vec3s()
+        for p in points:
+            vec.append(np.ascontiguousarray(p, dtype=float))
+        return coal.Convex.convexHull(vec, False, "Qt")
+    except Exception as e:  # noqa: BLE001 - qhull's errors come through as several types
+        raise MeshError(f"{what}: qhull failed: {e}") from e
+
+
+def cover(points: np.ndarray, what: str = "mesh", max_vertices: int = MAX_HULL_VERTICES) -> MeshCover:
+    """The convex cover of a point set (a mesh's vertices): its hull, simplified as the module says when it
+    has more than ``max_vertices`` vertices."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(points) < 4 or not np.isfinite(points).all():
+        raise MeshError(f"{what}: {len(points)} vertices (finite ones needed, at least 4)")
+    hull = _hull(points, what)
+    n = hull.num_points
+    if n <= max_vertices:
+        return MeshCover(hull, len(points), n, 0.0)
+    hp = convex_points(hull)
+    size = float((hp.max(axis=0) - hp.min(axis=0)).max())
+    best: MeshCover | None = None
+    for cells in GRID_CELLS:
+        cell = size / cells
+        margin = cell * math.sqrt(3.0)
+        if margin > MAX_MARGIN_M and best is not None:
+            break
+        base = np.floor(hp / cell)
+        corners = np.unique(np.concatenate([(base + np.array(o)) * cell
+                                            for o in np.ndindex(2, 2, 2)]), axis=0)
+        simple = _hull(corners, what)
+        best = MeshCover(simple, len(points), simple.num_points, margin)
+        if simple.num_points <= max_vertices:
+            break
+    assert best is not None
+    return best
+
+
+def containing_cylinder_of_points(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """(unit axis, half length H, radius rho) of a cylinder centred on the origin of the points' frame that
+    contains them all: the axis along their principal direction, H the largest |p . axis|, rho the largest
+    distance from the axis."""
+    c = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    axis = vt[0] / np.linalg.norm(vt[0])
+    along = points @ axis
+    radial = np.linalg.norm(points - np.outer(along, axis), axis=1)
+    return axis, float(np.abs(along).max()), float(radial.max())
