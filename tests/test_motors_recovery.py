@@ -174,8 +174,11 @@ def test_a_fault_reset_during_the_reconfiguration_starts_the_drive_once_it_is_co
     enabled as soon as the worker finishes (before, the reset was ignored for it: no start, no fault, the robot
     silently never enabled; ``fault_reset`` only started drives whose worker had already ended)."""
     joint = "short_arm_wrist2"
-    with SimRig() as rig:
-        rig.master.bring_up()
+    # the enable timeout (bring_up_timeout_s) shorter than the time the worker is held after the reset: it
+    # runs from the drive's start, not from the reset (it latched ENABLE_TIMEOUT in a clean-clone run here,
+    # the reconfiguration having outlasted the 3 s under load)
+    with SimRig(dataclasses.replace(MotorsConfig(), bring_up_timeout_s=1.0)) as rig:
+        rig.master.bring_up(timeout_s=5.0)
         rig.run(0.2)
         node = rig.master._by_joint[joint]
         real = rig.master._configure_one
@@ -192,7 +195,8 @@ def test_a_fault_reset_during_the_reconfiguration_starts_the_drive_once_it_is_co
         rig.run(0.5)                                 # the other drives have quick-stopped
         assert node.reconfig is not None and node.reconfig.is_alive()
         rig.master.fault_reset()                     # while its worker still runs
-        assert not rig.run(0.1).enabled              # not before its configuration is done
+        fb = rig.run(1.5)
+        assert not fb.enabled and not fb.faults, [str(f) for f in fb.faults]   # waiting, not timed out
         release.set()
         fb = rig.run(4.0, until=lambda f: f.enabled)
         d = rig.sim.drives[joint]

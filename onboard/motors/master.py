@@ -371,6 +371,7 @@ class DriveMaster:
         node.start_when_configured = False
         if node.reconfig_error is None:
             node.last_heartbeat_s = now   # its configured producer runs from here (monitoring.py)
+            node.recovering_since_s = now  # its enable timeout runs from its start, not from the reset
             self._send_nmt(node, NmtCommand.START)
             node.needs_start = False
             node.reconfig = None

@@ -303,7 +303,7 @@ class Monitor:
                 node.recovering_since_s = None
                 node.hold_raw = node.value_raw if node.csp else 0
                 node.target_raw = node.hold_raw
-            elif m._want_enabled and now - node.recovering_since_s > (
+            elif m._want_enabled and not node.start_when_configured and now - node.recovering_since_s > (
                     m._enable_timeout_s if m._enable_timeout_s is not None else m.config.bring_up_timeout_s):
                 m._latch(
                     FaultReason.ENABLE_TIMEOUT,
