@@ -43,14 +43,19 @@ class LinkConfig:
     select_timeout_s: float = field(default=0.005, metadata=rng(0.0005, 0.1))
     # receive budgets (onboard/link/budget.py), in frames and in parse time as a share of one core: the owner
     # is served first with its own budget; every other source has its own, and all of them together share
-    # `rx_others_cpu_share`. A gamepad sends 50 frames/s, a parameter download a few hundred.
+    # `rx_others_cpu_share`. A gamepad sends 50 frames/s, a parameter download a few hundred. The time charged
+    # is the I/O thread's wall time (what delays the owner; its CPU time alone let a fuzzing flood starve the
+    # owner's input, tests/test_link_fuzz_service.py). Measured on this 2-core VM beside the control loop: a
+    # gamepad's frame 0.3 ms of CPU, a PARAM_SET 12 ms (the whole configuration re-validated); a peer's 4 %
+    # share with a 20 ms burst left a ground station setting parameters before arming over budget for most of
+    # its datagrams, each PARAM_VALUE up to 4 s late
     rx_owner_frames_s: float = field(default=2000.0, metadata=rng(50.0, 1e6))
     rx_owner_cpu_share: float = field(default=0.3, metadata=rng(0.01, 1.0))
     rx_peer_frames_s: float = field(default=400.0, metadata=rng(10.0, 1e6))
     rx_peer_burst_frames: int = field(default=200, metadata=rng(1, 100_000))
-    rx_peer_cpu_share: float = field(default=0.04, metadata=rng(0.001, 1.0))
+    rx_peer_cpu_share: float = field(default=0.1, metadata=rng(0.001, 1.0))
     rx_others_cpu_share: float = field(default=0.1, metadata=rng(0.001, 1.0))
-    rx_burst_cpu_s: float = field(default=0.02, metadata=rng(0.001, 1.0))
+    rx_burst_cpu_s: float = field(default=0.06, metadata=rng(0.001, 1.0))
     # MANUAL_CONTROL whose sequence number is not newer than the last one from the same station is late (or a
     # copy) and dropped, unless the station was silent this long (it restarted, its sequence began again)
     late_input_reset_s: float = field(default=1.0, metadata=rng(0.1, 60.0))
