@@ -67,6 +67,7 @@ from onboard.teleop.operator_input import OperatorInput
 
 SEV_WARNING, SEV_CRITICAL, SEV_INFO = MAV_SEVERITY_WARNING, MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
+SIM_TOLERANT_SYNC_FACTOR = 16.0   # [loop] sim_tolerant_timeouts: the twin's SYNC-period check (drive.py)
 BACKUP_PERIODS = 4   # the in-process twin's own thread runs only when the loop has not driven it for this many periods
 
 
@@ -268,9 +269,13 @@ class OnboardService:
             self.sim_robot = SimulatedRobot(self.cfg.motors, buses=sim_buses, realtime=self.sim_realtime,
                                             initial_positions=initial,
                                             physics_hz=self.cfg.loop.sim_physics_hz)
-            if self.cfg.loop.sim_tolerant_timeouts:   # a loop slowed by the VM's steal: 8x, still far from 10x
+            if self.cfg.loop.sim_tolerant_timeouts:
+                # a loop slowed by a slow or shared host: on this 2-core VM the loop ran 3-4x late idle and 8x
+                # late for more than the drives' 32-interval window in a clean-clone run (every drive then
+                # faulted 0xFF01 mid-test); the drives' check of a wrong 0x60C2 is SimRig's (factor 4,
+                # tests/test_motors_bringup.py)
                 for d in self.sim_robot.drives.values():
-                    d.sync_period_factor = 8.0
+                    d.sync_period_factor = SIM_TOLERANT_SYNC_FACTOR
             self.sim_robot.start()
             self._sim_buses = sim_buses
             self.sim_channels = chans  # bus name -> virtual channel (tests and benchmarks listen there)
