@@ -176,6 +176,9 @@ class Operator:
         self.conn.close()
 
 
+MAX_PACE = 6.0   # ServiceRun.wait_for: a loop this many times slower than real time is given up on
+
+
 class ServiceRun:
     """The service on its own thread for the duration of a test."""
 
@@ -206,15 +209,24 @@ class ServiceRun:
             self.error = e
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
+        """Until ``predicate()``; the timeout is the service's own time: ``timeout_s`` of wall clock *and*
+        ``timeout_s`` worth of loop ticks (the supervisor and teleop step by the nominal period, so on a host
+        that runs the loop k times slower the arms take k times longer; measured 3-4x on this 2-core VM), at most
+        ``MAX_PACE`` times ``timeout_s`` of wall clock."""
+        t0 = time.monotonic()
+        ticks0 = self.svc.stats.ticks
+        need_ticks = timeout_s / self.svc.dt_s
+        while True:
             if predicate():
                 return
             if not self.thread.is_alive():
                 raise AssertionError(f"service stopped while waiting for {what}: {self.error!r}")
+            waited = time.monotonic() - t0
+            if (waited >= timeout_s and self.svc.stats.ticks - ticks0 >= need_ticks) or waited >= MAX_PACE * timeout_s:
+                break
             time.sleep(0.01)
-        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}; "
-                             f"last codes {self.codes()}")
+        raise AssertionError(f"timed out after {timeout_s} s of the service's time ({waited:.1f} s of wall clock, "
+                             f"{self.svc.stats.ticks - ticks0} ticks) waiting for {what}; last codes {self.codes()}")
 
     def codes(self) -> list[str]:
         st = self.svc._last_status

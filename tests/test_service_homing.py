@@ -80,6 +80,9 @@ def test_unreferenced_flipper_holds_every_drive_until_the_operator_homes_it(run)
     fb = run.svc.master.feedback()
     assert fb.position(FLIPPER) == pytest.approx(sim.joint_positions()[FLIPPER], abs=1e-3)
     assert any(f"{FLIPPER} referenced" in t for t in op.statustexts())
+    # DUALARM_JOINT_STATE is its own stream: its first message after the homing may come after the status's
+    run.wait_for(lambda: not math.isnan(op.messages("DUALARM_JOINT_STATE")[-1].position[k]), 3.0,
+                 "a DUALARM_JOINT_STATE with the flipper's angle")
     assert op.messages("DUALARM_JOINT_STATE")[-1].position[k] == pytest.approx(sim.joint_positions()[FLIPPER],
                                                                                 abs=2e-3)
     time.sleep(0.3)

@@ -188,12 +188,13 @@ def _cw(frame: dict) -> int | None:
     return None if len(data) < 2 else int.from_bytes(data[:2], "little")
 
 
-def _refusal_named(op: Operator, name: str, timeout_s: float = 1.5) -> bool:
-    """A PARAM_ERROR for ``name`` or a STATUSTEXT saying why it was refused (repeated refusals are
-    summarised by the link, so the text may be a summary)."""
+def _refusal_named(op: Operator, name: str, since: int, timeout_s: float = 3.0) -> bool:
+    """A PARAM_ERROR for ``name`` or a STATUSTEXT saying why it was refused, received after message ``since``
+    (repeated refusals are summarised by the link at its STATUSTEXT rate, so the text may be a summary, and
+    late: it was looked for in the last 300 messages for 1.5 s, and missed in a clean-clone run here)."""
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
-        for _, m in op.received[-300:]:
+        for _, m in op.received[since:]:
             if m.get_type() == "PARAM_ERROR" and getattr(m, "param_id", "") == name:
                 return True
             if m.get_type() == "STATUSTEXT" and (name in m.text or "refused" in m.text):
@@ -233,13 +234,14 @@ def test_every_parameter_set_over_mavlink_is_applied_or_refused_and_the_service_
             candidates = [cur + 0.25 * (hi - cur), cur - 0.25 * (cur - lo)]
         for v in candidates:
             before = store.get(name)
+            since = len(op.received)
             pv = _param_set(op, name, v, ptype)
             assert pv is not None, f"no PARAM_VALUE for {name}"
             assert run.thread.is_alive(), f"PARAM_SET {name}={v} stopped the service: {run.svc.exit_code}"
             if store.get(name) == before and abs(v - before) > 1e-9:
                 # refused: the reply carries the old value and a STATUSTEXT the reason
                 assert abs(pv.param_value - before) < 1e-6
-                assert _refusal_named(op, name), f"{name}: refused without PARAM_ERROR or STATUSTEXT"
+                assert _refusal_named(op, name, since), f"{name}: refused without PARAM_ERROR or STATUSTEXT"
             else:
                 assert abs(pv.param_value - v) < 1e-5 * max(1.0, abs(v)), f"{name}: {pv.param_value} != {v}"
                 if name in PARAMS:   # applied to the configuration every layer runs on
