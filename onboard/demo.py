@@ -92,9 +92,11 @@ def scenario() -> list[Step]:
     s.append(Step("extended -> folded, deadman released mid-way", 90.0, 114.0,
                   ("PLANNED_MOTION", "DEADMAN_RELEASED"), [
                       {"at_s": 90.1, "command": {"name": "preset", "arm": "both", "preset": "folded"}},
-                      # released while the arms move: planning took 0.2-4.3 s here, the motion ~6.5 s
-                      {"at_s": 94.7, "hold": []},
-                      {"at_s": 96.2, "hold": lb}], check="switch_pause"))
+                      # released while the arms move: the roadmap answers in 0.1-0.3 s, the motion takes ~6.5 s of
+                      # the robot's time; 2.4 s after the request stays inside the motion when the script is paced
+                      # 1.3x slower than the loop measured (at 4.6 s a paced run found the switch already done)
+                      {"at_s": 92.5, "hold": []},
+                      {"at_s": 94.0, "hold": lb}], check="switch_pause"))
     s.append(Step("e-stop latches", 114.0, 116.0, ("ESTOP_LATCHED",), [
         {"at_s": 114.2, "press": ["GUIDE"]}], check="estop"))
     s.append(Step("e-stop reset with sticks neutral", 116.0, 118.0, (), [
