@@ -34,6 +34,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from groundstation.script import Step as ScriptStep
 from onboard.config import REPO_ROOT
 
 RANDOM_SEED = 0  # seed of the random safe configuration (any seed works if the planner finds a path in 2 s)
@@ -115,7 +116,7 @@ def scaled(steps: list[Step], k: float) -> list[Step]:
         for e in st.script:
             e = dict(e, at_s=round(e["at_s"] * k, 3))
             if "press" in e:
-                e["press_s"] = round(0.1 * k, 3)
+                e["press_s"] = round(e.get("press_s", ScriptStep.press_s) * k, 3)
             script.append(e)
         out.append(Step(st.name, round(st.at_s * k, 3), round(st.until_s * k, 3), st.expect, script, st.check))
     return out

@@ -82,17 +82,14 @@ def test_each_reason_follows_from_the_geometry(tmp_path):
     assert reasons[_pair("bumper", "l2")] == "Never"
 
 
-def test_no_pair_called_never_comes_near_in_other_samples_and_every_kept_pair_does():
+def test_no_pair_called_never_comes_near_in_other_samples_and_every_kept_pair_does(tmp_path):
     """The sampler's claim checked with another seed and an independent configuration draw (Pinocchio's own
     randomConfiguration): a Never pair stays beyond the margin, each pair left enabled was seen inside it."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as d:
-        urdf, srdf = _write(Path(d))
-        reasons = sp.compute(urdf, sp._parse(srdf), samples=1500, seed=1)
-        stats = sp.sample_pair_distances(urdf, set(), samples=1, seed=0)   # every pair, for the names
-        model = pin.buildModelFromUrdf(str(urdf))
-        geom = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.COLLISION)
+    urdf, srdf = _write(tmp_path)
+    reasons = sp.compute(urdf, sp._parse(srdf), samples=1500, seed=1)
+    stats = sp.sample_pair_distances(urdf, set(), samples=1, seed=0)   # every pair, for the names
+    model = pin.buildModelFromUrdf(str(urdf))
+    geom = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.COLLISION)
     geom.addAllCollisionPairs()
     link = [model.frames[g.parentFrame].name for g in geom.geometryObjects]
     data, gdata = model.createData(), pin.GeometryData(geom)

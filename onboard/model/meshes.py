@@ -11,11 +11,11 @@ meshes themselves but each mesh's **convex hull** (coal's qhull, ``BVHModel.buil
 - a hull has a vertex set to bound with spheres and capsules, as the primitives have (``robot_model.py``).
 
 A hull with more than ``max_vertices`` vertices (a finely tessellated mesh: one published mesh kept 33k) is
-simplified, still conservatively: every vertex is moved outward to a corner of its cell in a grid of
+simplified, still conservatively: every hull vertex is replaced by the 8 corners of its cell in a grid of
 ``cell`` = (largest hull extent) / ``GRID_CELLS``; the hull of those corners contains every cell of a vertex,
 so it contains the mesh, and it lies within ``cell * sqrt(3)`` of the original hull (stated as the cover's
-margin). The grid is refined until the vertex count fits or the margin would exceed ``MAX_MARGIN_M``, where the
-coarsest fitting cover is kept and its margin reported.
+margin). The grids are tried from fine to coarse until the vertex count fits; a grid whose margin would exceed
+``MAX_MARGIN_M`` is not tried, and the last one tried is kept (then with more vertices), its margin reported.
 """
 
 from __future__ import annotations
