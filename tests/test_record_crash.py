@@ -79,8 +79,19 @@ def test_file_cut_mid_chunk_reports_the_torn_chunk_time_span(tmp_path: Path) -> 
     with Recorder(path, RecordConfig(stats_interval_s=60.0)) as rec:
         write_synthetic_run(rec, duration_s=3.0, t0_ns=1_700_000_000_000_000_000)
     data = path.read_bytes()
+    # cut in the middle of a chunk that is not the first: where half the file falls depends on how well each chunk
+    # compresses (a cut at len // 2 once fell into a MESSAGE_INDEX record), so walk the records (MCAP spec: 8-byte
+    # magic, then opcode u8, length u64 little-endian, body) and pick the chunk that holds the middle or follows it
+    chunks, pos = [], 8
+    while pos + 9 <= len(data):
+        opcode, length = data[pos], int.from_bytes(data[pos + 1 : pos + 9], "little")
+        if opcode == 0x06:  # CHUNK
+            chunks.append((pos, pos + 9 + length))
+        pos += 9 + length
+    assert len(chunks) >= 2, "a 3 s synthetic run fills more than one chunk"
+    start, end = next(((s, e) for s, e in chunks[1:] if e > len(data) // 2), chunks[-1])
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) // 2])
+    cut.write_bytes(data[: (start + end) // 2])
     log = read_log(cut)
     assert not log.complete and "CHUNK" in log.truncation
     assert log.torn_chunk_span_ns is not None and log.last_chunk_end_ns is not None
