@@ -172,15 +172,52 @@ class LoopConfig:
     sim_tolerant_timeouts: bool = False
 
 
+def package_dirs() -> list[Path]:
+    """Where ``package://NAME/...`` is looked up, in order: ``models/``, each folder of ``ROS_PACKAGE_PATH``
+    (a ROS workspace), and the ``share`` folder of the packages installed in this Python environment (cmeel
+    wheels such as ``example-robot-data`` install robot descriptions there)."""
+    import os
+    import sysconfig
+
+    dirs = [MODELS_DIR]
+    dirs += [Path(d) for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    dirs.append(Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share")
+    return dirs
+
+
+def mesh_package_dirs(urdf_path: str | Path) -> list[str]:
+    """The folders Pinocchio looks in for a URDF's ``package://NAME/...`` meshes: the URDF's folder and each
+    folder above it (a package's description refers to its own meshes so), then :func:`package_dirs`."""
+    here = Path(urdf_path).resolve().parent
+    return [str(d) for d in (here, *here.parents)] + [str(d) for d in package_dirs()]
+
+
+def resolve_package_url(name: str) -> Path:
+    """``package://NAME/rest`` -> the first existing ``<dir>/NAME/rest`` of :func:`package_dirs`; a
+    :class:`ConfigError` naming every folder looked in when none has it."""
+    rest = name[len("package://"):]
+    tried = []
+    for d in package_dirs():
+        p = d / rest
+        if p.exists():
+            return p
+        tried.append(str(d))
+    raise ConfigError(f"{name}: not found in {', '.join(tried)} (package folders: models/, ROS_PACKAGE_PATH, "
+                      "the installed cmeel packages)")
+
+
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    """Where the robot description lives (paths relative to the repository's ``models/``)."""
+    """Where the robot description lives: paths relative to the repository's ``models/``, absolute, or
+    ``package://NAME/...`` (a ROS package, see :func:`resolve_package_url`)."""
 
     urdf: str = "dualarm.urdf"
     srdf: str = "dualarm.srdf"
     presets: str = "presets.toml"
 
     def path(self, name: str) -> Path:
+        if name.startswith("package://"):
+            return resolve_package_url(name)
         p = Path(name)
         return p if p.is_absolute() else MODELS_DIR / p
 
@@ -194,3 +231,5 @@ class RobotConfig:
     base: str = dataclasses.field(default="tracked", metadata=choice("tracked", "wheeled", "fixed"))
     flippers: tuple[str, ...] = ("front_flipper", "rear_flipper")
     tracks: tuple[str, ...] = ("left_track", "right_track")
+    ground_z_m: float = dataclasses.field(default=0.0, metadata=rng(-10.0, 10.0))  # the ground plane's height in
+    # the URDF's root frame (our robot: its base_link is on the ground; a robot on a pedestal: minus its height)

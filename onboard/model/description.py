@@ -13,7 +13,7 @@ From the SRDF:
 
 From ``[robot]`` (``onboard.config.RobotConfig``): ``arms`` (which groups are teleoperated arms, in order; empty:
 every group with a chain), ``base`` (``tracked``, ``wheeled`` or ``fixed``), ``flippers`` and ``tracks`` (joints
-of the URDF).
+of the URDF), ``ground_z_m`` (the ground plane's height in the URDF's root frame).
 
 Every inconsistency raises :class:`DescriptionError` naming the file, the element and what is wrong. Pure: reads
 two files, no Pinocchio.
@@ -52,6 +52,7 @@ class RobotDescription:
     flippers: tuple[str, ...] = ()
     tracks: tuple[str, ...] = ()
     presets: Mapping[str, Mapping[str, tuple[float, ...]]] = field(default_factory=dict)   # arm -> name -> values
+    ground_z_m: float = 0.0        # the ground plane's height in the URDF's root frame
 
     @property
     def arm_names(self) -> tuple[str, ...]:
@@ -72,8 +73,8 @@ class RobotDescription:
             srdf = ET.parse(srdf_path).getroot()
         except (OSError, ET.ParseError) as e:
             raise DescriptionError(f"robot description: {e}") from e
-        links = {ln.get("name") for ln in urdf.iter("link")}
-        joints = {j.get("name"): j for j in urdf.iter("joint")}
+        links = {ln.get("name") for ln in urdf.findall("link")}
+        joints = {j.get("name"): j for j in urdf.findall("joint")}
         parent_joint = {j.find("child").get("link"): j for j in joints.values() if j.find("child") is not None}
         groups = {g.get("name"): g for g in srdf.iter("group")}
         s = srdf_path.name
@@ -142,4 +143,5 @@ class RobotDescription:
                     raise DescriptionError(f"[robot].{k}: {j!r} is not a joint of {urdf_path.name}")
         if base == "tracked" and not extra["tracks"]:
             raise DescriptionError("[robot].base = \"tracked\" needs its two track joints in [robot].tracks")
-        return cls(tuple(arms), base, tuple(extra["flippers"]), tuple(extra["tracks"]), presets)
+        return cls(tuple(arms), base, tuple(extra["flippers"]), tuple(extra["tracks"]), presets,
+                   float(getattr(robot, "ground_z_m", 0.0)))

@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from onboard.config import ConfigError
+
 WALL_SAMPLES = 2000
 SEED = 15
 
@@ -54,7 +56,7 @@ class Report:
 def _urdf_collisions(urdf_path: Path) -> dict[str, int]:
     """Per link: the number of ``<collision>`` elements in the URDF text."""
     root = ET.parse(urdf_path).getroot()
-    return {ln.get("name"): len(ln.findall("collision")) for ln in root.iter("link")}
+    return {ln.get("name"): len(ln.findall("collision")) for ln in root.findall("link")}
 
 
 def _srdf(srdf_path: Path) -> ET.Element:
@@ -62,20 +64,24 @@ def _srdf(srdf_path: Path) -> ET.Element:
 
 
 def check(cfg) -> Report:
-    """Check the description of ``cfg`` (a :class:`onboard.service.config.ServiceConfig`)."""
+    """Check the description of ``cfg`` (a :class:`onboard.service.config.ServiceConfig`): its own arms (the
+    description's groups), whatever robot it is."""
     from onboard.model.presets import Presets
-    from onboard.model.robot_model import ARM_JOINTS, ARMS, GRIPPER_JOINTS, RobotModel
+    from onboard.model.robot_model import ARMS, RobotModel
 
     problems: list[Problem] = []
     summary: list[str] = []
-    urdf, srdf, presets_path = (cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf),
-                                cfg.model.path(cfg.model.presets))
-    for kind, path in (("urdf", urdf), ("srdf", srdf), ("presets", presets_path)):
+    try:
+        urdf, srdf, presets_path = (cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf),
+                                    cfg.model.path(cfg.model.presets))
+    except ConfigError as e:
+        return Report(summary, [Problem("model", str(e))])
+    for kind, path in (("urdf", urdf), ("srdf", srdf)):
         if not path.exists():
             problems.append(Problem(kind, f"{path} does not exist"))
     if problems:
         return Report(summary, problems)
-    # the description (SRDF groups, end effectors, [robot]) and what this code still requires of it
+    # the description (SRDF groups, end effectors, [robot])
     root = _srdf(srdf)
     urdf_links = set(_urdf_collisions(urdf))
     from onboard.model.description import DescriptionError, RobotDescription
@@ -91,29 +97,21 @@ def check(cfg) -> Report:
         problems.append(Problem("srdf", str(e)))
         summary.append("the model was not loaded: its description is inconsistent (below)")
         return Report(summary, problems)
-    for arm in ARMS:
-        if arm not in desc.arm_names:
-            problems.append(Problem("srdf", f"no arm {arm} in the description (this code drives "
-                                            f"{', '.join(ARMS)})"))
-            continue
-        a = desc.arm(arm)
-        if a.tool_frame != f"{arm}_tool":
-            problems.append(Problem("srdf", f"group {arm}: tip_link {a.tool_frame!r} is not the arm's tool "
-                                            f"frame {arm}_tool"))
-        if a.joints != tuple(ARM_JOINTS[arm]):
-            problems.append(Problem("srdf", f"group {arm}: chain joints {a.joints} are not {ARM_JOINTS[arm]}"))
-        if a.gripper_joint != GRIPPER_JOINTS[arm]:
-            problems.append(Problem("srdf", f"group {arm}: end effector joint {a.gripper_joint!r} is not "
-                                            f"{GRIPPER_JOINTS[arm]!r}"))
-    if problems:
+    if not presets_path.exists() and not desc.presets:
+        problems.append(Problem("presets", f"{presets_path} does not exist and the SRDF has no group_state"))
         return Report(summary, problems)
+    arms = desc.arm_names
     try:
         model = RobotModel(urdf, srdf, description=desc)
     except Exception as e:  # noqa: BLE001 - named, not raised: the check reports every problem it can
         return Report(summary, [Problem("urdf", f"{urdf.name} does not load: {type(e).__name__}: {e}")])
     summary.append(f"model {urdf.name} + {srdf.name}: {model.nq} joints in q, "
                    f"{len(model.geom.geometryObjects)} collision objects, {len(model.geom.collisionPairs)} pairs "
-                   f"({len(model.disabled_pairs)} link pairs disabled by the SRDF)")
+                   f"({len(model.disabled_pairs)} link pairs disabled by the SRDF); base {desc.base}, ground at "
+                   f"z = {desc.ground_z_m} m")
+    for name, cov in sorted(model.mesh_covers.items()):
+        summary.append(f"  mesh {name}: {cov.mesh_vertices} vertices -> convex hull of {cov.hull_vertices}"
+                       + (f" (simplified, margin {1e3 * cov.margin_m:.1f} mm)" if cov.margin_m > 0 else ""))
 
     # collision elements the parser dropped
     loaded: dict[str, int] = {}
@@ -125,27 +123,28 @@ def check(cfg) -> Report:
                                             f"{loaded.get(link, 0)} after loading (the parser drops shapes it "
                                             "cannot read, e.g. <capsule>: use box, cylinder or sphere)"))
 
-    # moving links of each arm without geometry
-    with_geometry = set(model.geom_link)
+    # each arm: joints, frames, pairs; links drawn on the arm but not collided
     pm = model.model
-    for arm in ARMS:
-        joints = [pm.getJointId(j) for j in (*ARM_JOINTS[arm], GRIPPER_JOINTS[arm]) if pm.existJointName(j)]
-        moving = {f.name for f in pm.frames if f.parentJoint in joints and f.type.name == "BODY"}
-        bare = sorted(ln for ln in moving if ln not in with_geometry and ln in urdf_links
-                      and not ln.endswith(("_tool", "_base")))
-        for ln in bare:
-            problems.append(Problem(arm, f"link {ln} moves with the arm but has no collision geometry: nothing "
-                                         "would keep it from hitting the robot"))
-        summary.append(f"{arm}: joints {', '.join(ARM_JOINTS[arm])}; tool frame {arm}_tool; gripper "
-                       f"{GRIPPER_JOINTS[arm]}; {len(model.robot_pairs[arm])} pairs against the robot, "
-                       f"{len(model.group_ground_pairs[arm])} against the ground")
+    for arm in arms:
+        a = desc.arm(arm)
+        drawn = sorted(ln for ln in model.visual_only_links if model.arm_of_link(ln) == arm)
+        summary.append(f"{arm}: joints {', '.join(a.joints)}; base frame {a.base_frame}, tool frame "
+                       f"{a.tool_frame}; gripper {a.gripper_joint or 'none'}; {len(model.robot_pairs[arm])} pairs "
+                       f"against the robot, {len(model.group_ground_pairs[arm])} against the ground")
+        if drawn:
+            summary.append(f"  warning: {', '.join(drawn)} move with {arm}, drawn but not collided (no "
+                           "<collision>): make sure each lies inside a link that collides")
+    other = sorted(set(pm.names[1:]) - {j for a in desc.arms for j in (*a.joints, a.gripper_joint) if j}
+                   - set(desc.tracks) - set(desc.flippers))
+    if other:
+        summary.append(f"joints of no arm, held at their neutral value: {', '.join(other)}")
 
     # presets
+    presets = None
     try:
         presets = Presets(model, presets_path)
     except Exception as e:  # noqa: BLE001
         problems.append(Problem("presets", f"{presets_path.name}: {e}"))
-        presets = None
     sc = cfg.safety
     walls = None
     try:
@@ -156,23 +155,25 @@ def check(cfg) -> Report:
         problems.append(Problem("walls", f"the wall configuration does not load: {e}"))
     if presets is not None:
         margin = sc.joint_margin_rad
-        for arm in ARMS:
+        for arm in arms:
             idx = model.arm_q_indices[arm]
+            joints = desc.arm(arm).joints
             for name in presets.names(arm):
                 v = presets.get(arm, name)
                 lo, hi = model.lower[idx] + margin, model.upper[idx] - margin
                 for j in np.flatnonzero((v < lo) | (v > hi)).tolist():
-                    problems.append(Problem("presets", f"{arm}.{name}: {ARM_JOINTS[arm][j]} = {v[j]:.3f} within "
+                    problems.append(Problem("presets", f"{arm}.{name}: {joints[j]} = {v[j]:.3f} within "
                                                        f"{margin} rad of its limit (the joint gate holds it there)"))
-        other = {ARMS[0]: ARMS[1], ARMS[1]: ARMS[0]}
-        for arm in ARMS:
+        for arm in arms:
             for name in presets.names(arm):
                 worst = (math.inf, "", math.inf, "")
-                for other_name in presets.names(other[arm]):
-                    names = {arm: name, other[arm]: other_name}
-                    q = presets.configuration(names[ARMS[0]], names[ARMS[1]])
-                    for a in ARMS:
-                        q[model.q_index(GRIPPER_JOINTS[a])] = presets.gripper_open_m
+                # the other arms in each of their presets (every combination: at most 4 arms)
+                combos = [{}]
+                for o in arms:
+                    if o != arm:
+                        combos = [{**c, o: n} for c in combos for n in presets.names(o)]
+                for names in combos:
+                    q = presets.full_configuration({arm: name, **names})
                     r = model.min_distance(q, arm)
                     g = model.min_distance(q, arm, ground=True)
                     if r.distance_m < worst[0]:
@@ -193,65 +194,79 @@ def check(cfg) -> Report:
                     problems.append(Problem("presets", f"{arm}.{name}: {worst[3]} {1e3 * worst[2]:.1f} mm above "
                                                        f"the ground, below {1e3 * sc.ground_d0_m:.0f} mm"))
                 summary.append(f"  preset {arm}.{name}: closest {worst[1]} {1e3 * worst[0]:.0f} mm, ground "
-                               f"{1e3 * worst[2]:.0f} mm (worst over the other arm's presets)")
+                               f"{1e3 * worst[2]:.0f} mm (worst over the other arms' presets)")
 
     # wall boxes the tool can reach
     if walls is not None:
         rng = np.random.default_rng(SEED)
-        inside = {arm: 0 for arm in ARMS}
-        tool_rows = {arm: i for i, (a, f) in enumerate(walls.frames) if f == f"{a}_tool" for arm in [a]}
+        inside = {arm: 0 for arm in arms}
+        tool_rows = {a: i for i, (a, f) in enumerate(walls.frames) if f == desc.arm(a).tool_frame}
         for _ in range(WALL_SAMPLES):
             model.forward(model.random_q(rng))
             ex = walls.excess(walls.positions())
             for arm, i in tool_rows.items():
                 inside[arm] += int(ex[i] <= 0.0)
-        for arm in ARMS:
+        for arm in arms:
             lo, hi = sc.wall_box(arm)
+            a = desc.arm(arm)
             share = inside[arm] / WALL_SAMPLES
-            summary.append(f"{arm} walls (in {arm}_base): x [{lo[0]}, {hi[0]}], y [{lo[1]}, {hi[1]}], "
+            summary.append(f"{arm} walls (in {a.base_frame}): x [{lo[0]}, {hi[0]}], y [{lo[1]}, {hi[1]}], "
                            f"z [{lo[2]}, {hi[2]}] m; the tool is inside in {100 * share:.1f} % of "
                            f"{WALL_SAMPLES} random configurations")
             if inside[arm] == 0:
-                problems.append(Problem("walls", f"{arm}: no sampled configuration puts {arm}_tool inside its wall "
-                                                 "box: the box is out of reach (check its frame and extent)"))
+                problems.append(Problem("walls", f"{arm}: no sampled configuration puts {a.tool_frame} inside its "
+                                                 "wall box: the box is out of reach (check its frame and extent)"))
 
     # drives
     drives = set(cfg.motors.nodes)
-    known = set(model.joint_names) | {"left_track", "right_track"}
-    for j in sorted(known - drives):
-        problems.append(Problem("drives", f"joint {j} has no drive in [motors.nodes]"))
-    for j in sorted(drives - known):
-        problems.append(Problem("drives", f"[motors.nodes] {j} is not a joint of {urdf.name}"))
-    summary.append(f"drives: {len(drives)} on buses {', '.join(sorted(cfg.motors.buses))}")
+    known = set(model.joint_names) | set(desc.tracks)
+    if drives & known:
+        for j in sorted(known - drives):
+            problems.append(Problem("drives", f"joint {j} has no drive in [motors.nodes]"))
+        for j in sorted(drives - known):
+            problems.append(Problem("drives", f"[motors.nodes] {j} is not a joint of {urdf.name}"))
+        summary.append(f"drives: {len(drives)} on buses {', '.join(sorted(cfg.motors.buses))}")
+    else:
+        problems.append(Problem("drives", f"no [motors.nodes] entry names a joint of {urdf.name}"))
+    # what the layers above the model drive today
+    if arms != tuple(ARMS):
+        problems.append(Problem("service", f"onboard run drives the arms {', '.join(ARMS)} (its teleop, planner, "
+                                           "link and CAN master are not description-driven yet, issue 15): this "
+                                           f"description ({', '.join(arms)}) can be checked, not driven"))
     return Report(summary, problems)
 
 
 def picture(cfg, out: Path) -> Path:
-    """Each arm's skeleton (its joints' origins, base to tool) in every preset, inside its wall box (base_link
-    axes; the ground at z = 0). Matplotlib, no display needed."""
+    """Each arm's skeleton (its joints' origins, base to tool) in every preset, inside its wall box (root frame
+    axes; the ground plane drawn at its height). Matplotlib, no display needed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from onboard.model.description import RobotDescription
     from onboard.model.presets import Presets
-    from onboard.model.robot_model import ARM_JOINTS, ARMS, RobotModel
+    from onboard.model.robot_model import RobotModel
 
-    model = RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf))
+    urdf, srdf = cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)
+    desc = RobotDescription.load(urdf, srdf, cfg.robot)
+    model = RobotModel(urdf, srdf, description=desc)
     presets = Presets(model, cfg.model.path(cfg.model.presets))
-    colors = {ARMS[0]: "tab:orange", ARMS[1]: "tab:blue"}
-    names = sorted(set(presets.names(ARMS[0])) & set(presets.names(ARMS[1])))
+    palette = ("tab:orange", "tab:blue", "tab:green", "tab:purple")
+    colors = {a: palette[i] for i, a in enumerate(model.arms)}
+    names = sorted(set.intersection(*(set(presets.names(a)) for a in model.arms)))
     fig = plt.figure(figsize=(6.0 * len(names), 5.6))
     pm = model.model
     for n, name in enumerate(names):
         ax = fig.add_subplot(1, len(names), n + 1, projection="3d")
-        q = presets.configuration(name, name)
+        q = presets.full_configuration({a: name for a in model.arms})
         model.forward(q)
-        for arm in ARMS:
-            base = model.data.oMf[model.frame_ids[f"{arm}_base"]]
+        for arm in model.arms:
+            a = desc.arm(arm)
+            base = model.data.oMf[model.frame_ids[a.base_frame]]
             pts = [np.array(base.translation)]
-            pts += [np.array(model.data.oMi[pm.getJointId(j)].translation) for j in ARM_JOINTS[arm]]
-            pts.append(np.array(model.data.oMf[model.frame_ids[f"{arm}_tool"]].translation))
+            pts += [np.array(model.data.oMi[pm.getJointId(j)].translation) for j in a.joints]
+            pts.append(np.array(model.data.oMf[model.frame_ids[a.tool_frame]].translation))
             p = np.array(pts)
             ax.plot(p[:, 0], p[:, 1], p[:, 2], "-o", color=colors[arm], lw=2.5, ms=3, label=arm)
             lo, hi = (np.array(v, dtype=float) for v in cfg.safety.wall_box(arm))
@@ -263,7 +278,7 @@ def picture(cfg, out: Path) -> Path:
                         e = world[[i, j]]
                         ax.plot(e[:, 0], e[:, 1], e[:, 2], color=colors[arm], lw=0.7, alpha=0.6)
         g = np.array([[-1.0, -1.0], [2.0, -1.0], [2.0, 1.0], [-1.0, 1.0], [-1.0, -1.0]])
-        ax.plot(g[:, 0], g[:, 1], np.zeros(5), color="0.5", lw=0.8)
+        ax.plot(g[:, 0], g[:, 1], np.full(5, model.ground_z_m), color="0.5", lw=0.8)
         ax.set_title(f"preset '{name}' (walls: thin boxes)")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")

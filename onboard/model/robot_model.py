@@ -139,10 +139,13 @@ class RobotModel:
         self.urdf_path = urdf_path
         self.urdf_text = urdf_path.read_text()
         full = pin.buildModelFromUrdf(str(urdf_path))
-        # meshes: a relative file name is the URDF's folder's; package://NAME/... is looked up beside it
+        # meshes: a relative file name is the URDF's folder's; package://NAME/... is looked up in the URDF's
+        # folder and each folder above it (a package's description refers to its own meshes so), then in the
+        # configured package folders (models/, ROS_PACKAGE_PATH, the installed cmeel packages)
+        from onboard.config import mesh_package_dirs
+
         full_geom = pin.buildGeomFromUrdf(full, str(urdf_path), pin.GeometryType.COLLISION,
-                                          package_dirs=[str(urdf_path.resolve().parent),
-                                                        str(urdf_path.resolve().parent.parent)])
+                                          package_dirs=mesh_package_dirs(urdf_path))
         lock = [full.getJointId(j) for j in description.tracks]
         q_lock = pin.neutral(full)
         self.model, self.geom = pin.buildReducedModel(full, full_geom, lock, q_lock)
@@ -185,9 +188,11 @@ class RobotModel:
                     raise ModelError(f"{urdf_path.name}: collision mesh of {_geom_link(g.name)}: {e}") from e
                 g.geometry = cov.shape
                 self.mesh_covers[g.name] = cov
-        # ground plane z = 0 of base_link: a coal half-space (analytic distance to every primitive)
+        # the ground plane z = [robot].ground_z_m of the root frame (our robot: 0, base_link on the ground): a
+        # coal half-space (analytic distance to every primitive)
+        self.ground_z_m = float(description.ground_z_m)
         ground = pin.GeometryObject(GROUND_NAME, 0, 0, pin.SE3.Identity(),
-                                    coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0))
+                                    coal.Halfspace(np.array([0.0, 0.0, 1.0]), self.ground_z_m))
         self.ground_geom_id = self.geom.addGeometryObject(ground)
         self.geom_link = [_geom_link(g.name) for g in self.geom.geometryObjects]
         # a link belongs to an arm when the arm's first joint moves it (its subtree, the gripper's jaw included)
@@ -230,18 +235,27 @@ class RobotModel:
 
     # ------------------------------------------------------------------ set-up
     def _check_collision_geometry(self) -> None:
-        """Every link the URDF gives a shape (``<visual>`` or ``<collision>``) must have collision geometry after
-        loading: the parser drops what it cannot read (urdfdom: ``<capsule>``), and a link drawn but not
-        collided would be invisible to the supervisor. Links without any shape are frames (bases, tools)."""
+        """Every ``<collision>`` element of the URDF must be a collision object after loading: the parser drops
+        what it cannot read (urdfdom: ``<capsule>``) with only a message on stderr, and a shape dropped would be
+        invisible to the supervisor. A link drawn (``<visual>``) but given no ``<collision>`` at all is kept in
+        ``visual_only_links``: published descriptions have such links (a display, a cosmetic cover beside the
+        link that collides); ``onboard robot check`` names those that move with an arm."""
         import xml.etree.ElementTree as ET
 
-        links_with_geom = set(self.geom_link)
-        for link in ET.fromstring(self.urdf_text).iter("link"):
-            name = link.get("name")
-            if (link.find("visual") is not None or link.find("collision") is not None) \
-                    and name not in links_with_geom:
-                raise ModelError(f"link {name} has no collision geometry after loading {self.urdf_path} "
-                                 "(urdfdom drops <capsule>; use box, cylinder or sphere)")
+        loaded: dict[str, int] = {}
+        for link in self.geom_link:
+            loaded[link] = loaded.get(link, 0) + 1
+        self.visual_only_links: tuple[str, ...] = ()
+        visual_only = []
+        for link in ET.fromstring(self.urdf_text).findall("link"):
+            name, n = link.get("name"), len(link.findall("collision"))
+            if n > loaded.get(name, 0):
+                raise ModelError(f"link {name}: {n} <collision> element(s) in {self.urdf_path}, "
+                                 f"{loaded.get(name, 0)} after loading (urdfdom drops <capsule>; use box, "
+                                 "cylinder, sphere or a mesh)")
+            if n == 0 and link.find("visual") is not None:
+                visual_only.append(name)
+        self.visual_only_links = tuple(visual_only)
 
     def _build_pairs(self) -> None:
         """Pairs = (arm link, anything not in the same link) minus SRDF-disabled pairs; one list per arm."""
@@ -349,7 +363,7 @@ class RobotModel:
         out = self._bound
         out[self._robot_k] = lb if self._sp_starts is None else np.minimum.reduceat(lb, self._sp_starts)
         out[self._ground_k] = np.minimum.reduceat(c[2].take(self._gs) - self._sph_radius.take(self._gs),
-                                                  self._gs_starts)
+                                                  self._gs_starts) - self.ground_z_m
         out[out < 0.0] = -np.inf
         self._bound_key = key
         return out
@@ -390,6 +404,14 @@ class RobotModel:
     def arm_of_link(self, link: str) -> str | None:
         """The arm whose first joint moves ``link`` (None: the base, or not a link)."""
         return self._link_arm.get(link)
+
+    def arm_of_frame(self, frame: str) -> str | None:
+        """The arm whose first joint moves ``frame`` (a link, joint or fixed frame; None: the base)."""
+        parent = self.model.frames[self.frame_ids[frame]].parentJoint
+        for a in self.description.arms:
+            if parent in self.model.subtrees[self.model.getJointId(a.joints[0])]:
+                return a.name
+        return None
 
     def q_index(self, joint: str) -> int:
         try:

@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from onboard.config import mesh_package_dirs
+
 COMPUTED_REASONS = ("Adjacent", "Always", "Rigid", "Never")
 DEFAULT_SAMPLES = 10_000
 DEFAULT_SEED = 20261212
@@ -51,8 +53,8 @@ def adjacent_pairs(urdf_path: Path) -> set[frozenset[str]]:
     """Parent and child link of every joint, a link without ``<collision>`` replaced by its nearest ancestor
     with one."""
     root = _parse(urdf_path)
-    has_geom = {ln.get("name") for ln in root.iter("link") if ln.find("collision") is not None}
-    parent_of = {j.find("child").get("link"): j.find("parent").get("link") for j in root.iter("joint")}
+    has_geom = {ln.get("name") for ln in root.findall("link") if ln.find("collision") is not None}
+    parent_of = {j.find("child").get("link"): j.find("parent").get("link") for j in root.findall("joint")}
 
     def solid_ancestor(link: str) -> str:
         seen = set()
@@ -96,7 +98,7 @@ def sample_pair_distances(urdf_path: Path, skip: set[frozenset[str]], samples: i
     try:
         model = pin.buildModelFromUrdf(str(urdf_path))
         geom = pin.buildGeomFromUrdf(model, str(urdf_path), pin.GeometryType.COLLISION,
-                                     package_dirs=[str(Path(urdf_path).resolve().parent)])
+                                     package_dirs=mesh_package_dirs(urdf_path))
     except (RuntimeError, ValueError, OSError) as e:
         raise SrdfPairsError(f"{urdf_path}: does not load: {e}") from e
     link = [model.frames[g.parentFrame].name for g in geom.geometryObjects]

@@ -24,7 +24,7 @@ class UrdfLimit:
 
 def urdf_limits(path: str | Path = DEFAULT_URDF) -> dict[str, UrdfLimit]:
     out: dict[str, UrdfLimit] = {}
-    for j in ET.parse(path).getroot().iter("joint"):
+    for j in ET.parse(path).getroot().findall("joint"):
         kind = j.get("type", "")
         if kind not in ("revolute", "prismatic", "continuous"):
             continue

@@ -49,7 +49,7 @@ def urdf_joint_limits(urdf_text: str) -> dict[str, JointLimit]:
     position)."""
     root = ET.fromstring(urdf_text)
     out = {}
-    for j in root.iter("joint"):
+    for j in root.findall("joint"):
         kind = j.get("type")
         if kind in ("fixed", "floating", "planar"):
             continue

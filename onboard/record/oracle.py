@@ -77,7 +77,7 @@ class PairDistance:
 def urdf_joint_limits(urdf_text: str) -> dict[str, OracleJointLimit]:
     """Position and velocity limits of every moving joint, from the URDF XML."""
     out = {}
-    for j in ET.fromstring(urdf_text).iter("joint"):
+    for j in ET.fromstring(urdf_text).findall("joint"):
         kind = j.get("type")
         if kind not in ("revolute", "prismatic", "continuous"):
             continue

@@ -15,6 +15,17 @@ from dataclasses import dataclass, field
 from onboard.config import ConfigError, rng
 
 Vec3 = tuple[float, float, float]
+OWN_ARMS = ("long_arm", "short_arm")   # our robot's arms: their walls are the keys below, also MAVLink parameters
+
+
+@dataclass(frozen=True)
+class WallBox:
+    """The wall box of an arm other than our robot's two (``[safety.arm_walls.<arm>]``), in the arm's base frame
+    (its SRDF chain's base_link). Not a MAVLink parameter yet: the per-arm wall parameters (``WALL_LA_XMIN``,
+    ...) are named for our two arms."""
+
+    lower_m: Vec3 = field(default=(-0.5, -0.5, -0.5), metadata=rng(-10.0, 10.0))
+    upper_m: Vec3 = field(default=(0.5, 0.5, 0.5), metadata=rng(-10.0, 10.0))
 
 
 @dataclass(frozen=True)
@@ -28,6 +39,7 @@ class SafetyConfig:
     long_arm_wall_upper_m: Vec3 = field(default=(1.5, 0.65, 0.65), metadata=rng(-10.0, 10.0))
     short_arm_wall_lower_m: Vec3 = field(default=(-0.2, -0.5, -0.35), metadata=rng(-10.0, 10.0))
     short_arm_wall_upper_m: Vec3 = field(default=(0.9, 0.5, 0.6), metadata=rng(-10.0, 10.0))
+    arm_walls: dict[str, WallBox] = field(default_factory=dict)   # another robot's arms (issue 15)
     wall_extra_frames: tuple[str, ...] = ()  # e.g. ("long_arm_wrist1",): frames walled besides the tools
     wall_brake_accel_m_s2: float = field(default=1.5, metadata=rng(0.01, 100.0))
     wall_tolerance_m: float = field(default=0.0005, metadata=rng(0.0, 0.01))
@@ -55,10 +67,27 @@ class SafetyConfig:
     track_quick_stop_rad_s2: float = field(default=30.0, metadata=rng(0.01, 1000.0))
 
     def wall_box(self, arm: str) -> tuple[Vec3, Vec3]:
-        return getattr(self, f"{arm}_wall_lower_m"), getattr(self, f"{arm}_wall_upper_m")
+        """``arm``'s box (lower, upper): our arms' keys, or ``[safety.arm_walls.<arm>]``; a ConfigError naming
+        the key to give when the arm has neither."""
+        if arm in OWN_ARMS:
+            return getattr(self, f"{arm}_wall_lower_m"), getattr(self, f"{arm}_wall_upper_m")
+        box = self.arm_walls.get(arm)
+        if box is None:
+            raise ConfigError(f"safety: no wall box for arm {arm!r}: give [safety.arm_walls.{arm}] lower_m and "
+                              "upper_m (in the arm's base frame)")
+        return box.lower_m, box.upper_m
 
     def validate(self) -> None:
-        for arm in ("long_arm", "short_arm"):
+        for arm in self.arm_walls:
+            if arm in OWN_ARMS:
+                raise ConfigError(f"safety.arm_walls.{arm}: this arm's walls are safety.{arm}_wall_lower_m and "
+                                  f"safety.{arm}_wall_upper_m (also MAVLink parameters)")
+            lo, hi = self.wall_box(arm)
+            for i, axis in enumerate("xyz"):
+                if lo[i] >= hi[i]:
+                    raise ConfigError(f"safety.arm_walls.{arm}.lower_m[{i}] = {lo[i]} ({axis}) must be below "
+                                      f"safety.arm_walls.{arm}.upper_m[{i}] = {hi[i]}")
+        for arm in OWN_ARMS:
             lo, hi = self.wall_box(arm)
             for i, axis in enumerate("xyz"):
                 if lo[i] >= hi[i]:
@@ -73,6 +102,6 @@ class SafetyConfig:
         if self.collision_watch_m < max(self.threshold_m, self.ground_threshold_m):
             raise ConfigError(f"safety.collision_watch_m = {self.collision_watch_m}: "
                               "must be >= the thresholds")
-        for fr in self.wall_extra_frames:
+        for fr in self.wall_extra_frames if not self.arm_walls else ():   # another robot: Walls asks its model
             if not (fr.startswith("long_arm_") or fr.startswith("short_arm_")):
                 raise ConfigError(f"safety.wall_extra_frames: {fr!r} is not a frame of long_arm or short_arm")

@@ -23,7 +23,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from onboard.model.robot_model import ARMS, RobotModel
+from onboard.model.robot_model import RobotModel
 from onboard.safety.config import SafetyConfig
 from onboard.safety.status import DECELERATE_FOR_WALL, WALL_CONTACT, SupervisorStatus
 
@@ -35,23 +35,28 @@ WALL_BUFFER_M = 2e-4  # first-order limits stop this far inside a wall (the fina
 class Walls:
     def __init__(self, model: RobotModel, cfg: SafetyConfig, dt_s: float) -> None:
         self.model, self.cfg, self.dt_s = model, cfg, dt_s
-        self.lower = {a: np.array(cfg.wall_box(a)[0]) for a in ARMS}
-        self.upper = {a: np.array(cfg.wall_box(a)[1]) for a in ARMS}
+        arms = model.arms
+        self.lower = {a: np.array(cfg.wall_box(a)[0]) for a in arms}
+        self.upper = {a: np.array(cfg.wall_box(a)[1]) for a in arms}
         self.radius = {}
-        for a in ARMS:
+        for a in arms:
             lo, hi = self.lower[a], self.upper[a]
             corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                                 for z in (lo[2], hi[2])])
             self.radius[a] = float(np.sqrt(np.max(np.sum(corners**2, axis=1))))
         self.frames: list[tuple[str, str]] = []     # (arm, frame)
-        for a in ARMS:
-            self.frames.append((a, f"{a}_tool"))
+        desc = model.description
+        for a in arms:
+            self.frames.append((a, desc.arm(a).tool_frame))
         for fr in cfg.wall_extra_frames:
             if fr not in model.frame_ids:
                 raise KeyError(f"safety.wall_extra_frames: frame {fr!r} is not in the model")
-            self.frames.append(("long_arm" if fr.startswith("long_arm_") else "short_arm", fr))
+            arm = model.arm_of_frame(fr)
+            if arm is None:
+                raise KeyError(f"safety.wall_extra_frames: frame {fr!r} does not move with an arm")
+            self.frames.append((arm, fr))
         self._fid = [model.frame_ids[f] for _, f in self.frames]
-        self._bid = {a: model.frame_ids[f"{a}_base"] for a in ARMS}
+        self._bid = {a: model.frame_ids[desc.arm(a).base_frame] for a in arms}
         # per walled frame, stacked once (vectorised excess / faces): its arm's box and radial bound
         self._frame_arm = [a for a, _ in self.frames]
         self._base_of = [self._bid[a] for a in self._frame_arm]
@@ -124,7 +129,7 @@ class Walls:
                 v -= (out - allowed[k]) * n[k]
                 hit.append(k)
         if hit:
-            self._report(f"{arm}_tool", np.array(hit), dist, status)
+            self._report(self.model.description.arm(arm).tool_frame, np.array(hit), dist, status)
         return np.concatenate([v, twist[3:]])
 
     def constraints(self, positions: list[np.ndarray], dq_req: np.ndarray, group_mask: np.ndarray,
