@@ -233,3 +233,6 @@ class RobotConfig:
     tracks: tuple[str, ...] = ("left_track", "right_track")
     ground_z_m: float = dataclasses.field(default=0.0, metadata=rng(-10.0, 10.0))  # the ground plane's height in
     # the URDF's root frame (our robot: its base_link is on the ground; a robot on a pedestal: minus its height)
+    capsules: bool = True   # elongated cylinders collide as capsules (analytic, conservative by a radius per end)
+    decompose_meshes: tuple[str, ...] = ()   # links whose concave collision meshes become convex parts (meshes.py)
+    mesh_parts: str = ""   # folder (relative to models/) keeping those parts; "": ~/.cache/dualarm-teleop/mesh-parts

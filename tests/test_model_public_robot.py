@@ -53,8 +53,11 @@ def test_every_collision_element_of_the_published_urdf_is_loaded_meshes_included
     cfg, m = baxter
     root = ET.parse(m.urdf_path).getroot()
     n_elems = sum(len(ln.findall("collision")) for ln in root.findall("link"))
-    assert len(m.geom.geometryObjects) == n_elems + 1          # + the ground plane
-    assert set(m.mesh_covers) == {"torso_0", "pedestal_0"}    # the two <mesh> collision elements
+    parts = [n for n in m.mesh_covers if n.startswith("torso_0p")]
+    assert len(parts) >= 2                                    # the concave torso: convex parts (meshes.py)
+    assert len(m.geom.geometryObjects) == n_elems + len(parts) + 1          # + the ground plane
+    assert {"torso_0", "pedestal_0"} <= set(m.mesh_covers)    # the two <mesh> collision elements
+    assert {m.geom_link[k] for k, g in enumerate(m.geom.geometryObjects) if g.name in parts} == {"torso"}
     assert m.arms == ("left_arm", "right_arm") and m.description.base == "fixed"
     assert m.description.arm("left_arm").joints == tuple(f"left_{j}" for j in ("s0", "s1", "e0", "e1", "w0", "w1",
                                                                                "w2"))
@@ -62,55 +65,100 @@ def test_every_collision_element_of_the_published_urdf_is_loaded_meshes_included
     assert {"display", "left_hand_camera_link"} <= set(m.visual_only_links)
     # the ground is the floor under the pedestal: its lowest point touches it
     assert m.ground_z_m == pytest.approx(-0.9242)
+    # the second finger mimics the first (URDF <mimic multiplier="-1">)
+    assert m.mimic["l_gripper_r_finger_joint"] == ("l_gripper_l_finger_joint", -1.0, 0.0)
+    q = m.neutral()
+    q[m.q_index("l_gripper_l_finger_joint")] = 0.015
+    assert m.apply_mimic(q)[m.q_index("l_gripper_r_finger_joint")] == pytest.approx(-0.015)
 
 
-def test_each_mesh_cover_contains_the_published_mesh(baxter):
+def test_each_cover_contains_the_published_mesh_and_the_parts_contain_every_triangle(baxter):
     import coal
 
     _, m = baxter
     _, geom = _exact(m.urdf_path)
-    for k, g in enumerate(geom.geometryObjects):
+
+    def planes(shape):
+        return (np.array([np.asarray(n) for n in shape.normals()]).reshape(-1, 3),
+                np.array([float(o) for o in shape.offsets()]))
+
+    for g in geom.geometryObjects:
         if g.name not in m.mesh_covers:
             continue
-        shape = m.geom.geometryObjects[k].geometry
-        assert isinstance(shape, coal.ConvexBase)
         pts = meshes.mesh_vertices(g.geometry)
-        normals = np.array([np.asarray(n) for n in shape.normals()]).reshape(-1, 3)
-        offsets = np.array([float(o) for o in shape.offsets()])
-        assert (pts @ normals.T + offsets[None, :] <= 1e-7).all(), g.name
-        assert m.mesh_covers[g.name].mesh_vertices == len(pts)
+        covers = [m.geom.geometryObjects[k].geometry for k, o in enumerate(m.geom.geometryObjects)
+                  if o.name == g.name or o.name.startswith(f"{g.name}p")]
+        assert all(isinstance(c, coal.ConvexBase) for c in covers)
+        if len(covers) == 1:                       # a hull: every vertex inside
+            n, o = planes(covers[0])
+            assert (pts @ n.T + o[None, :] <= 1e-7).all(), g.name
+            continue
+        # convex parts: each triangle wholly inside one part (its three vertices in the same hull)
+        tris = meshes.mesh_triangles(g.geometry)
+        inside = np.zeros(len(tris), dtype=bool)
+        for c in covers:
+            n, o = planes(c)
+            ok = (pts @ n.T + o[None, :] <= 1e-7).all(axis=1)
+            inside |= ok[tris].all(axis=1)
+        assert inside.all(), f"{g.name}: {np.count_nonzero(~inside)} triangles in no part"
 
 
-def test_distances_never_exceed_the_exact_mesh_distances(baxter):
-    """Every pair the supervisor would watch, at 150 seeded configurations: ours (hulls, capsules) <= coal on the
-    published geometry. The torso's hull is far more conservative than its mesh where the shoulders sit (the
-    robot check reports the presets it puts below d0): the test also measures that gap."""
-    _, m = baxter
+def _against_exact(m: RobotModel, configurations: int = 150) -> tuple[int, list[float]]:
+    """Per link pair the supervisor watches, at seeded configurations: assert ours <= coal on the published
+    geometry (meshes as triangle BVHs); return the number of distances compared and, per configuration, how
+    much closer than the mesh our torso is (its worst pair)."""
     model, geom = _exact(m.urdf_path)
-    pairs = [k for k, p in enumerate(m.geom.collisionPairs) if "ground" not in (m.geom_link[p.first],
-                                                                              m.geom_link[p.second])]
-    for k in pairs:
-        p = m.geom.collisionPairs[k]
-        geom.addCollisionPair(pin.CollisionPair(p.first, p.second))
+    glink = [model.frames[g.parentFrame].name for g in geom.geometryObjects]
+    watched = {frozenset(m.pair_links[k]) for a in m.arms for k in m.group_pairs[a]
+               if "ground" not in m.pair_links[k]}
+    exact_pairs = []
+    for i in range(len(glink)):
+        for j in range(i + 1, len(glink)):
+            if frozenset((glink[i], glink[j])) in watched:
+                geom.addCollisionPair(pin.CollisionPair(i, j))
+                exact_pairs.append(frozenset((glink[i], glink[j])))
     data, gdata = model.createData(), pin.GeometryData(geom)
     rng = np.random.default_rng(15)
-    checked, torso_gap = 0, 0.0
-    for _ in range(150):
+    checked, torso_gaps = 0, []
+    for _ in range(configurations):
         q = m.random_q(rng)
-        ours = {}
+        ours: dict[frozenset, float] = {}
         for arm in m.arms:
-            ours.update(zip(m.group_pairs[arm], m.group_distances(q, arm), strict=True))
+            for k, d in zip(m.group_pairs[arm], m.group_distances(q, arm), strict=True):
+                key = frozenset(m.pair_links[k])
+                if key in watched:
+                    ours[key] = min(ours.get(key, np.inf), d)
         pin.computeDistances(model, data, geom, gdata, q)
-        for n, k in enumerate(pairs):
-            exact = gdata.distanceResults[n].min_distance
-            if k in ours and np.isfinite(ours[k]):
-                # 10 um: coal's GJK on the published cylinders converges to ~1 um (ours are analytic capsules)
-                assert ours[k] <= exact + 1e-5, (m.pair_links[k], ours[k], exact)
-                checked += 1
-                if "torso" in m.pair_links[k]:
-                    torso_gap = max(torso_gap, exact - ours[k])
+        exact: dict[frozenset, float] = {}
+        for key, r in zip(exact_pairs, gdata.distanceResults, strict=True):
+            exact[key] = min(exact.get(key, np.inf), r.min_distance)
+        gap = 0.0
+        for key, d in ours.items():
+            if not np.isfinite(d):      # not evaluated exactly: far (its bound above the horizon)
+                continue
+            # 10 um: coal's GJK on cylinders converges to ~1 um
+            assert d <= exact[key] + 1e-5, (sorted(key), d, exact[key])
+            checked += 1
+            if "torso" in key and exact[key] < 0.3:     # near the torso, where it matters
+                gap = max(gap, exact[key] - d)
+        torso_gaps.append(gap)
+    return checked, torso_gaps
+
+
+def test_distances_never_exceed_the_exact_mesh_distances_and_the_parts_are_closer_to_the_mesh(baxter):
+    """Ours (hulls, convex parts, the published cylinders) are never above the published geometry's distances;
+    near the torso, its convex parts overstate its size far less than its single hull does."""
+    import dataclasses
+
+    cfg, m = baxter
+    checked, parts_gap = _against_exact(m)
     assert checked > 150 * 20
-    assert torso_gap > 0.1      # the hull fills the torso's concavities by more than 10 cm somewhere
+    urdf, srdf = cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)
+    hull = RobotModel(urdf, srdf, description=dataclasses.replace(m.description, decompose_meshes=()))
+    _, hull_gap = _against_exact(hull)
+    print(f"torso, worst pair within 0.3 m: median overstatement {1e3 * np.median(parts_gap):.0f} mm as parts, "
+          f"{1e3 * np.median(hull_gap):.0f} mm as one hull")
+    assert np.median(parts_gap) < 0.5 * np.median(hull_gap)
 
 
 def test_the_robot_check_reads_the_description_and_names_what_stops_it(baxter, tmp_path):
@@ -118,14 +166,22 @@ def test_the_robot_check_reads_the_description_and_names_what_stops_it(baxter, t
     report = check(cfg)
     text = "\n".join(report.summary)
     assert "left_arm: joints left_s0, left_s1" in text and "tool frame left_gripper" in text
-    assert "preset left_arm.tucked" in text and "preset right_arm.untucked" in text
-    assert "left_arm walls (in left_arm_mount)" in text and "mesh torso_0: 5056 vertices" in text
-    where = sorted({p.where for p in report.problems})
-    assert where == ["drives", "presets", "service"], report.problems
-    # the presets' problem is the torso hull (the exact mesh is 9.7 cm away in the tucked pose)
-    assert all("lower_shoulder - torso" in p.what for p in report.problems if p.where == "presets")
-    # walls: both presets inside; the boxes reachable
-    assert not any("walls" in p.what for p in report.problems)
+    assert "preset left_arm.neutral" in text and "preset right_arm.untucked" in text
+    assert "left_arm walls (in left_arm_mount)" in text and "mesh torso_0: cut into" in text
+    assert "joint l_gripper_r_finger_joint mimics l_gripper_l_finger_joint" in text
+    # the description, geometry, presets and walls pass; what is left is what the service cannot drive yet
+    assert sorted(p.where for p in report.problems) == ["drives", "service"], report.problems
+
+
+def test_the_torso_as_one_hull_puts_the_presets_in_collision(baxter, tmp_path):
+    """Why the torso is decomposed: as one hull it overlaps both shoulders in the presets (the exact mesh is
+    more than 14 cm away from them in 'untucked')."""
+    import dataclasses
+
+    cfg, _ = baxter
+    whole = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, decompose_meshes=()))
+    problems = [p for p in check(whole).problems if p.where == "presets"]
+    assert problems and all("lower_shoulder - torso" in p.what and "below d0" in p.what for p in problems), problems
 
 
 def test_a_robot_without_a_wall_box_for_its_arm_is_refused_by_name(baxter):

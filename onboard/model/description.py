@@ -53,6 +53,9 @@ class RobotDescription:
     tracks: tuple[str, ...] = ()
     presets: Mapping[str, Mapping[str, tuple[float, ...]]] = field(default_factory=dict)   # arm -> name -> values
     ground_z_m: float = 0.0        # the ground plane's height in the URDF's root frame
+    capsules: bool = True          # elongated cylinders as capsules (robot_model.py)
+    decompose_meshes: tuple[str, ...] = ()   # links whose meshes are cut into convex parts (meshes.py)
+    mesh_parts: str = ""           # where those parts are kept (relative to models/; "": the user's cache)
 
     @property
     def arm_names(self) -> tuple[str, ...]:
@@ -143,5 +146,10 @@ class RobotDescription:
                     raise DescriptionError(f"[robot].{k}: {j!r} is not a joint of {urdf_path.name}")
         if base == "tracked" and not extra["tracks"]:
             raise DescriptionError("[robot].base = \"tracked\" needs its two track joints in [robot].tracks")
+        decompose = tuple(getattr(robot, "decompose_meshes", ()) or ())
+        for link in decompose:
+            if link not in links:
+                raise DescriptionError(f"[robot].decompose_meshes: {link!r} is not a link of {urdf_path.name}")
         return cls(tuple(arms), base, tuple(extra["flippers"]), tuple(extra["tracks"]), presets,
-                   float(getattr(robot, "ground_z_m", 0.0)))
+                   float(getattr(robot, "ground_z_m", 0.0)), bool(getattr(robot, "capsules", True)), decompose,
+                   str(getattr(robot, "mesh_parts", "") or ""))

@@ -107,3 +107,88 @@ def containing_cylinder_of_points(points: np.ndarray) -> tuple[np.ndarray, float
     along = points @ axis
     radial = np.linalg.norm(points - np.outer(along, axis), axis=1)
     return axis, float(np.abs(along).max()), float(radial.max())
+
+
+# ---------------------------------------------------------------------------- concave meshes: convex parts
+# A hull fills a mesh's concavities: Baxter's torso mesh is 9.7 cm from its tucked shoulder, its hull overlaps
+# it by 6.8 cm (tests/test_model_public_robot.py), so the robot's own presets read as collisions. For a link
+# named in [robot].decompose_meshes the mesh is cut into convex parts by CoACD (approximate convex
+# decomposition, Wei et al. 2022, the `coacd` package), then made conservative again: each mesh triangle is
+# given to the part nearest its centroid and the part's cover is the hull of the part's points plus those of its
+# triangles' vertices. A triangle lies in the hull of its three vertices, so every triangle lies in one cover:
+# the union of the covers contains the mesh's surface, and no distance to it exceeds the distance to the mesh
+# (coal measures meshes by their surface too). CoACD takes minutes on a large mesh: its parts are kept in a
+# folder (the robot's, e.g. models/baxter/mesh_parts, or ~/.cache/dualarm-teleop/mesh-parts), keyed by a hash
+# of the mesh and the settings, and recomputed when the mesh changes.
+DECOMPOSITION = {"threshold": 0.1, "max_convex_hull": 8, "preprocess_resolution": 30, "resolution": 1000,
+                 "mcts_iterations": 60, "mcts_nodes": 10, "seed": 0}
+
+
+def mesh_triangles(bvh: coal.CollisionGeometry) -> np.ndarray:
+    """(m, 3) vertex indices of a coal BVH model's triangles."""
+    tris = [bvh.tri_indices(i) for i in range(bvh.num_tris)]
+    return np.array([[t[0], t[1], t[2]] for t in tris], dtype=np.int64).reshape(-1, 3)
+
+
+def decomposition_key(points: np.ndarray, tris: np.ndarray) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(points, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(tris, dtype=np.int64).tobytes())
+    h.update(repr(sorted(DECOMPOSITION.items())).encode())
+    return h.hexdigest()[:24]
+
+
+def convex_parts(points: np.ndarray, tris: np.ndarray, what: str, folders: list) -> tuple[list[np.ndarray], str]:
+    """CoACD's parts (point sets) of a mesh and where they came from: read from the first of ``folders``
+    that has this mesh's key, else computed and written to the first folder that can be written."""
+    from pathlib import Path
+
+    key = decomposition_key(points, tris)
+    for d in folders:
+        f = Path(d) / f"{key}.npz"
+        if f.exists():
+            with np.load(f) as z:
+                return [z[k] for k in sorted(z.files, key=lambda s: int(s.split("_")[1]))], str(f)
+    try:
+        import coacd
+    except ImportError as e:
+        raise MeshError(f"{what}: decomposing needs the coacd package (pip install coacd)") from e
+    coacd.set_log_level("error")
+    parts = [np.asarray(p[0], dtype=float) for p in coacd.run_coacd(coacd.Mesh(points, tris), **DECOMPOSITION)]
+    if not parts:
+        raise MeshError(f"{what}: CoACD returned no part")
+    for d in folders:
+        try:
+            Path(d).mkdir(parents=True, exist_ok=True)
+            tmp = Path(d) / f".{key}.tmp.npz"
+            np.savez(tmp, **{f"part_{i}": p for i, p in enumerate(parts)})
+            tmp.replace(Path(d) / f"{key}.npz")
+            return parts, f"computed, kept in {Path(d) / f'{key}.npz'}"
+        except OSError:
+            continue
+    return parts, "computed (no folder could keep it)"
+
+
+def decomposed_covers(points: np.ndarray, tris: np.ndarray, parts: list[np.ndarray], what: str,
+                      max_vertices: int = MAX_HULL_VERTICES) -> list[MeshCover]:
+    """Conservative convex covers from approximate parts (see above): every triangle of the mesh lies in the
+    cover of the part nearest its centroid."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    tris = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    hulls = [_hull(np.asarray(p, dtype=float).reshape(-1, 3), f"{what} part {i}") for i, p in enumerate(parts)]
+    centroids = points[tris].mean(axis=1)
+    violation = np.empty((len(hulls), len(tris)))
+    for i, h in enumerate(hulls):
+        normals = np.array([np.asarray(n) for n in h.normals()]).reshape(-1, 3)
+        offsets = np.array([float(o) for o in h.offsets()])
+        violation[i] = np.max(centroids @ normals.T + offsets[None, :], axis=1)   # <= 0 inside
+    owner = np.argmin(violation, axis=0)
+    covers = []
+    for i, h in enumerate(hulls):
+        own = points[np.unique(tris[owner == i])] if np.any(owner == i) else np.empty((0, 3))
+        pts = np.concatenate([convex_points(h), own])
+        c = cover(pts, f"{what} part {i}", max_vertices)
+        covers.append(MeshCover(c.shape, int(len(own)), c.hull_vertices, c.margin_m))
+    return covers

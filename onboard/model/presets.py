@@ -85,4 +85,4 @@ class Presets:
             if a.gripper_joint is not None:
                 i = self.model.q_index(a.gripper_joint)
                 q[i] = min(max(self.gripper_open_m, self.model.lower[i]), self.model.upper[i])
-        return q
+        return self.model.apply_mimic(q)

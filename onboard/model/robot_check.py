@@ -110,8 +110,14 @@ def check(cfg) -> Report:
                    f"({len(model.disabled_pairs)} link pairs disabled by the SRDF); base {desc.base}, ground at "
                    f"z = {desc.ground_z_m} m")
     for name, cov in sorted(model.mesh_covers.items()):
-        summary.append(f"  mesh {name}: {cov.mesh_vertices} vertices -> convex hull of {cov.hull_vertices}"
-                       + (f" (simplified, margin {1e3 * cov.margin_m:.1f} mm)" if cov.margin_m > 0 else ""))
+        if name in model.mesh_parts_source:
+            parts = [c for n, c in model.mesh_covers.items() if n == name or n.startswith(f"{name}p")]
+            summary.append(f"  mesh {name}: cut into {len(parts)} convex parts ({model.mesh_parts_source[name]}), "
+                           f"hulls of {min(c.hull_vertices for c in parts)}-{max(c.hull_vertices for c in parts)} "
+                           "vertices, each holding the mesh triangles nearest it")
+        elif not any(name.startswith(f"{src}p") for src in model.mesh_parts_source):
+            summary.append(f"  mesh {name}: {cov.mesh_vertices} vertices -> convex hull of {cov.hull_vertices}"
+                           + (f" (simplified, margin {1e3 * cov.margin_m:.1f} mm)" if cov.margin_m > 0 else ""))
 
     # collision elements the parser dropped
     loaded: dict[str, int] = {}
@@ -135,7 +141,9 @@ def check(cfg) -> Report:
             summary.append(f"  warning: {', '.join(drawn)} move with {arm}, drawn but not collided (no "
                            "<collision>): make sure each lies inside a link that collides")
     other = sorted(set(pm.names[1:]) - {j for a in desc.arms for j in (*a.joints, a.gripper_joint) if j}
-                   - set(desc.tracks) - set(desc.flippers))
+                   - set(desc.tracks) - set(desc.flippers) - set(model.mimic))
+    for j, (lead, k, off) in sorted(model.mimic.items()):
+        summary.append(f"joint {j} mimics {lead} (x {k:g} + {off:g})")
     if other:
         summary.append(f"joints of no arm, held at their neutral value: {', '.join(other)}")
 
@@ -233,7 +241,7 @@ def check(cfg) -> Report:
         problems.append(Problem("service", f"onboard run drives the arms {', '.join(ARMS)} (its teleop, planner, "
                                            "link and CAN master are not description-driven yet, issue 15): this "
                                            f"description ({', '.join(arms)}) can be checked, not driven"))
-    return Report(summary, problems)
+    return Report(summary, list(dict.fromkeys(problems)))   # each once (a preset is met with every other's)
 
 
 def picture(cfg, out: Path) -> Path:

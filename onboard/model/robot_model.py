@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,7 +36,16 @@ import pinocchio as pin
 
 from onboard.config import DEFAULT_CONFIG_PATH, MODELS_DIR, RobotConfig, load_section, read_toml
 from onboard.model.description import RobotDescription
-from onboard.model.meshes import MeshCover, MeshError, containing_cylinder_of_points, convex_points, mesh_vertices
+from onboard.model.meshes import (
+    MeshCover,
+    MeshError,
+    containing_cylinder_of_points,
+    convex_parts,
+    convex_points,
+    decomposed_covers,
+    mesh_triangles,
+    mesh_vertices,
+)
 from onboard.model.meshes import cover as mesh_cover
 
 URDF_PATH = MODELS_DIR / "dualarm.urdf"
@@ -164,6 +174,13 @@ class RobotModel:
         self._q_index = {n: self.model.joints[self.model.getJointId(n)].idx_q for n in self.joint_names}
         self.arm_q_indices = {a.name: np.array([self._q_index[j] for j in a.joints]) for a in description.arms}
         self.planning_q_indices = np.concatenate([self.arm_q_indices[a] for a in self.arms])
+        self.mimic: dict[str, tuple[str, float, float]] = {}   # joint -> (the joint it follows, multiplier, offset)
+        for j in ET.fromstring(self.urdf_text).findall("joint"):
+            mim = j.find("mimic")
+            if mim is not None and j.get("name") in self._q_index and mim.get("joint") in self._q_index:
+                self.mimic[j.get("name")] = (mim.get("joint"), float(mim.get("multiplier", 1.0)),
+                                             float(mim.get("offset", 0.0)))
+        self._mimic = [(self._q_index[j], self._q_index[m], k, o) for j, (m, k, o) in self.mimic.items()]
         self.frame_ids = {f.name: i for i, f in enumerate(self.model.frames)}
         self.link_names = tuple(f.name for f in self.model.frames if f.type == pin.FrameType.BODY)
         for a in description.arms:
@@ -178,16 +195,29 @@ class RobotModel:
         # Meshes become their convex covers (meshes.py: the hull, conservative; simplified if large, its margin
         # stated in mesh_covers).
         self.mesh_covers: dict[str, MeshCover] = {}
+        self.mesh_parts_source: dict[str, str] = {}     # decomposed mesh -> where its parts came from
+        extra_parts: list[pin.GeometryObject] = []
         for g in self.geom.geometryObjects:
-            if isinstance(g.geometry, coal.Cylinder) and g.geometry.halfLength > 2.0 * g.geometry.radius:
+            if description.capsules and isinstance(g.geometry, coal.Cylinder) \
+                    and g.geometry.halfLength > 2.0 * g.geometry.radius:
                 g.geometry = coal.Capsule(g.geometry.radius, 2.0 * g.geometry.halfLength)
             elif isinstance(g.geometry, coal.BVHModelBase):
+                what = f"{g.name} ({g.meshPath})"
                 try:
-                    cov = mesh_cover(mesh_vertices(g.geometry), f"{g.name} ({g.meshPath})")
+                    if _geom_link(g.name) in description.decompose_meshes:
+                        covers = self._decompose(g, what)
+                    else:
+                        covers = [mesh_cover(mesh_vertices(g.geometry), what)]
                 except MeshError as e:
                     raise ModelError(f"{urdf_path.name}: collision mesh of {_geom_link(g.name)}: {e}") from e
-                g.geometry = cov.shape
-                self.mesh_covers[g.name] = cov
+                g.geometry = covers[0].shape
+                self.mesh_covers[g.name] = covers[0]
+                for i, cov in enumerate(covers[1:], start=1):   # named <link>_<k>p<i>: the same link
+                    part = pin.GeometryObject(f"{g.name}p{i}", g.parentJoint, g.parentFrame, g.placement, cov.shape)
+                    extra_parts.append(part)
+                    self.mesh_covers[part.name] = cov
+        for part in extra_parts:
+            self.geom.addGeometryObject(part)
         # the ground plane z = [robot].ground_z_m of the root frame (our robot: 0, base_link on the ground): a
         # coal half-space (analytic distance to every primitive)
         self.ground_z_m = float(description.ground_z_m)
@@ -213,6 +243,18 @@ class RobotModel:
         self._build_bounds()
         # pairs with an exact result from the last query on each GeometryData (None: every active pair)
         self._evaluated: dict[int, set[int] | None] = {}
+
+    def _decompose(self, g: pin.GeometryObject, what: str) -> list[MeshCover]:
+        """A concave mesh's conservative convex parts (meshes.py), read from or kept in the robot's parts folder
+        ([robot].mesh_parts) or the user's cache."""
+        from onboard.config import MODELS_DIR
+
+        folders = [MODELS_DIR / self.description.mesh_parts] if self.description.mesh_parts else []
+        folders.append(Path.home() / ".cache" / "dualarm-teleop" / "mesh-parts")
+        pts, tris = mesh_vertices(g.geometry), mesh_triangles(g.geometry)
+        parts, source = convex_parts(pts, tris, what, folders)
+        self.mesh_parts_source[g.name] = source
+        return decomposed_covers(pts, tris, parts, what)
 
     def _masked_data(self, pairs: list[int]) -> pin.GeometryData:
         """GeometryData with exactly ``pairs`` active. GJK starts from coal's default guess, not from the
@@ -432,7 +474,14 @@ class RobotModel:
         return bool(np.all(q >= self.lower + margin) and np.all(q <= self.upper - margin))
 
     def random_q(self, rng: np.random.Generator) -> np.ndarray:
-        return rng.uniform(self.lower, self.upper)
+        return self.apply_mimic(rng.uniform(self.lower, self.upper))
+
+    def apply_mimic(self, q: np.ndarray) -> np.ndarray:
+        """``q`` with every URDF ``<mimic>`` joint set from the joint it follows (multiplier x q + offset,
+        clipped to its own limits): the second finger of a gripper. In place; returned."""
+        for i, j, mult, off in self._mimic:
+            q[i] = min(max(mult * q[j] + off, self.lower[i]), self.upper[i])
+        return q
 
     # ------------------------------------------------------------------ kinematics
     def forward(self, q: np.ndarray) -> None:
