@@ -173,6 +173,8 @@ class RobotModel:
         self.effort_limit = np.array(self.model.effortLimit, dtype=float)
         self._q_index = {n: self.model.joints[self.model.getJointId(n)].idx_q for n in self.joint_names}
         self.arm_q_indices = {a.name: np.array([self._q_index[j] for j in a.joints]) for a in description.arms}
+        self.gripper_joints: dict[str, str] = {a.name: a.gripper_joint for a in description.arms if a.gripper_joint}
+        self.flipper_joints: tuple[str, ...] = tuple(description.flippers)
         self.planning_q_indices = np.concatenate([self.arm_q_indices[a] for a in self.arms])
         self.mimic: dict[str, tuple[str, float, float]] = {}   # joint -> (the joint it follows, multiplier, offset)
         for j in ET.fromstring(self.urdf_text).findall("joint"):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from onboard.model.robot_model import FLIPPER_JOINTS, GRIPPER_JOINTS, RobotModel
+from onboard.model.robot_model import RobotModel
 from onboard.safety.config import SafetyConfig
 from onboard.safety.status import ACCELERATION_LIMITED, JOINT_BOUND, VELOCITY_LIMITED, SupervisorStatus
 
@@ -24,14 +24,14 @@ class JointGate:
         self.dt_s = dt_s
         self.lo = model.lower + cfg.joint_margin_rad
         self.hi = model.upper - cfg.joint_margin_rad
-        for name in GRIPPER_JOINTS.values():   # prismatic (m): a margin in rad makes no sense, use 1 mm
+        for name in model.gripper_joints.values():   # prismatic (m): a margin in rad makes no sense, use 1 mm
             i = model.q_index(name)
             self.lo[i], self.hi[i] = model.lower[i] + 1e-3, model.upper[i] - 1e-3
         self.v_step = model.velocity_limit * cfg.velocity_scale * dt_s
         a = np.full(model.nq, cfg.arm_accel_limit_rad_s2)
-        for name in FLIPPER_JOINTS:
+        for name in model.flipper_joints:
             a[model.q_index(name)] = cfg.flipper_accel_limit_rad_s2
-        for name in GRIPPER_JOINTS.values():
+        for name in model.gripper_joints.values():
             a[model.q_index(name)] = cfg.gripper_accel_limit_m_s2
         self.accel = a
         self.a_step = a * dt_s * dt_s

@@ -39,7 +39,7 @@ import math
 
 import numpy as np
 
-from onboard.model.robot_model import ARMS, FLIPPER_JOINTS, GRIPPER_JOINTS, RobotModel, containing_cylinder
+from onboard.model.robot_model import RobotModel, containing_cylinder
 from onboard.safety.config import SafetyConfig
 from onboard.safety.status import FOLLOWING_ERROR, MEASURED_OUTSIDE_WALL, MEASURED_TOO_CLOSE, SupervisorStatus
 
@@ -78,7 +78,7 @@ def displacement_weights(model: RobotModel) -> np.ndarray:
     """Per joint: metres of point displacement per unit of joint error (the lever arm; 1 for the prismatic
     grippers)."""
     w = lever_arms(model)
-    for name in GRIPPER_JOINTS.values():
+    for name in model.gripper_joints.values():
         w[model.q_index(name)] = 1.0
     return np.maximum(w, 1e-3)
 
@@ -96,8 +96,10 @@ class MeasuredGuard:
         self.bounds = following_error_bounds(model, cfg)
         self.weights = displacement_weights(model)
         # the joints whose errors add up on one body: each arm with its gripper; each flipper alone
-        self._chains = [np.concatenate([model.arm_q_indices[a], [model.q_index(GRIPPER_JOINTS[a])]]) for a in ARMS]
-        self._chains += [np.array([model.q_index(f)]) for f in FLIPPER_JOINTS]
+        self._chains = [np.concatenate([model.arm_q_indices[a], [model.q_index(j) for j in
+                                                                 (model.gripper_joints.get(a),) if j]])
+                        for a in model.arms]
+        self._chains += [np.array([model.q_index(f)]) for f in model.flipper_joints]
         # the last HISTORY setpoints, a ring: row (self._next - 1 - k) % HISTORY is the one k ticks ago
         self._ring = np.zeros((HISTORY, model.nq))
         self._next = 0

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from onboard.model.robot_model import ARMS, DistanceResult, RobotModel
+from onboard.model.robot_model import DistanceResult, RobotModel
 from onboard.safety.config import SafetyConfig
 from onboard.safety.status import DECELERATE_FOR_COLLISION, HALT_FOR_COLLISION, ArmDistance, SupervisorStatus
 
@@ -91,11 +91,11 @@ class SelfCollision:
         """``compiled``: use the compiled measure (None: where it is available and handles every shape)."""
         self.model, self.cfg, self.dt_s = model, cfg, dt_s
         self._parent_joint = [g.parentJoint for g in model.geom.geometryObjects]   # read once, not per tick
-        self._ground_pairs = {a: list(model.group_ground_pairs[a]) for a in ARMS}
+        self._ground_pairs = {a: list(model.group_ground_pairs[a]) for a in self.model.arms}
         self._compiled = compiled_measure(model) if compiled is not False else None
         if compiled and self._compiled is None:
             raise RuntimeError("the compiled collision measure is not available (kernel not built)")
-        self._robot_set = {a: frozenset(int(k) for k in model.robot_pairs[a]) for a in ARMS}
+        self._robot_set = {a: frozenset(int(k) for k in model.robot_pairs[a]) for a in self.model.arms}
 
     def limits_of(self, pair_index: int) -> tuple[float, float]:
         """(threshold, d0) of a pair: the ground's or the robot's."""
@@ -112,7 +112,7 @@ class SelfCollision:
             if raw is not None:   # None: a non-finite q, left to the Python path (it evaluates every pair)
                 return self._from_arrays(q, w, raw)
         robot, ground, near = {}, {}, {}
-        for arm in ARMS:
+        for arm in self.model.arms:
             close = m.near_pairs_pruned(q, arm, w)
             robot[arm] = close[0] if close else m.min_distance(q, arm)
             for r in close:
@@ -139,7 +139,7 @@ class SelfCollision:
             return m.pair_result(arm, k, dist[i], p[i, :3], p[i, 3:])
 
         near: dict[int, DistanceResult] = {}
-        for arm in ARMS:
+        for arm in self.model.arms:
             robot_set = self._robot_set[arm]
             for i in order:
                 k = int(pairs[i])
@@ -149,8 +149,8 @@ class SelfCollision:
                 if k in row and dist[row[k]] < w and k not in near:
                     near[k] = result(arm, k)
         grads = {k: (g[row[k]] if has_g[row[k]] else None) for k in near}
-        return CollisionMeasure({a: result(a, closest[(a, False)]) for a in ARMS},
-                                {a: result(a, closest[(a, True)]) for a in ARMS}, near, grads)
+        return CollisionMeasure({a: result(a, closest[(a, False)]) for a in self.model.arms},
+                                {a: result(a, closest[(a, True)]) for a in self.model.arms}, near, grads)
 
     def is_safe(self, new: CollisionMeasure, old: CollisionMeasure) -> bool:
         """Every watched pair at or above its d0, or at least not closer than it was (liveness from a state
@@ -213,7 +213,8 @@ class SelfCollision:
         rows: list[np.ndarray] = []
         bounds: list[float] = []
         states = {arm: 0 if min(meas.robot[arm].distance_m - c.threshold_m,
-                                meas.ground[arm].distance_m - c.ground_threshold_m) > 0 else 1 for arm in ARMS}
+                                meas.ground[arm].distance_m - c.ground_threshold_m) > 0 else 1
+                  for arm in self.model.arms}
         if not np.any(group_mask):
             return rows, bounds, states
         jac_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}

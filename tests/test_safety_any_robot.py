@@ -1,0 +1,162 @@
+"""The safety supervisor on a robot that is not ours: Baxter, as published (example-robot-data), with its
+hand-written configuration (models/baxter/robot.toml). The supervisor reads the arms, their frames, grippers
+and walls from the description; these tests drive it with joint requests that would put an arm through its
+wall and into the other arm, and judge what it let through with coal on the *published* geometry (the meshes
+as triangle BVHs, the URDF's own cylinders), not with the model the supervisor measures with."""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import lru_cache
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from onboard.config import REPO_ROOT, mesh_package_dirs
+from onboard.model.description import RobotDescription
+from onboard.model.presets import Presets
+from onboard.model.robot_model import RobotModel
+from onboard.safety.motion_request import MotionRequest
+from onboard.safety.supervisor import Supervisor
+from onboard.service.config import load_config
+from onboard.teleop.operator_input import OperatorInput
+
+DT = 0.005
+
+
+@lru_cache(maxsize=1)
+def _baxter():
+    cfg = load_config(REPO_ROOT / "models/baxter/robot.toml")
+    urdf, srdf = cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)
+    m = RobotModel(urdf, srdf, description=RobotDescription.load(urdf, srdf, cfg.robot))
+    return cfg, m, Presets(m, cfg.model.path(cfg.model.presets))
+
+
+class _Published:
+    """Every pair the supervisor watches, on the published geometry: the smallest distance at q."""
+
+    def __init__(self, m: RobotModel) -> None:
+        self.model = pin.buildModelFromUrdf(str(m.urdf_path))
+        self.geom = pin.buildGeomFromUrdf(self.model, str(m.urdf_path), pin.GeometryType.COLLISION,
+                                          package_dirs=mesh_package_dirs(m.urdf_path))
+        link = [self.model.frames[g.parentFrame].name for g in self.geom.geometryObjects]
+        watched = {frozenset(m.pair_links[k]) for a in m.arms for k in m.robot_pairs[a]}
+        self.links = []
+        for i in range(len(link)):
+            for j in range(i + 1, len(link)):
+                if frozenset((link[i], link[j])) in watched:
+                    self.geom.addCollisionPair(pin.CollisionPair(i, j))
+                    self.links.append((link[i], link[j]))
+        self.data, self.gdata = self.model.createData(), pin.GeometryData(self.geom)
+
+    def min_distance(self, q: np.ndarray) -> tuple[float, tuple[str, str]]:
+        pin.computeDistances(self.model, self.data, self.geom, self.gdata, q)
+        d = [r.min_distance for r in self.gdata.distanceResults]
+        k = int(np.argmin(d))
+        return float(d[k]), self.links[k]
+
+
+def _armed(sup: Supervisor) -> tuple[float, int]:
+    """Armed with neutral sticks, then the deadman pressed: the state in which motion may pass."""
+    t, seq = 0.0, 1
+    assert sup.operator.arm(255, OperatorInput(stamp_s=t, seq=seq)).ok
+    return t, seq
+
+
+def _drive(sup: Supervisor, m: RobotModel, arm: str, target: np.ndarray, ticks: int) -> list[np.ndarray]:
+    """``ticks`` joint requests for ``target`` on ``arm``'s joints, deadman held; the setpoints let through."""
+    t, seq = _armed(sup)
+    group = tuple(int(i) for i in m.arm_q_indices[arm])
+    out = []
+    for n in range(ticks):
+        t += DT
+        seq += 1
+        held = frozenset({"deadman"}) if n > 0 else frozenset()     # a fresh press after one tick up
+        inp = OperatorInput(stamp_s=t, held=held, seq=seq)
+        q_des = sup.q_setpoint.copy()
+        q_des[list(group)] = target[list(group)]
+        res = sup.tick(MotionRequest("joint", q_des, arm=arm, group=group), inp, t, 0.1)
+        out.append(res.q_setpoint.copy())
+    return out
+
+
+def test_an_arm_driven_through_its_wall_stops_at_it():
+    """untucked -> neutral on the left arm carries its gripper 0.9 m ahead of the shoulder; with the box's front
+    face at 0.8 m it stops there (the published geometry's tool frame, computed by Pinocchio on the URDF)."""
+    cfg, m, presets = _baxter()
+    box = cfg.safety.arm_walls["left_arm"]
+    upper = (0.8, box.upper_m[1], box.upper_m[2])
+    safety = dataclasses.replace(cfg.safety, arm_walls={**cfg.safety.arm_walls,
+                                                        "left_arm": dataclasses.replace(box, upper_m=upper)})
+    sup = Supervisor(m, safety, DT)
+    q0 = presets.full_configuration({"left_arm": "untucked", "right_arm": "untucked"})
+    target = presets.full_configuration({"left_arm": "neutral", "right_arm": "untucked"})
+    sup.seed(q0)
+    path = _drive(sup, m, "left_arm", target, 600)
+    full = pin.buildModelFromUrdf(str(m.urdf_path))
+    data = full.createData()
+    base, tool = full.getFrameId("left_arm_mount"), full.getFrameId("left_gripper")
+
+    def x_of(q):
+        pin.framesForwardKinematics(full, data, q)
+        return float(data.oMf[base].actInv(data.oMf[tool].translation)[0])
+
+    xs = [x_of(q) for q in path]
+    assert x_of(q0) < 0.4 and max(xs) > 0.75, "the arm moved toward the wall"     # not vacuous
+    assert max(xs) <= 0.8 + safety.wall_tolerance_m, max(xs)
+    assert xs[-1] >= 0.8 - 0.005                 # held against the wall (the wrist may still roll: it stays put)
+    # and without the wall it goes on to the preset (the wall is what stopped it)
+    free = Supervisor(m, cfg.safety, DT)
+    free.seed(q0)
+    assert max(x_of(q) for q in _drive(free, m, "left_arm", target, 600)) > 0.85
+
+
+def test_an_arm_driven_into_the_other_arm_never_comes_closer_than_d0_on_the_published_geometry():
+    """The left arm driven toward a configuration 2 cm or more inside the right arm (seeded): whatever it meets
+    first on the way (the right arm, the torso, its own links), every watched pair stays at d0 or more on the
+    published geometry, and it stops there rather than short of it."""
+    cfg, m, presets = _baxter()
+    sup = Supervisor(m, cfg.safety, DT)
+    q0 = presets.full_configuration({"left_arm": "untucked", "right_arm": "untucked"})
+    oracle = _Published(m)
+    # the target: the first seeded left-arm configuration whose left arm is inside the right arm (published
+    # geometry, at least 2 cm deep)
+    rng = np.random.default_rng(20261220)
+    idx = m.arm_q_indices["left_arm"]
+    for _ in range(2000):
+        target = q0.copy()
+        target[idx] = rng.uniform(m.lower[idx], m.upper[idx])
+        d_target, target_pair = oracle.min_distance(target)
+        if d_target < -0.02 and any(ln.startswith(("right_", "r_gripper")) for ln in target_pair):
+            break
+    else:
+        pytest.fail("no seeded configuration puts the left arm into the right one")
+    sup.seed(q0)
+    path = _drive(sup, m, "left_arm", target, 800)
+    d = [oracle.min_distance(q) for q in path[::4]]
+    moved = np.abs(path[-1] - q0).max()
+    assert moved > 0.3, "the arm moved toward the other"
+    worst, pair = min(d)
+    assert worst >= cfg.safety.d0_m - 1e-4, (worst, pair)
+    assert min(m.min_distance(path[-1], a).distance_m for a in m.arms) < cfg.safety.threshold_m, \
+        "it stopped at the other arm, not short of it"
+    print(f"target {-1e3 * d_target:.0f} mm deep ({target_pair}); closest let through {1e3 * worst:.1f} mm on the "
+          f"published geometry ({pair}; d0 {1e3 * cfg.safety.d0_m:.0f} mm)")
+
+
+@pytest.mark.parametrize("joint", ["left_s1", "left_e1"])
+def test_each_joint_stops_inside_its_published_limit(joint):
+    cfg, m, presets = _baxter()
+    sup = Supervisor(m, cfg.safety, DT)
+    q0 = presets.full_configuration({"left_arm": "untucked", "right_arm": "untucked"})
+    sup.seed(q0)
+    i = m.q_index(joint)
+    target = q0.copy()
+    target[i] = m.upper[i] + 1.0
+    full = pin.buildModelFromUrdf(str(m.urdf_path))
+    hi = float(full.upperPositionLimit[full.joints[full.getJointId(joint)].idx_q])
+    path = _drive(sup, m, "left_arm", target, 400)
+    reached = max(q[i] for q in path)
+    assert reached > q0[i] + 0.1, "the joint moved toward its limit"
+    assert reached <= hi - cfg.safety.joint_margin_rad + 1e-9, (reached, hi)
