@@ -160,3 +160,76 @@ def test_each_joint_stops_inside_its_published_limit(joint):
     reached = max(q[i] for q in path)
     assert reached > q0[i] + 0.1, "the joint moved toward its limit"
     assert reached <= hi - cfg.safety.joint_margin_rad + 1e-9, (reached, hi)
+
+
+def test_the_teleop_drives_either_arm_in_cartesian_mode_and_the_wall_holds():
+    """The operator's stick on Baxter: Cartesian mode pushes the left gripper forward (its base frame's x)
+    until the 0.6 m wall holds it (without it the arm reaches 0.73 m, where it halts for the singularity);
+    'select other arm' at rest switches to the right arm, which then moves while the left stays put. The teleop
+    takes the arms, tool frames and grippers from the description."""
+    from onboard.teleop.config import TeleopConfig
+    from onboard.teleop.controller import TeleopController
+
+    cfg, m, presets = _baxter()
+    box = cfg.safety.arm_walls["left_arm"]
+    safety = dataclasses.replace(cfg.safety, arm_walls={
+        **cfg.safety.arm_walls, "left_arm": dataclasses.replace(box, upper_m=(0.6, box.upper_m[1], box.upper_m[2]))})
+    sup = Supervisor(m, safety, DT)
+    tel = TeleopController(m, presets, TeleopConfig(initial_arm="left_arm"), DT)
+    q0 = presets.full_configuration({"left_arm": "untucked", "right_arm": "untucked"})
+    sup.seed(q0)
+    t, seq = _armed(sup)
+
+    def step(held=frozenset({"deadman"}), pressed=frozenset(), **axes):
+        nonlocal t, seq
+        t += DT
+        seq += 1
+        inp = OperatorInput(stamp_s=t, held=held, pressed=pressed, seq=seq, **axes)
+        return sup.tick(tel.step(inp, sup.q_setpoint), inp, t, 0.1)
+
+    def tool_x(arm, q):
+        m.forward(q)
+        d = m.description.arm(arm)
+        base, tool = m.data.oMf[m.frame_ids[d.base_frame]], m.data.oMf[m.frame_ids[d.tool_frame]]
+        return float(base.actInv(tool.translation)[0])
+
+    step(held=frozenset())                                   # deadman up once: the next press is fresh
+    outs = [step(x=1.0) for _ in range(500)]
+    xs = [tool_x("left_arm", o.q_setpoint) for o in outs]
+    assert xs[-1] > 0.595 and max(xs) <= 0.6 + safety.wall_tolerance_m, (xs[-1], max(xs))
+    assert "WALL_CONTACT" in outs[-1].status.codes, outs[-1].status.codes
+    q_left = sup.q_setpoint.copy()
+    for _ in range(20):                                      # sticks released, at rest
+        step()
+    step(pressed=frozenset({"select_other_arm"}))
+    for _ in range(5):
+        step()
+    assert tel.state.arm == "right_arm"
+    r0 = tool_x("right_arm", sup.q_setpoint)
+    for _ in range(200):
+        out = step(x=1.0)
+    assert tool_x("right_arm", out.q_setpoint) > r0 + 0.1
+    left = m.arm_q_indices["left_arm"]
+    assert np.abs(out.q_setpoint[left] - q_left[left]).max() < 1e-3   # the left arm stayed (its wrist may settle)
+
+
+def test_the_gripper_button_moves_both_fingers_of_a_mimic_gripper():
+    from onboard.teleop.config import TeleopConfig
+    from onboard.teleop.controller import TeleopController
+
+    cfg, m, presets = _baxter()
+    sup = Supervisor(m, cfg.safety, DT)
+    tel = TeleopController(m, presets, TeleopConfig(initial_arm="left_arm"), DT)
+    sup.seed(presets.full_configuration({"left_arm": "untucked", "right_arm": "untucked"}))
+    t, seq = _armed(sup)
+    lead, follow = m.q_index("l_gripper_l_finger_joint"), m.q_index("l_gripper_r_finger_joint")
+    q0 = sup.q_setpoint.copy()
+    for n in range(200):
+        t += DT
+        seq += 1
+        held = frozenset({"deadman", "gripper_open"}) if n > 0 else frozenset()
+        inp = OperatorInput(stamp_s=t, held=held, seq=seq)
+        out = sup.tick(tel.step(inp, sup.q_setpoint), inp, t, 0.1)
+    q = out.q_setpoint
+    assert abs(q[lead] - q0[lead]) > 0.005, "the driven finger moved"
+    assert q[follow] == pytest.approx(-q[lead], abs=1e-9)     # multiplier -1: the other finger with it

@@ -367,7 +367,7 @@ class CompiledClearanceCheck(ClearanceCheck):
         wjoint, wplace, wbjoint, wbplace, wlo, whi, wrad = [], [], [], [], [], [], []
         for arm, frame in frames:
             f = pm.frames[model.frame_ids[frame]]
-            b = pm.frames[model.frame_ids[f"{arm}_base"]]
+            b = pm.frames[model.frame_ids[model.description.arm(arm).base_frame]]
             wjoint.append(f.parentJoint)
             wplace.append(_homogeneous(f.placement))
             wbjoint.append(b.parentJoint)

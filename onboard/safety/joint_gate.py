@@ -24,7 +24,7 @@ class JointGate:
         self.dt_s = dt_s
         self.lo = model.lower + cfg.joint_margin_rad
         self.hi = model.upper - cfg.joint_margin_rad
-        for name in model.gripper_joints.values():   # prismatic (m): a margin in rad makes no sense, use 1 mm
+        for name in model.prismatic_joints:   # (m): a margin in rad makes no sense, use 1 mm
             i = model.q_index(name)
             self.lo[i], self.hi[i] = model.lower[i] + 1e-3, model.upper[i] - 1e-3
         self.v_step = model.velocity_limit * cfg.velocity_scale * dt_s

@@ -78,7 +78,7 @@ def displacement_weights(model: RobotModel) -> np.ndarray:
     """Per joint: metres of point displacement per unit of joint error (the lever arm; 1 for the prismatic
     grippers)."""
     w = lever_arms(model)
-    for name in model.gripper_joints.values():
+    for name in model.prismatic_joints:
         w[model.q_index(name)] = 1.0
     return np.maximum(w, 1e-3)
 

@@ -243,7 +243,7 @@ class Supervisor:
         positions = self.walls.positions()
         if move and request.tool_twist is not None and request.arm is not None:
             arm = request.arm
-            i = [f for _, f in self.walls.frames].index(f"{arm}_tool")
+            i = [f for _, f in self.walls.frames].index(m.description.arm(arm).tool_frame)
             tw = np.asarray(request.tool_twist, dtype=float)
             tw2 = self.walls.clip_twist(arm, positions[i], tw, st)
             if np.any(tw2 != tw):

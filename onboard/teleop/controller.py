@@ -147,6 +147,12 @@ class TeleopController:
         group = list(self.model.arm_q_indices[arm]) if mode in ("cartesian", "joint") else []
         if grip:
             group.append(g)
+            # a gripper whose second finger mimics the first (URDF <mimic>): both move
+            master = self.model.joint_names[g]
+            followers = [self.model.q_index(j) for j, (lead, _, _) in self.model.mimic.items() if lead == master]
+            if followers:
+                self.model.apply_mimic(q_des)
+                group.extend(followers)
         for idx, (up, down) in zip(self._flipper_idx, flipper_buttons, strict=False):
             if up in held or down in held:
                 group.append(int(idx))
