@@ -232,4 +232,45 @@ def test_the_gripper_button_moves_both_fingers_of_a_mimic_gripper():
         out = sup.tick(tel.step(inp, sup.q_setpoint), inp, t, 0.1)
     q = out.q_setpoint
     assert abs(q[lead] - q0[lead]) > 0.005, "the driven finger moved"
-    assert q[follow] == pytest.approx(-q[lead], abs=1e-9)     # multiplier -1: the other finger with it
+    assert q[follow] == pytest.approx(-q[lead], abs=1e-9), (q[lead], q[follow], q0[lead], q0[follow])
+
+
+def test_a_preset_switch_of_both_arms_is_planned_and_every_state_of_it_is_safe_on_the_published_geometry():
+    """untucked -> neutral for both of Baxter's arms (the planner's space: the union of the arms it switches,
+    14 joints), inside the walls; the executed path, sampled every 0.5 deg, keeps every watched pair at d0 or
+    more on the published geometry and every walled frame inside its box."""
+    from onboard.planning.config import PlannerConfig
+    from onboard.planning.planner import SwitchPlanner
+    from onboard.planning.request import SwitchRequest
+    from onboard.planning.rrt_connect import seed_ompl
+
+    cfg, m, presets = _baxter()
+    seed_ompl(15)
+    pl = SwitchPlanner(m, presets, dataclasses.replace(PlannerConfig(), budget_s=60.0, roadmap_nodes=0),
+                       threshold_m=cfg.safety.threshold_m, ground_threshold_m=cfg.safety.ground_threshold_m,
+                       safety=cfg.safety)
+    pl.max_states = 200_000
+    q0 = presets.full_configuration({"left_arm": "untucked", "right_arm": "untucked"})
+    path = pl.plan(q0, SwitchRequest(presets={"left_arm": "neutral", "right_arm": "neutral"}))
+    goal = presets.full_configuration({"left_arm": "neutral", "right_arm": "neutral"})
+    assert np.abs(path.waypoints[-1] - goal).max() < 1e-9 and np.abs(path.waypoints[0] - q0).max() < 1e-9
+    assert len(m.planning_q_indices) == 14
+    oracle = _Published(m)
+    walls = pl.validity.walls
+    step = np.radians(0.5)
+    # and a random safe configuration of both arms (paper 5.3), drawn where the start can reach
+    random_path = pl.plan(q0, SwitchRequest(random_seed=7))
+    for p in (path, random_path):
+        worst = (np.inf, None)
+        for a, b in zip(p.waypoints[:-1], p.waypoints[1:], strict=True):
+            n = max(1, int(np.ceil(np.abs(b - a).max() / step)))
+            for s in np.linspace(0.0, 1.0, n + 1):
+                q = m.apply_mimic(a + s * (b - a))
+                d, pair = oracle.min_distance(q)
+                worst = min(worst, (d, pair))
+                m.forward(q)
+                assert walls.excess(walls.positions()).max() <= cfg.safety.wall_tolerance_m
+        print(f"planned in {p.search_time_s:.2f} s ({len(p.waypoints)} waypoints, {p.method}); closest on the "
+              f"published geometry {1e3 * worst[0]:.1f} mm ({worst[1]})")
+        assert worst[0] >= cfg.safety.d0_m, worst
+    assert np.abs(random_path.waypoints[-1] - q0).max() > 0.3      # it went somewhere

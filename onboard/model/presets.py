@@ -75,13 +75,15 @@ class Presets:
         q = self.apply(q, "long_arm", long_arm)
         return self.apply(q, "short_arm", short_arm)
 
-    def full_configuration(self, names: dict[str, str], base: np.ndarray | None = None) -> np.ndarray:
-        """``base`` (default: neutral) with each arm of ``names`` in its preset and every arm's gripper open
-        (``[gripper] open``, within the gripper joint's limits); any number of arms."""
+    def full_configuration(self, names: dict[str, str], base: np.ndarray | None = None,
+                           open_grippers: bool = True) -> np.ndarray:
+        """``base`` (default: neutral) with each arm of ``names`` in its preset and, with ``open_grippers``,
+        every arm's gripper open (``[gripper] open``, within the gripper joint's limits); any number of arms;
+        mimic joints follow."""
         q = self.model.neutral() if base is None else np.array(base, dtype=float)
         for arm, name in names.items():
             q = self.apply(q, arm, name)
-        for a in self.model.description.arms:
+        for a in self.model.description.arms if open_grippers else ():
             if a.gripper_joint is not None:
                 i = self.model.q_index(a.gripper_joint)
                 q[i] = min(max(self.gripper_open_m, self.model.lower[i]), self.model.upper[i])

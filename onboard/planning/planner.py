@@ -130,17 +130,21 @@ class SwitchPlanner:
             return self._template.copy()
         if self.presets is None:
             return self.model.neutral()
-        return self.presets.configuration(self.presets.names("long_arm")[0], self.presets.names("short_arm")[0])
+        return self.presets.full_configuration({a: self.presets.names(a)[0] for a in self.model.arms},
+                                               open_grippers=False)
 
     def roadmap_seeds(self) -> list[np.ndarray]:
-        """Nodes the roadmap starts from: every pair of presets (planning joints)."""
+        """Nodes the roadmap starts from: every combination of the arms' presets (planning joints)."""
         if self._seeds is not None:
             return [x.copy() for x in self._seeds]
         if self.presets is None:
             return []
         free = self.model.planning_q_indices
-        return [self.presets.configuration(a, b)[free] for a in self.presets.names("long_arm")
-                for b in self.presets.names("short_arm")]
+        base = self.template()
+        combos: list[dict[str, str]] = [{}]
+        for a in self.model.arms:
+            combos = [{**c, a: n} for c in combos for n in self.presets.names(a)]
+        return [self.presets.full_configuration(c, base, open_grippers=False)[free] for c in combos]
 
     def roadmap_key(self) -> str:
         m, v, cfg = self.model, self.validity, self.config

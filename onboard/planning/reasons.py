@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from onboard.model.collision_check import Blocker, FreeJointCheck
-from onboard.model.robot_model import ARMS, RobotModel
+from onboard.model.robot_model import RobotModel
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ def disconnection_reason(model: RobotModel, validity, q_start: np.ndarray, goal:
     s_comp = rm.components(answer.start_nodes)
     g_comp = rm.components(answer.goal_nodes)
     arms = []
-    for arm in ARMS:
+    for arm in model.arms:
         pos = [free.index(int(i)) for i in model.arm_q_indices[arm]]
         if np.allclose(xs[pos], xg[pos]):
             continue

@@ -3,29 +3,40 @@ optionally with one arm locked where it is."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from onboard.model.presets import Presets, UnknownPresetError
-from onboard.model.robot_model import ARMS, RobotModel
+from onboard.model.robot_model import RobotModel
 from onboard.planning.errors import BadSwitchRequestError, UnknownPresetRequestError
 
 
 @dataclass(frozen=True)
 class SwitchRequest:
-    """``long_arm`` / ``short_arm``: preset names (None: that arm's goal is ``goal_q`` or where it is now).
+    """``presets``: arm -> preset name, for any arm of the description (an arm not named keeps its goal from
+    ``goal_q`` or where it is now); ``long_arm`` / ``short_arm``: the same for our robot's two arms.
     ``goal_q``: a full configuration (RobotModel.joint_names order); only its arm joints are used.
-    ``lock``: an arm that must not move at all (the planner then searches only the other arm's 6 joints)."""
+    ``lock``: an arm that must not move at all (the planner then searches only the other arms' joints)."""
 
     long_arm: str | None = None
     short_arm: str | None = None
     goal_q: np.ndarray | None = None
     lock: str | None = None
-    random_seed: int | None = None  # goal: a seeded random safe configuration of both arms (paper 5.3)
+    random_seed: int | None = None  # goal: a seeded random safe configuration of every arm (paper 5.3)
+    presets: Mapping[str, str] | None = None
+
+    def arm_presets(self) -> dict[str, str]:
+        """Every arm's requested preset (``presets``, then ``long_arm`` / ``short_arm``)."""
+        out = dict(self.presets or {})
+        for arm, name in (("long_arm", self.long_arm), ("short_arm", self.short_arm)):
+            if name is not None:
+                out[arm] = name
+        return out
 
     def describe(self) -> str:
-        parts = [f"{a}={n}" for a, n in (("long_arm", self.long_arm), ("short_arm", self.short_arm)) if n]
+        parts = [f"{a}={n}" for a, n in self.arm_presets().items() if n]
         if self.goal_q is not None:
             parts.append("explicit goal")
         if self.random_seed is not None:
@@ -48,15 +59,18 @@ def check_configuration(model: RobotModel, q: np.ndarray, what: str) -> np.ndarr
 
 def resolve_goal(model: RobotModel, presets: Presets | None, q_start: np.ndarray, request: SwitchRequest) -> np.ndarray:
     """The full goal configuration: ``q_start`` with the requested arm joints replaced."""
-    if request.lock is not None and request.lock not in ARMS:
-        raise BadSwitchRequestError(f"lock={request.lock!r} is not an arm; use one of {', '.join(ARMS)} or none")
+    if request.lock is not None and request.lock not in model.arms:
+        raise BadSwitchRequestError(f"lock={request.lock!r} is not an arm; use one of {', '.join(model.arms)} "
+                                    "or none")
     goal = np.array(q_start, dtype=float)
     if request.goal_q is not None:
         g = check_configuration(model, request.goal_q, "goal_q")
         goal[model.planning_q_indices] = g[model.planning_q_indices]
-    for arm, name in (("long_arm", request.long_arm), ("short_arm", request.short_arm)):
+    for arm, name in request.arm_presets().items():
         if name is None:
             continue
+        if arm not in model.arms:
+            raise BadSwitchRequestError(f"{arm!r} is not an arm of this robot; its arms are {', '.join(model.arms)}")
         if presets is None:
             raise UnknownPresetRequestError(f"no presets loaded; cannot switch {arm} to {name!r}")
         try:

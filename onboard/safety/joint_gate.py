@@ -33,6 +33,8 @@ class JointGate:
             a[model.q_index(name)] = cfg.flipper_accel_limit_rad_s2
         for name in model.gripper_joints.values():
             a[model.q_index(name)] = cfg.gripper_accel_limit_m_s2
+        for name, (lead, _, _) in model.mimic.items():   # a mimic joint brakes as its lead does
+            a[model.q_index(name)] = a[model.q_index(lead)]
         self.accel = a
         self.a_step = a * dt_s * dt_s
 
