@@ -104,20 +104,16 @@ def test_each_cover_contains_the_published_mesh_and_the_parts_contain_every_tria
 
 
 def _against_exact(m: RobotModel, configurations: int = 150) -> tuple[int, list[float]]:
-    """Per link pair the supervisor watches, at seeded configurations: assert ours <= coal on the published
-    geometry (meshes as triangle BVHs); return the number of distances compared and, per configuration, how
-    much closer than the mesh our torso is (its worst pair)."""
-    model, geom = _exact(m.urdf_path)
-    glink = [model.frames[g.parentFrame].name for g in geom.geometryObjects]
+    """Per link pair the supervisor watches, at seeded configurations: assert ours <= the independent oracle's
+    (``onboard/record/oracle.py`` on the published geometry: meshes as triangle BVHs, the URDF's cylinders);
+    return the number of distances compared and, per configuration, how much closer than the mesh our torso is
+    (its worst pair within 0.3 m)."""
+    from onboard.record.oracle import GeometryOracle
+
+    oracle = GeometryOracle(urdf_path=m.urdf_path, arm_base_links={a.name: a.base_frame for a in m.description.arms},
+                            tool_frames={a.name: a.tool_frame for a in m.description.arms})
     watched = {frozenset(m.pair_links[k]) for a in m.arms for k in m.group_pairs[a]
                if "ground" not in m.pair_links[k]}
-    exact_pairs = []
-    for i in range(len(glink)):
-        for j in range(i + 1, len(glink)):
-            if frozenset((glink[i], glink[j])) in watched:
-                geom.addCollisionPair(pin.CollisionPair(i, j))
-                exact_pairs.append(frozenset((glink[i], glink[j])))
-    data, gdata = model.createData(), pin.GeometryData(geom)
     rng = np.random.default_rng(15)
     checked, torso_gaps = 0, []
     for _ in range(configurations):
@@ -128,16 +124,19 @@ def _against_exact(m: RobotModel, configurations: int = 150) -> tuple[int, list[
                 key = frozenset(m.pair_links[k])
                 if key in watched:
                     ours[key] = min(ours.get(key, np.inf), d)
-        pin.computeDistances(model, data, geom, gdata, q)
         exact: dict[frozenset, float] = {}
-        for key, r in zip(exact_pairs, gdata.distanceResults, strict=True):
-            exact[key] = min(exact.get(key, np.inf), r.min_distance)
+        for d, li, lj, _ in oracle.pair_distances(q):
+            exact[frozenset((li, lj))] = min(exact.get(frozenset((li, lj)), np.inf), d)
         gap = 0.0
         for key, d in ours.items():
-            if not np.isfinite(d):      # not evaluated exactly: far (its bound above the horizon)
+            if not np.isfinite(d) or key not in exact:   # not evaluated exactly (far), or adjacent in the tree
                 continue
-            # 10 um: coal's GJK on cylinders converges to ~1 um
-            assert d <= exact[key] + 1e-5, (sorted(key), d, exact[key])
+            # 10 um: coal's GJK on cylinders converges to ~1 um (the oracle runs it to 1 nm). Penetrating pairs:
+            # both must say so (a penetration depth is EPA's estimate, to 1 nm in the oracle, coarser in ours)
+            if exact[key] < 0.0:
+                assert d < 1e-5, (sorted(key), d, exact[key])
+            else:
+                assert d <= exact[key] + 1e-5, (sorted(key), d, exact[key])
             checked += 1
             if "torso" in key and exact[key] < 0.3:     # near the torso, where it matters
                 gap = max(gap, exact[key] - d)

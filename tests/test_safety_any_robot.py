@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from onboard.config import REPO_ROOT, mesh_package_dirs
+from onboard.config import REPO_ROOT
 from onboard.model.description import RobotDescription
 from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
@@ -34,27 +34,31 @@ def _baxter():
 
 
 class _Published:
-    """Every pair the supervisor watches, on the published geometry: the smallest distance at q."""
+    """The independent oracle (``onboard/record/oracle.py``) on the published URDF and its meshes: every pair
+    not rigidly attached or adjacent in the tree is measured, except those the published SRDF
+    (``baxter_manipulation.srdf``, the makers') says touch by design (reasons Adjacent, Default: in contact at
+    the default pose, User: hand-given) and our "Gripper" pairs (two fingers of one gripper). Not ours: the
+    pairs our SRDF computed (Never, Always, ...) are claims this oracle tests. The smallest distance over both
+    arms at q."""
 
     def __init__(self, m: RobotModel) -> None:
-        self.model = pin.buildModelFromUrdf(str(m.urdf_path))
-        self.geom = pin.buildGeomFromUrdf(self.model, str(m.urdf_path), pin.GeometryType.COLLISION,
-                                          package_dirs=mesh_package_dirs(m.urdf_path))
-        link = [self.model.frames[g.parentFrame].name for g in self.geom.geometryObjects]
-        watched = {frozenset(m.pair_links[k]) for a in m.arms for k in m.robot_pairs[a]}
-        self.links = []
-        for i in range(len(link)):
-            for j in range(i + 1, len(link)):
-                if frozenset((link[i], link[j])) in watched:
-                    self.geom.addCollisionPair(pin.CollisionPair(i, j))
-                    self.links.append((link[i], link[j]))
-        self.data, self.gdata = self.model.createData(), pin.GeometryData(self.geom)
+        import xml.etree.ElementTree as ET
+
+        from onboard.record.oracle import GeometryOracle
+
+        desc = m.description
+        published = ET.parse(m.urdf_path.parents[1] / "srdf" / "baxter_manipulation.srdf").getroot()
+        ours = ET.parse(REPO_ROOT / "models/baxter/baxter.srdf").getroot()
+        given = [(dc.get("link1"), dc.get("link2")) for dc in published.iter("disable_collisions")
+                 if dc.get("reason") in ("Adjacent", "Default", "User")]
+        given += [(dc.get("link1"), dc.get("link2")) for dc in ours.iter("disable_collisions")
+                  if dc.get("reason") == "Gripper"]
+        self.oracle = GeometryOracle(urdf_path=m.urdf_path, arm_base_links={a.name: a.base_frame for a in desc.arms},
+                                     tool_frames={a.name: a.tool_frame for a in desc.arms}, excluded_link_pairs=given)
 
     def min_distance(self, q: np.ndarray) -> tuple[float, tuple[str, str]]:
-        pin.computeDistances(self.model, self.data, self.geom, self.gdata, q)
-        d = [r.min_distance for r in self.gdata.distanceResults]
-        k = int(np.argmin(d))
-        return float(d[k]), self.links[k]
+        best = min(self.oracle.arm_distances(q).values(), key=lambda r: r.distance_m)
+        return best.distance_m, best.pair
 
 
 def _armed(sup: Supervisor) -> tuple[float, int]:

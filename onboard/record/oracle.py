@@ -3,13 +3,15 @@
 ``onboard log check`` and the tests' oracles recompute geometry by this path so that a bug in
 :class:`onboard.model.robot_model.RobotModel` (its capsule cover, its sphere-bound pruning, the SRDF's disabled
 pairs, its snapshot caches) cannot hide itself (shared/DESIGN.md, "One geometry evaluation per configuration").
-Nothing here imports ``onboard.model``; the SRDF is never read.
+Nothing here imports ``onboard.model``; the SRDF is never read (a caller may pass the pairs a robot's maker
+states touch by design, e.g. a published SRDF's hand-given "User" pairs: never the computed ones).
 
 What it computes, from the URDF text alone:
 
 - **Geometry**: every ``<collision>`` element as the URDF gives it (cylinders stay cylinders, boxes boxes,
-  spheres spheres), loaded with ``pin.buildGeomFromUrdf`` on the full model (the continuous track joints
-  included, at angle 0: the sprockets are cylinders on their own axis, so the angle changes no distance).
+  spheres spheres, meshes triangle meshes: coal's BVH distance, no hull), loaded with ``pin.buildGeomFromUrdf``
+  on the full model (the continuous track joints included, at angle 0: the sprockets are cylinders on their own
+  axis, so the angle changes no distance).
 - **Pairs**: every pair of collision objects, minus the ones that cannot be meaningful. The exclusion rule,
   derived from the kinematic tree only:
 
@@ -104,20 +106,44 @@ def _lowest_point_z(shape: coal.CollisionGeometry, placement: pin.SE3) -> float:
         return float(c[2] - az * shape.halfLength - shape.radius * math.sqrt(max(0.0, 1.0 - az * az)))
     if isinstance(shape, coal.Capsule):
         return float(c[2] - abs(float(R[2, 2])) * shape.halfLength - shape.radius)
+    if isinstance(shape, coal.BVHModelBase):
+        v = _mesh_vertices(shape)
+        return float(np.min(v @ np.asarray(R)[2] + c[2]))
     raise ValueError(f"oracle: no lowest point for collision shape {type(shape).__name__}")
 
 
-class GeometryOracle:
-    """Exhaustive distances on the URDF's own geometry (see module docstring)."""
+def _mesh_vertices(shape: coal.CollisionGeometry) -> np.ndarray:
+    return np.array([np.asarray(v, dtype=float) for v in shape.vertices()], dtype=float).reshape(-1, 3)
 
-    def __init__(self, urdf_text: str | None = None, arm_base_links: Mapping[str, str] | None = None) -> None:
-        self.urdf_text = DEFAULT_URDF.read_text() if urdf_text is None else urdf_text
-        with tempfile.TemporaryDirectory(prefix="oracle-") as d:
-            path = Path(d) / "robot.urdf"
-            path.write_text(self.urdf_text)
-            self.model = pin.buildModelFromUrdf(str(path))
-            self.geom = pin.buildGeomFromUrdf(self.model, str(path), pin.GeometryType.COLLISION,
-                                              package_dirs=[])
+
+class GeometryOracle:
+    """Exhaustive distances on the URDF's own geometry (see module docstring).
+
+    ``urdf_path``: load the file itself (its meshes found beside it or as ``package://``; ``urdf_text`` is then
+    read from it). ``tool_frames``: each arm's walled tool frame (default ``<arm>_tool``). ``excluded_link_pairs``:
+    link pairs the robot's maker states may touch by design (an SRDF's hand-given pairs, e.g. reason "User"): not
+    measured. Computed pairs (adjacent, never, ...) are claims this oracle tests, so they are never passed here.
+    """
+
+    def __init__(self, urdf_text: str | None = None, arm_base_links: Mapping[str, str] | None = None, *,
+                 urdf_path: str | Path | None = None, tool_frames: Mapping[str, str] | None = None,
+                 excluded_link_pairs: Sequence[tuple[str, str]] = ()) -> None:
+        if urdf_path is not None:
+            from onboard.config import mesh_package_dirs
+
+            self.urdf_text = Path(urdf_path).read_text()
+            self.model = pin.buildModelFromUrdf(str(urdf_path))
+            self.geom = pin.buildGeomFromUrdf(self.model, str(urdf_path), pin.GeometryType.COLLISION,
+                                              package_dirs=mesh_package_dirs(urdf_path))
+        else:
+            self.urdf_text = DEFAULT_URDF.read_text() if urdf_text is None else urdf_text
+            with tempfile.TemporaryDirectory(prefix="oracle-") as d:
+                path = Path(d) / "robot.urdf"
+                path.write_text(self.urdf_text)
+                self.model = pin.buildModelFromUrdf(str(path))
+                self.geom = pin.buildGeomFromUrdf(self.model, str(path), pin.GeometryType.COLLISION,
+                                                  package_dirs=[])
+        self._given = {frozenset(p) for p in excluded_link_pairs}
         self.data = self.model.createData()
         self.limits = urdf_joint_limits(self.urdf_text)
         self.joint_names = tuple(n for n in self.model.names[1:])
@@ -130,6 +156,7 @@ class GeometryOracle:
         bases = ARM_BASE_LINKS if arm_base_links is None else dict(arm_base_links)
         self.arms = tuple(bases)
         self.arm_base = dict(bases)
+        self.tool_frames = dict(tool_frames) if tool_frames is not None else {a: f"{a}_tool" for a in self.arms}
         # an arm's links: every body frame whose chain of parent frames passes through the arm's base link
         self.arm_of_link: dict[str, str] = {}
         for f in self.model.frames:
@@ -207,10 +234,14 @@ class GeometryOracle:
                 box.append(np.zeros(3)), h.append(g.halfLength), r_side.append(0.0), r_all.append(g.radius)
             elif isinstance(g, coal.Sphere):
                 box.append(np.zeros(3)), h.append(0.0), r_side.append(0.0), r_all.append(g.radius)
+            elif isinstance(g, coal.BVHModelBase):   # a mesh: its lowest vertex (below, per configuration)
+                box.append(np.zeros(3)), h.append(0.0), r_side.append(0.0), r_all.append(0.0)
             else:
                 raise ValueError(f"oracle: no lowest point for collision shape {type(g).__name__}")
         self._g_box, self._g_h = np.array(box), np.array(h)
         self._g_rside, self._g_rall = np.array(r_side), np.array(r_all)
+        self._g_mesh = [(n, _mesh_vertices(objs[k].geometry)) for n, k in enumerate(ks)
+                        if isinstance(objs[k].geometry, coal.BVHModelBase)]
 
     def _exclusion(self, i: int, j: int) -> str:
         ji, jj = self.obj_joint[i], self.obj_joint[j]
@@ -218,6 +249,8 @@ class GeometryOracle:
             return "rigidly attached"
         if self.model.parents[ji] == jj or self.model.parents[jj] == ji:
             return "adjacent"
+        if frozenset((self.obj_link[i], self.obj_link[j])) in self._given:
+            return "touch by design (the maker's)"
         return ""
 
     # ------------------------------------------------------------------ configurations
@@ -279,6 +312,8 @@ class GeometryOracle:
         az = np.abs(R[:, 2, 2])
         low = (c[:, 2] - np.einsum("nk,nk->n", np.abs(R[:, 2, :]), self._g_box) - az * self._g_h
                - self._g_rside * np.sqrt(np.maximum(0.0, 1.0 - az * az)) - self._g_rall)
+        for n, v in self._g_mesh:
+            low[n] = float(np.min(v @ R[n, 2] + c[n, 2]))
         return low - self.ground_z
 
     def ground_distances(self, q: np.ndarray | None = None) -> dict[str, PairDistance]:
@@ -315,7 +350,7 @@ class GeometryOracle:
         """Tool frame (and ``extra_frames``) positions in their arm's base frame: ``{frame: xyz}``."""
         pin.framesForwardKinematics(self.model, self.data, q)
         out = {}
-        for frame in tuple(f"{a}_tool" for a in self.arms) + tuple(extra_frames):
+        for frame in tuple(self.tool_frames[a] for a in self.arms) + tuple(extra_frames):
             arm = self.arm_of_link.get(frame)
             if arm is None:
                 raise ValueError(f"oracle: frame {frame!r} is not on an arm of the URDF")
