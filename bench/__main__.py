@@ -12,7 +12,7 @@ import time
 import traceback
 from pathlib import Path
 
-ORDER = ["model", "tick", "planner", "can", "link", "record", "service"]
+ORDER = ["model", "tick", "robot", "planner", "can", "link", "record", "service"]
 OUT = Path(__file__).resolve().parent / "results.json"
 
 
