@@ -168,8 +168,25 @@ def test_the_robot_check_reads_the_description_and_names_what_stops_it(baxter, t
     assert "preset left_arm.neutral" in text and "preset right_arm.untucked" in text
     assert "left_arm walls (in left_arm_mount)" in text and "mesh torso_0: cut into" in text
     assert "joint l_gripper_r_finger_joint mimics l_gripper_l_finger_joint" in text
-    # the description, geometry, presets and walls pass; what is left is what the service cannot drive yet
-    assert sorted(p.where for p in report.problems) == ["drives", "service"], report.problems
+    assert "drives: 17 on buses left, right" in text      # one per joint, none for the mimic fingers
+    # the description, geometry, presets, walls and drives pass; what is left is what the service cannot drive yet
+    assert [p.where for p in report.problems] == ["service"], report.problems
+
+
+def test_its_drives_replace_ours_and_a_drive_for_a_joint_it_lacks_is_named(tmp_path):
+    from onboard.config import REPO_ROOT
+
+    cfg = load_config(REPO_ROOT / CONFIG)
+    assert set(cfg.motors.buses) == {"left", "right"} and "long_arm_turret" not in cfg.motors.nodes
+    assert cfg.motors.joint_names[:2] == ("head_pan", "left_s0")        # the configuration's order
+    bad = tmp_path / "baxter_typo.toml"
+    text = (REPO_ROOT / CONFIG).read_text().replace('\nleft_e1 = {', '\nleft_elbow = {')
+    text = text.replace('srdf = "baxter/baxter.srdf"', f'srdf = "{REPO_ROOT / "models/baxter/baxter.srdf"}"')
+    text = text.replace('presets = "baxter/presets.toml"', f'presets = "{REPO_ROOT / "models/baxter/presets.toml"}"')
+    text = text.replace('mesh_parts = "baxter/mesh_parts"', f'mesh_parts = "{REPO_ROOT / "models/baxter/mesh_parts"}"')
+    bad.write_text(text)
+    with pytest.raises(ConfigError, match=r"motors.nodes: unknown joint\(s\) left_elbow; known: head_pan, right_s0"):
+        load_config(bad)
 
 
 def test_the_torso_as_one_hull_puts_the_presets_in_collision(baxter, tmp_path):

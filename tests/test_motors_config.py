@@ -41,7 +41,10 @@ def _nodes_with(joint: str, **over):
         ({"nodes": _nodes_with("long_arm_elbow", node_id=127)}, "taken by motors.master_node_id"),
         ({"nodes": _nodes_with("long_arm_elbow", node_id=0)}, r"node_id = 0: must be in \[1, 127\]"),
         ({"nodes": _nodes_with("long_arm_elbow", mode="cst")}, "mode = 'cst': must be one of csp, csv"),
-        ({"nodes": {"tail_rotor": {"bus": "arm_long", "node_id": 9}}}, "unknown joint"),
+        # our robot's nodes plus one it does not have (another robot's nodes are checked against its URDF by
+        # load_config: tests/test_model_public_robot.py)
+        ({"nodes": {**_nodes_with("long_arm_elbow"), "tail_rotor": {"bus": "arm_long", "node_id": 19}}},
+         "unknown joint"),
         ({"nodes": _nodes_with("left_track", heartbeat_timeout_s=0.01)}, "heartbeat_timeout_s must exceed"),
         (
             {"buses": {"arm_long": {"interface": "pcan"}}},

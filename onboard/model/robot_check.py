@@ -227,7 +227,7 @@ def check(cfg) -> Report:
 
     # drives
     drives = set(cfg.motors.nodes)
-    known = set(model.joint_names) | set(desc.tracks)
+    known = (set(model.joint_names) | set(desc.tracks)) - set(model.mimic)   # a mimic joint: its lead's drive
     if drives & known:
         for j in sorted(known - drives):
             problems.append(Problem("drives", f"joint {j} has no drive in [motors.nodes]"))
@@ -238,9 +238,10 @@ def check(cfg) -> Report:
         problems.append(Problem("drives", f"no [motors.nodes] entry names a joint of {urdf.name}"))
     # what the layers above the model drive today
     if arms != tuple(ARMS):
-        problems.append(Problem("service", f"onboard run drives the arms {', '.join(ARMS)} (its teleop, planner, "
-                                           "link and CAN master are not description-driven yet, issue 15): this "
-                                           f"description ({', '.join(arms)}) can be checked, not driven"))
+        problems.append(Problem("service", f"onboard run drives the arms {', '.join(ARMS)} (the model, supervisor, "
+                                           "teleop and planner follow the description; the link's telemetry, the "
+                                           "service's wiring, the twin and the ground station do not yet, issue "
+                                           f"15): this description ({', '.join(arms)}) can be checked, not driven"))
     return Report(summary, list(dict.fromkeys(problems)))   # each once (a preset is met with every other's)
 
 

@@ -171,9 +171,11 @@ class MotorsConfig:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
-        """The fixed joint order of the master's arrays: :data:`JOINT_NAMES` filtered to the configured
-        nodes."""
-        return tuple(j for j in JOINT_NAMES if j in self.nodes)
+        """The fixed joint order of the master's arrays: for our robot :data:`JOINT_NAMES` filtered to the
+        configured nodes; for another robot (a node not in it) the nodes in the configuration's order."""
+        if set(self.nodes) <= set(JOINT_NAMES):
+            return tuple(j for j in JOINT_NAMES if j in self.nodes)
+        return tuple(self.nodes)
 
     def with_channels(self, channels: dict[str, str] | str) -> MotorsConfig:
         """A copy with other bus channels: a mapping bus -> channel, or a prefix giving ``<prefix>-<bus>``
@@ -188,8 +190,10 @@ class MotorsConfig:
             raise ConfigError("motors.buses: at least one bus is needed")
         if not self.nodes:
             raise ConfigError("motors.nodes: at least one node is needed")
+        # our robot's joints, when the nodes are ours (another robot's are checked against its URDF on loading,
+        # onboard/service/config.py)
         unknown = sorted(set(self.nodes) - set(JOINT_NAMES))
-        if unknown:
+        if unknown and set(self.nodes) & set(JOINT_NAMES):
             raise ConfigError(
                 f"motors.nodes: unknown joint(s) {', '.join(unknown)}; known: {', '.join(JOINT_NAMES)}"
             )

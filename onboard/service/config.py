@@ -82,14 +82,40 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     """Defaults from ``models/default.toml``, then ``path``'s keys, then ``overrides`` (a nested dict)."""
     data = read_toml(DEFAULT_CONFIG_PATH)
     if path is not None:
-        data = _merge(data, read_toml(path))
+        own = read_toml(path)
+        data = _merge(data, own)
+        # a file that describes its own robot ([robot]) gives its own drives: its [motors.nodes] and
+        # [motors.buses] replace ours instead of adding to them
+        if "robot" in own:
+            for key in ("nodes", "buses"):
+                if key in own.get("motors", {}):
+                    data["motors"][key] = own["motors"][key]
     if overrides:
         data = _merge(data, overrides)
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ConfigError(f"unknown configuration section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
     cfg = ServiceConfig(**{name: load_section(cls, data.get(name), name) for name, cls in SECTIONS.items()})
+    _check_drive_joints(cfg)
     if cfg.robot.arms and cfg.teleop.initial_arm not in cfg.robot.arms:
         raise ConfigError(f"teleop.initial_arm = {cfg.teleop.initial_arm!r} is not one of [robot].arms "
                           f"({', '.join(cfg.robot.arms)})")
     return cfg
+
+
+def _check_drive_joints(cfg: ServiceConfig) -> None:
+    """Every ``[motors.nodes]`` entry names a moving joint of the configured URDF when any does (read as XML; a
+    URDF that cannot be found or read is left to the model's loading, which names it)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(cfg.model.path(cfg.model.urdf)).getroot()
+    except (ConfigError, OSError, ET.ParseError):
+        return
+    joints = [j.get("name") for j in root.findall("joint") if j.get("type") in ("revolute", "continuous",
+                                                                                  "prismatic")]
+    unknown = [j for j in cfg.motors.nodes if j not in joints]
+    # none of them a joint of this URDF: the drive table is another robot's (e.g. ours while a command such as
+    # `robot srdf` reads a URDF alone); `robot check` and the CAN master's bring-up name that
+    if unknown and len(unknown) < len(cfg.motors.nodes):
+        raise ConfigError(f"motors.nodes: unknown joint(s) {', '.join(unknown)}; known: {', '.join(joints)}")
