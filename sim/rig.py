@@ -51,6 +51,7 @@ class SimRig:
         hardware: Mapping[str, JointHardware] | None = None,
         master_buses: Mapping[str, can.BusABC] | None = None,
         tolerant: bool = True,
+        urdf_path: str | None = None,
         **master_kwargs: Any,
     ) -> None:
         """``hardware``: the twin's physical facts per joint where they differ from the configuration (a
@@ -58,14 +59,18 @@ class SimRig:
         ``master_kwargs``: more DriveMaster arguments (e.g. ``following_error_window_rad``). ``tolerant``: the
         heartbeat consumer times (both ways) at least ``TOLERANT_HEARTBEAT_S`` and the PDO timeout at least
         ``TOLERANT_PDO_CYCLES``, so that a test rig on a shared, loaded host survives the 150-200 ms stalls
-        seen there; tests of those times read them from ``rig.config``. Benchmarks pass False."""
+        seen there; tests of those times read them from ``rig.config``. Benchmarks pass False. ``urdf_path``:
+        another robot's description (the twin's physics and the master's URDF limits; default ours)."""
         base = config or MotorsConfig()
         if tolerant:
             base = tolerant_motors(base)
         self.config = base.with_channels(f"rig-{uuid.uuid4().hex[:10]}")
+        more = {"urdf_path": str(urdf_path)} if urdf_path is not None else {}
         self.sim = SimulatedRobot(
-            self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware
+            self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware, **more
         )
+        if urdf_path is not None:
+            master_kwargs.setdefault("urdf_path", urdf_path)
         # the master keeps the twin's time (the wall clock unless a lockstep run held the twin back)
         master_kwargs.setdefault("clock", self.sim.clock)
         self.master = DriveMaster(self.config, buses=master_buses, frame_hook=frame_hook, **master_kwargs)
