@@ -186,13 +186,41 @@ def test_distances_never_exceed_the_exact_mesh_distances_and_equal_them_for_a_co
     assert seen_jaw_post > 50
 
 
-def test_the_compiled_kernels_step_aside_for_a_mesh_robot(probe):
-    from onboard.model.collision_check import PythonClearanceCheck, clearance_check
-    from onboard.safety.self_collision import compiled_measure
+def test_the_compiled_kernels_take_the_convex_covers_and_agree_with_the_python_paths(probe):
+    """The kernel builds each cover's hull from its vertices (vk_set_convex): the supervisor's compiled measure
+    and the planner's compiled clearance check answer as the Python paths do at 300 seeded configurations
+    (distances within 1e-6 m: GJK on the same hulls; the same near pairs; the same verdicts)."""
+    import dataclasses
 
+    from onboard.model.collision_check import CompiledClearanceCheck, PythonClearanceCheck, clearance_check
+    from onboard.model.native.build import load_kernel
+    from onboard.safety.config import SafetyConfig
+    from onboard.safety.self_collision import SelfCollision, compiled_measure
+
+    if load_kernel() is None:
+        pytest.skip("no C++ compiler here: the kernel is not built (the Python paths are used and tested)")
     _, m = probe
-    assert compiled_measure(m) is None                       # was: RuntimeError out of the supervisor's build
-    assert isinstance(clearance_check(m), PythonClearanceCheck)
+    assert compiled_measure(m) is not None
+    fast = clearance_check(m)
+    assert isinstance(fast, CompiledClearanceCheck)
+    slow = PythonClearanceCheck(m)
+    cfg = dataclasses.replace(SafetyConfig(), collision_watch_m=0.3)
+    comp, py = SelfCollision(m, cfg, 0.005, compiled=True), SelfCollision(m, cfg, 0.005, compiled=False)
+    rng = np.random.default_rng(21)
+    verdicts = set()
+    for _ in range(300):
+        q = m.random_q(rng)
+        a, b = comp.measure(q), py.measure(q)
+        assert set(a.near) == set(b.near)
+        for k in a.near:
+            assert a.near[k].distance_m == pytest.approx(b.near[k].distance_m, abs=1e-6)
+        for arm in m.arms:
+            assert a.robot[arm].distance_m == pytest.approx(b.robot[arm].distance_m, abs=1e-6)
+        for margins in ((0.05, 0.02), (0.005, 0.005)):
+            v = fast.use(*margins).is_valid(q)
+            assert v == slow.use(*margins).is_valid(q)
+            verdicts.add(v)
+    assert verdicts == {True, False}        # both answers seen: the comparison is not vacuous
 
 
 def test_a_flat_mesh_is_refused_with_the_link_named(tmp_path):

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
+from onboard.model.meshes import convex_points
 from onboard.model.robot_model import RobotModel, containing_cylinder
 
 SLACK_M = 1e-5  # margin added to every threshold: a check's "valid" implies exact distance >= threshold
@@ -278,7 +279,8 @@ def _homogeneous(M) -> np.ndarray:
 class CompiledClearanceCheck(ClearanceCheck):
     """The C++ kernel (``native/validity_kernel.cpp``); see the module docstring."""
 
-    SHAPES = {coal.Box: 0, coal.Cylinder: 1, coal.Capsule: 2, coal.Sphere: 3, coal.Halfspace: 4}
+    SHAPES = {coal.Box: 0, coal.Cylinder: 1, coal.Capsule: 2, coal.Sphere: 3, coal.Halfspace: 4,
+              coal.ConvexBase: 5, coal.Convex: 5}
 
     def __init__(self, model: RobotModel, walls=None, lib: ctypes.CDLL | None = None,
                  max_spheres: int = KERNEL_MAX_SPHERES, capsules: bool = True) -> None:
@@ -326,9 +328,10 @@ class CompiledClearanceCheck(ClearanceCheck):
                 gparam[i, :2] = (s.radius, s.halfLength)
             elif kind == 3:
                 gparam[i, 0] = s.radius
-            else:
+            elif kind == 4:
                 gparam[i, :3] = np.asarray(s.n)
                 gparam[i, 3] = s.d
+            # kind 5, a convex cover: its vertices are handed over after creation (vk_set_convex)
         # bounding spheres (as robot_model.py, _build_bounds): the containing cylinder in n pieces
         sjoint, slocal, srad, spheres_of = [], [], [], {}
         clocal, crad = np.zeros((ng, 3)), np.zeros(ng)   # and one sphere around the whole object
@@ -387,6 +390,14 @@ class CompiledClearanceCheck(ClearanceCheck):
                 f64(np.array(whi).reshape(-1, 3)), f64(wrad), model.nq, f64(clocal), f64(crad)]
         c_args = [a if isinstance(a, int) else a.ctypes.data_as(ctypes.c_void_p) for a in args]
         self._handle = ctypes.c_void_p(self._lib.vk_new(*c_args))
+        self._convex = []   # the vertex arrays handed over (kept alive with the kernel)
+        for i, g in enumerate(objs):
+            if gshape[i] == 5:
+                pts = np.ascontiguousarray(convex_points(g.geometry), dtype=np.float64)
+                self._convex.append(pts)
+                if self._lib.vk_set_convex(self._handle, i, len(pts), pts.ctypes.data_as(ctypes.c_void_p)) != 0:
+                    self._lib.vk_free(self._handle)
+                    raise RuntimeError(f"collision shape of {g.name}: the kernel could not rebuild its hull")
         if capsules:
             k0, k1, kr, kx = containing_capsules(model)
             self._lib.vk_set_capsules(self._handle, *(a.ctypes.data_as(ctypes.c_void_p)

@@ -81,7 +81,7 @@ double segment_distance2(const Eigen::Vector3d& p1, const Eigen::Vector3d& q1, c
 }
 
 enum JointType { REVOLUTE = 0, PRISMATIC = 1 };
-enum Shape { BOX = 0, CYLINDER = 1, CAPSULE = 2, SPHERE = 3, HALFSPACE = 4 };
+enum Shape { BOX = 0, CYLINDER = 1, CAPSULE = 2, SPHERE = 3, HALFSPACE = 4, CONVEX = 5 };
 
 struct Kernel {
   int nq = 0;
@@ -383,6 +383,7 @@ void* vk_new(int nj, const int* jparent, const int* jtype, const double* jaxis, 
       case CYLINDER: s = std::make_shared<coal::Cylinder>(a[0], 2 * a[1]); break;
       case CAPSULE: s = std::make_shared<coal::Capsule>(a[0], 2 * a[1]); break;
       case SPHERE: s = std::make_shared<coal::Sphere>(a[0]); break;
+      case CONVEX: s = std::make_shared<coal::Sphere>(1.0); break;  // a placeholder until vk_set_convex
       default: s = std::make_shared<coal::Halfspace>(coal::Vec3s(a[0], a[1], a[2]), a[3]); break;
     }
     s->computeLocalAABB();
@@ -495,6 +496,26 @@ void vk_set_capsules(void* h, const double* p0, const double* p1, const double* 
     k->kexact[g] = static_cast<char>(exact[g] != 0);
   }
   k->capsules = true;
+}
+
+// geometry object ``g`` (created as CONVEX) becomes the convex hull of ``n`` points (its joint-frame-free,
+// object-frame vertices: a mesh's convex cover, onboard/model/meshes.py); the pairs with it are rebuilt
+int vk_set_convex(void* h, int g, int n, const double* pts) {
+  auto* k = static_cast<Kernel*>(h);
+  if (g < 0 || static_cast<size_t>(g) >= k->shapes.size() || k->shapes_kind[g] != CONVEX || n < 4) return -1;
+  auto v = std::make_shared<std::vector<coal::Vec3s>>();
+  for (int i = 0; i < n; ++i) v->emplace_back(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]);
+  std::shared_ptr<coal::CollisionGeometry> s(coal::ConvexBase::convexHull(v, static_cast<unsigned>(n), false,
+                                                                          "Qt"));
+  if (!s) return -1;
+  s->computeLocalAABB();
+  k->shapes[g] = s;
+  for (size_t p = 0; p < k->pa.size(); ++p) {
+    if (k->pa[p] != g && k->pb[p] != g) continue;
+    k->calc[p] = coal::ComputeCollision(k->shapes[k->pa[p]].get(), k->shapes[k->pb[p]].get());
+    k->dcalc[p] = coal::ComputeDistance(k->shapes[k->pa[p]].get(), k->shapes[k->pb[p]].get());
+  }
+  return 0;
 }
 
 // per pair: a bitmask of the groups it belongs to (vk_measure returns each group's closest pair)
