@@ -182,12 +182,14 @@ MAX_PACE = 6.0   # ServiceRun.wait_for: a loop this many times slower than real 
 class ServiceRun:
     """The service on its own thread for the duration of a test."""
 
-    def __init__(self, tmp_path: Path, overrides: dict | None = None, signing_key: bytes | None = None) -> None:
+    def __init__(self, tmp_path: Path, overrides: dict | None = None, signing_key: bytes | None = None,
+                 config: Path | None = None) -> None:
+        """``config``: a configuration file (another robot's), under ``overrides``."""
         self.port = free_udp_port()
         self.log_path = tmp_path / "run.mcap"
         # the twin shares a VM whose hypervisor steals the CPU in bursts: tolerant CAN timeouts (LoopConfig)
         tolerant = {"loop": {"sim_tolerant_timeouts": True}}
-        self.cfg = load_config(overrides=tolerant if overrides is None else {
+        self.cfg = load_config(config, overrides=tolerant if overrides is None else {
             **overrides, "loop": {**tolerant["loop"], **overrides.get("loop", {})}})
         self.svc = OnboardService(self.cfg, sim=True, mavlink_url=f"udpin:127.0.0.1:{self.port}",
                                   log_path=self.log_path, signing_key=signing_key,

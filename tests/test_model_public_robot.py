@@ -165,7 +165,7 @@ def test_the_robot_check_reads_the_description_and_names_what_stops_it(baxter, t
     report = check(cfg)
     text = "\n".join(report.summary)
     assert "left_arm: joints left_s0, left_s1" in text and "tool frame left_gripper" in text
-    assert "preset left_arm.neutral" in text and "preset right_arm.untucked" in text
+    assert "preset left_arm.level" in text and "preset right_arm.untucked" in text
     assert "left_arm walls (in left_arm_mount)" in text and "mesh torso_0: cut into" in text
     assert "joint l_gripper_r_finger_joint mimics l_gripper_l_finger_joint" in text
     assert "drives: 17 on buses left, right" in text      # one per joint, none for the mimic fingers

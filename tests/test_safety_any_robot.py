@@ -86,7 +86,7 @@ def _drive(sup: Supervisor, m: RobotModel, arm: str, target: np.ndarray, ticks: 
 
 
 def test_an_arm_driven_through_its_wall_stops_at_it():
-    """untucked -> neutral on the left arm carries its gripper 0.9 m ahead of the shoulder; with the box's front
+    """untucked -> level on the left arm carries its gripper 0.9 m ahead of the shoulder; with the box's front
     face at 0.8 m it stops there (the published geometry's tool frame, computed by Pinocchio on the URDF)."""
     cfg, m, presets = _baxter()
     box = cfg.safety.arm_walls["left_arm"]
@@ -95,7 +95,7 @@ def test_an_arm_driven_through_its_wall_stops_at_it():
                                                         "left_arm": dataclasses.replace(box, upper_m=upper)})
     sup = Supervisor(m, safety, DT)
     q0 = presets.full_configuration({"left_arm": "untucked", "right_arm": "untucked"})
-    target = presets.full_configuration({"left_arm": "neutral", "right_arm": "untucked"})
+    target = presets.full_configuration({"left_arm": "level", "right_arm": "untucked"})
     sup.seed(q0)
     path = _drive(sup, m, "left_arm", target, 600)
     full = pin.buildModelFromUrdf(str(m.urdf_path))

@@ -24,6 +24,7 @@ class Presets:
         model's description; a name defined in both is refused. ``path`` may be missing when the SRDF has them."""
         data = read_toml(path) if Path(path).exists() or not model.description.presets else {}
         self.model = model
+        self.path = Path(path)
         self.by_arm: dict[str, dict[str, np.ndarray]] = {}
         for arm in model.arms:
             joints = model.description.arm(arm).joints
@@ -55,6 +56,11 @@ class Presets:
 
     def names(self, arm: str) -> list[str]:
         return sorted(self.by_arm[arm])
+
+    def in_order(self, arm: str) -> list[str]:
+        """``arm``'s presets in the order the files give them (the TOML's, then the SRDF's): the first is where
+        the service starts, the first two are the dialect's presets 0 and 1."""
+        return list(self.by_arm[arm])
 
     def get(self, arm: str, name: str) -> np.ndarray:
         """The preset's values for ``arm``'s joints."""

@@ -89,7 +89,7 @@ class ConfigurationSwitch:
                 "planner_model must not be the control loop's RobotModel (Pinocchio data is not "
                 "thread-safe); pass a second instance"
             )
-        worker_presets = Presets(worker_model) if presets is not None else None
+        worker_presets = Presets(worker_model, presets.path) if presets is not None else None
         # with ``safety``, planned paths also stay inside the supervisor's workspace walls
         self.planner = SwitchPlanner(worker_model, worker_presets, self.config, threshold_m, ground_threshold_m,
                                      safety)

@@ -189,7 +189,9 @@ def check_log(log: LogFile, tol: CheckTolerances | None = None, model: Any = Non
     # 2 + 3. walls and distances, with the independent oracle, on the setpoints and on the measured states
     safety = _safety_section(cfg_msg)
     if (lim.walls or lim.d0_m is not None) and (states or sps):
-        _check_geometry(urdf, safety, lim, tol, ep, rep, sps, states)
+        config = cfg_msg.get("config") if cfg_msg else None
+        robot = config.get("robot") if isinstance(config, dict) else None
+        _check_geometry(urdf, desc.get("srdf") if desc else None, robot, safety, lim, tol, ep, rep, sps, states)
     elif lim.walls or lim.d0_m is not None:
         rep.notes.append("no /setpoints or /joint_states in the log: walls and distance not checked")
 
@@ -215,6 +217,8 @@ def _number(safety: dict[str, Any], key: str, default: float | None) -> float | 
 
 def _check_geometry(
     urdf: str | None,
+    srdf: str | None,
+    robot: dict[str, Any] | None,
     safety: dict[str, Any],
     lim: SafetyLimits,
     tol: CheckTolerances,
@@ -223,9 +227,20 @@ def _check_geometry(
     sps: list[tuple[int, dict[str, Any]]],
     states: list[tuple[int, dict[str, Any]]],
 ) -> None:
-    from onboard.record.oracle import GeometryOracle
+    from onboard.record.oracle import ARM_BASE_LINKS, GeometryOracle, srdf_arms
 
-    oracle = GeometryOracle(urdf)
+    arms = list(robot.get("arms") or ()) if isinstance(robot, dict) else []
+    kw: dict[str, Any] = {}
+    if srdf and arms and set(arms) != set(ARM_BASE_LINKS):   # another robot: its arms from the logged SRDF
+        bases, tools, given = srdf_arms(srdf, arms)
+        kw = {"arm_base_links": bases, "tool_frames": tools, "excluded_link_pairs": given}
+        rep.notes.append(f"arms {', '.join(bases)} from the logged SRDF; {len(given)} pairs its makers say touch "
+                         "by design not measured")
+    try:
+        oracle = GeometryOracle(urdf, **kw)
+    except (ValueError, RuntimeError) as e:   # e.g. a mesh the log names that is not on this computer
+        rep.notes.append(f"walls and distances not checked: the logged URDF's geometry does not load here ({e})")
+        return
     if urdf is None:
         rep.notes.append("no /robot_description in the log: geometry from models/dualarm.urdf")
     d0 = lim.d0_m

@@ -116,6 +116,24 @@ def _mesh_vertices(shape: coal.CollisionGeometry) -> np.ndarray:
     return np.array([np.asarray(v, dtype=float) for v in shape.vertices()], dtype=float).reshape(-1, 3)
 
 
+# SRDF reasons that state a maker's "these touch by design" (not a computed claim the oracle should test)
+GIVEN_REASONS = ("User", "Default", "Gripper")
+
+
+def srdf_arms(srdf_text: str, arms: Sequence[str]) -> tuple[dict[str, str], dict[str, str], list[tuple[str, str]]]:
+    """From an SRDF's text: each of ``arms``' base and tool links (its group's ``<chain>``), and the pairs
+    disabled with a reason of :data:`GIVEN_REASONS`. Plain XML, not ``onboard.model``."""
+    root = ET.fromstring(srdf_text)
+    bases, tools = {}, {}
+    for g in root.findall("group"):
+        c = g.find("chain")
+        if g.get("name") in arms and c is not None:
+            bases[g.get("name")], tools[g.get("name")] = c.get("base_link"), c.get("tip_link")
+    given = [(dc.get("link1"), dc.get("link2")) for dc in root.iter("disable_collisions")
+             if dc.get("reason") in GIVEN_REASONS]
+    return bases, tools, given
+
+
 class GeometryOracle:
     """Exhaustive distances on the URDF's own geometry (see module docstring).
 
@@ -135,14 +153,16 @@ class GeometryOracle:
             self.model = pin.buildModelFromUrdf(str(urdf_path))
             self.geom = pin.buildGeomFromUrdf(self.model, str(urdf_path), pin.GeometryType.COLLISION,
                                               package_dirs=mesh_package_dirs(urdf_path))
-        else:
+        else:   # a URDF's text (e.g. from a log): package:// meshes are found in the package folders
+            from onboard.config import package_dirs
+
             self.urdf_text = DEFAULT_URDF.read_text() if urdf_text is None else urdf_text
             with tempfile.TemporaryDirectory(prefix="oracle-") as d:
                 path = Path(d) / "robot.urdf"
                 path.write_text(self.urdf_text)
                 self.model = pin.buildModelFromUrdf(str(path))
                 self.geom = pin.buildGeomFromUrdf(self.model, str(path), pin.GeometryType.COLLISION,
-                                                  package_dirs=[])
+                                                  package_dirs=[str(p) for p in package_dirs()])
         self._given = {frozenset(p) for p in excluded_link_pairs}
         self.data = self.model.createData()
         self.limits = urdf_joint_limits(self.urdf_text)

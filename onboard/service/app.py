@@ -44,7 +44,8 @@ from onboard.link.constants import (
 from onboard.link.dialect_loader import load_dialect
 from onboard.link.endpoint import MavlinkEndpoint
 from onboard.link.params import ParamStore
-from onboard.model import TRACK_JOINTS, Presets, RobotModel
+from onboard.model import Presets, RobotModel
+from onboard.model.description import RobotDescription
 from onboard.motors.buses import CanSpecError, open_buses
 from onboard.motors.errors import MotorsError
 from onboard.motors.faults import FaultReason
@@ -175,7 +176,7 @@ class OnboardService:
         # the GIL for about 0.5 s, which would starve the in-process twin's heartbeats once it runs
         load_dialect()
         try:
-            self.model = RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf))
+            self.model = self._load_model()
             self.presets = Presets(self.model, cfg.model.path(cfg.model.presets))
         except Exception as e:
             raise StartupError(f"robot model: {e}") from e
@@ -184,9 +185,9 @@ class OnboardService:
         srdf = cfg.model.path(cfg.model.srdf)
         self.record("/robot_description", T.robot_description(self.model.urdf_text, srdf.read_text()))
         self.reporter.config(cfg.to_log_dict(), source="models/default.toml")
-        q0 = self.presets.configuration("folded", "folded")
-        q0[self.model.q_index("long_arm_gripper")] = self.presets.gripper_open_m
-        q0[self.model.q_index("short_arm_gripper")] = self.presets.gripper_open_m
+        # the start: each arm in its "folded" preset (the first of its presets if it has none), grippers open
+        q0 = self.presets.full_configuration({a: "folded" if "folded" in self.presets.names(a)
+                                              else self.presets.in_order(a)[0] for a in self.model.arms})
         buses = self._open_buses(q0)
         self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
         try:
@@ -199,7 +200,8 @@ class OnboardService:
                                      for j in self.master.joint_names])
         self._csp = self._master_idx >= 0
         self.measured_age_ticks = np.zeros(self.model.nq)  # per joint: ticks since its drive's last TPDO
-        self._track_idx = [self.master.joint_names.index(j) for j in TRACK_JOINTS]
+        self._track_idx = [self.master.joint_names.index(j) for j in self.model.description.tracks
+                           if j in self.master.joint_names]
         for load in self.master.bus_loads.values():
             self.event("INFO", load.describe())
         self.teleop = TeleopController(self.model, self.presets, cfg.teleop, self.dt_s)
@@ -207,7 +209,7 @@ class OnboardService:
         self.switch = ConfigurationSwitch(
             self.model, self.presets, cfg.planning, threshold_m=cfg.safety.threshold_m,
             ground_threshold_m=cfg.safety.ground_threshold_m,
-            planner_model=RobotModel(cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)),
+            planner_model=self._load_model(),
             safety=cfg.safety)
         self.params = ParamStore(path=Path(self.param_file) if self.param_file else None)
         register_service_params(self.params, cfg)
@@ -254,6 +256,12 @@ class OnboardService:
                            f"MAVLink on {self.mavlink_url}, log {self.log_path}")
         return self.startup_s
 
+    def _load_model(self) -> RobotModel:
+        """The configured robot: its URDF, SRDF and [robot] table (any description)."""
+        cfg = self.cfg
+        urdf, srdf = cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)
+        return RobotModel(urdf, srdf, description=RobotDescription.load(urdf, srdf, cfg.robot))
+
     def _open_buses(self, q0: np.ndarray) -> dict[str, can.BusABC] | None:
         if self.sim:
             from sim.robot import SimulatedRobot
@@ -265,10 +273,12 @@ class OnboardService:
                             for n, c in chans.items()}
             sim_buses = {n: FastVirtualBus(channel=c, receive_own_messages=False)
                          for n, c in chans.items()}
-            initial = {j: float(q0[self.model.q_index(j)]) for j in self.model.joint_names}
+            initial = {j: float(q0[self.model.q_index(j)]) for j in self.model.joint_names
+                       if j in self.cfg.motors.nodes}     # the driven joints (a mimic joint has no drive)
             self.sim_robot = SimulatedRobot(self.cfg.motors, buses=sim_buses, realtime=self.sim_realtime,
                                             initial_positions=initial,
-                                            physics_hz=self.cfg.loop.sim_physics_hz)
+                                            physics_hz=self.cfg.loop.sim_physics_hz,
+                                            urdf_path=str(self.cfg.model.path(self.cfg.model.urdf)))
             if self.cfg.loop.sim_tolerant_timeouts:
                 # a loop slowed by a slow or shared host: on this 2-core VM the loop ran 3-4x late idle and 8x
                 # late for more than the drives' 32-interval window in a clean-clone run (every drive then
@@ -301,7 +311,7 @@ class OnboardService:
         demand, not with the range of recent setpoints."""
         lag_s = LAG_TICKS * self.dt_s
         w = self.supervisor.following_error_bounds + self.model.velocity_limit * self.cfg.safety.velocity_scale * lag_s
-        return {j: float(w[self.model.q_index(j)]) for j in self.model.joint_names}
+        return {j: float(w[self.model.q_index(j)]) for j in self.model.joint_names if j in self.cfg.motors.nodes}
 
     def _measured_q(self, fb, base: np.ndarray) -> np.ndarray:
         """The drives' positions in model order; a joint without a position reference reads ``base`` (its
@@ -443,7 +453,8 @@ class OnboardService:
         self.track_setpoint = out.track_velocity_rad_s
         pos_targets = np.where(self._csp, self.q_setpoint[np.maximum(self._master_idx, 0)], np.nan)
         vel_targets = np.full(len(self._master_idx), np.nan)
-        vel_targets[self._track_idx] = self.track_setpoint
+        if len(self._track_idx) == len(self.track_setpoint):    # a tracked base (none: a fixed or wheeled one)
+            vel_targets[self._track_idx] = self.track_setpoint
         fb = self.master.cycle(pos_targets, vel_targets)
         t4 = clock()
         self._report(stamp_ns, now, out, fb, request, inp, hb_age)

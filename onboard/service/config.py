@@ -24,11 +24,6 @@ from onboard.record.config import RecordConfig
 from onboard.safety.config import SafetyConfig
 from onboard.teleop.config import TeleopConfig
 
-_JOINTS = ("long_arm_turret", "long_arm_shoulder", "long_arm_elbow", "long_arm_wrist1", "long_arm_wrist2",
-           "long_arm_wrist3", "long_arm_gripper", "short_arm_yaw", "short_arm_shoulder", "short_arm_elbow",
-           "short_arm_wrist1", "short_arm_wrist2", "short_arm_wrist3", "short_arm_gripper", "front_flipper",
-           "rear_flipper")
-
 SECTIONS: dict[str, type] = {
     "loop": LoopConfig,
     "model": ModelConfig,
@@ -60,13 +55,15 @@ class ServiceConfig:
         d = to_dict(self)
         d["safety"]["walls"] = {
             arm: {"min_m": list(self.safety.wall_box(arm)[0]), "max_m": list(self.safety.wall_box(arm)[1])}
-            for arm in ("long_arm", "short_arm")
+            for arm in self.robot.arms
         }
         s = self.safety
         accel = {}
-        for j in _JOINTS:
-            accel[j] = (s.gripper_accel_limit_m_s2 if j.endswith("gripper") else
-                        s.flipper_accel_limit_rad_s2 if j.endswith("flipper") else s.arm_accel_limit_rad_s2)
+        for j, n in self.motors.nodes.items():   # a prismatic joint is a gripper's (m/s^2); tracks: velocity only
+            if j in self.robot.tracks:
+                continue
+            accel[j] = (s.gripper_accel_limit_m_s2 if n.lead_m > 0 else
+                        s.flipper_accel_limit_rad_s2 if j in self.robot.flippers else s.arm_accel_limit_rad_s2)
         d["safety"]["max_joint_accel_rad_s2"] = accel
         return d
 

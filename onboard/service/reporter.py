@@ -15,7 +15,7 @@ import can
 import numpy as np
 
 from onboard.link.telemetry import TelemetrySnapshot
-from onboard.model import ARMS, TRACK_JOINTS, RobotModel
+from onboard.model import RobotModel
 from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING
 from onboard.record import topics as T
 from onboard.record.recorder import Recorder
@@ -77,7 +77,8 @@ class Reporter:
         m = self.model
         self.record("/supervisor/status", SR.status_message(stamp_ns, tick, status, mode=mode, arm=arm,
                                                             armed=armed, source=source))
-        sp = T.setpoints(stamp_ns, tick, dt_s, m.joint_names, q_setpoint, TRACK_JOINTS, track_setpoint,
+        tracks = tuple(m.description.tracks)
+        sp = T.setpoints(stamp_ns, tick, dt_s, m.joint_names, q_setpoint, tracks, track_setpoint[:len(tracks)],
                          source=source)
         sp["group"] = [m.joint_names[i] for i in status.group]
         if self.reseeded:
@@ -108,21 +109,28 @@ def telemetry_snapshot(model: RobotModel, q_setpoint: np.ndarray, status, fb, in
     loads = [bl.load for bl in master.bus_loads.values()]
     now = time.monotonic()
     referenced = fb.referenced if len(fb.referenced) == len(fb.joint_names) else (True,) * len(fb.joint_names)
+    two = (tuple(m.arms[:2]) + ("", ""))[:2]
+
+    def tool(i: int) -> tuple[float, float, float]:
+        if not two[i]:
+            return (math.nan, math.nan, math.nan)
+        return tuple(m.frame_position(m.description.arm(two[i]).tool_frame))
     return TelemetrySnapshot(   # an unreferenced joint's reading is not a joint angle: sent as NaN (unknown)
         joint_positions={j: float(p) if r else math.nan
                          for j, p, r in zip(fb.joint_names, fb.positions, referenced, strict=True)},
         joint_velocities=dict(zip(fb.joint_names, map(float, fb.velocities), strict=True)),
-        long_tool_m=tuple(m.frame_position("long_arm_tool")),
-        short_tool_m=tuple(m.frame_position("short_arm_tool")),
-        selected_arm=0 if arm == "long_arm" else 1,
+        # the dialect's "long" and "short" arm fields carry the description's first two arms
+        long_tool_m=tool(0),
+        short_tool_m=tool(1),
+        selected_arm=m.arms.index(arm) if arm in m.arms else 0,
         mode=MODE_NUMBER.get(mode, 0),
         active_codes=tuple(sorted(status.codes)),
-        long_walls=frozenset(SR.wall_names(status, "long_arm")),
-        short_walls=frozenset(SR.wall_names(status, "short_arm")),
-        min_distance_m=tuple(arms[a].distance_m if a in arms else math.nan for a in ARMS),
+        long_walls=frozenset(SR.wall_names(status, two[0], m.arm_of_frame) if two[0] else ()),
+        short_walls=frozenset(SR.wall_names(status, two[1], m.arm_of_frame) if two[1] else ()),
+        min_distance_m=tuple(arms[a].distance_m if a in arms else math.nan for a in two),
         min_pair="|".join(SR.closest(status)[1] or ()),
         threshold_m=safety_cfg.threshold_m,
-        collision_state=tuple(arms[a].collision_state if a in arms else 0 for a in ARMS),
+        collision_state=tuple(arms[a].collision_state if a in arms else 0 for a in two),
         watchdog_ok=hb_age_s < safety_cfg.link_lost_s and inp is not None
         and (now - inp.stamp_s) < safety_cfg.stale_input_s,
         input_age_s=(now - inp.stamp_s) if inp is not None else math.inf,

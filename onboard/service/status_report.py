@@ -12,12 +12,13 @@ from onboard.safety.status import SupervisorStatus
 _SIDE = {"-": "min", "+": "max"}
 
 
-def wall_contacts(st: SupervisorStatus) -> list[tuple[str, str, str, str]]:
-    """``"long_arm_tool:x+"`` -> (arm, frame, axis, side); the radial bound of eq. 4 is axis ``r``."""
+def wall_contacts(st: SupervisorStatus, arm_of=None) -> list[tuple[str, str, str, str]]:
+    """``"long_arm_tool:x+"`` -> (arm, frame, axis, side); the radial bound of eq. 4 is axis ``r``. ``arm_of``:
+    frame -> arm (``RobotModel.arm_of_frame``; default: our robot's arm whose name the frame starts with)."""
     out = []
     for item in st.wall_contacts:
         frame, _, face = item.partition(":")
-        arm = "long_arm" if frame.startswith("long_arm") else "short_arm"
+        arm = arm_of(frame) if arm_of is not None else ("long_arm" if frame.startswith("long_arm") else "short_arm")
         if face == "radial":
             out.append((arm, frame, "r", "max"))
         elif len(face) == 2 and face[0] in "xyz" and face[1] in _SIDE:
@@ -25,9 +26,9 @@ def wall_contacts(st: SupervisorStatus) -> list[tuple[str, str, str, str]]:
     return out
 
 
-def wall_names(st: SupervisorStatus, arm: str) -> set[str]:
+def wall_names(st: SupervisorStatus, arm: str, arm_of=None) -> set[str]:
     """Telemetry wall names (``x_min`` ...) in contact for ``arm`` (any of its wall frames)."""
-    return {f"{axis}_{side}" for a, _, axis, side in wall_contacts(st) if a == arm and axis != "r"}
+    return {f"{axis}_{side}" for a, _, axis, side in wall_contacts(st, arm_of) if a == arm and axis != "r"}
 
 
 def closest(st: SupervisorStatus) -> tuple[float, tuple[str, str] | None, int]:

@@ -31,7 +31,7 @@ from onboard.link.constants import (
     MAV_SEVERITY_WARNING,
 )
 from onboard.link.modes import PRESET_RANDOM
-from onboard.model import ARMS, RobotModel
+from onboard.model import RobotModel
 from onboard.planning.request import SwitchRequest
 from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING, ConfigurationSwitch
 from onboard.record import topics as T
@@ -53,6 +53,7 @@ class SwitchCoordinator:
     def __init__(self, switch: ConfigurationSwitch, model: RobotModel, link, dt_s: float,
                  event: Callable[[str, str], None], record: Callable[[str, dict], None]) -> None:
         self.switch, self.model, self.link, self.dt_s = switch, model, link, dt_s
+        self.presets = switch.planner.presets   # names only (the worker's instance; read, never changed)
         self._event, self._record = event, record
         self.group = tuple(int(i) for i in model.planning_q_indices)
         self.status = switch.status()
@@ -79,7 +80,7 @@ class SwitchCoordinator:
             if cmd is not None:
                 self.link.ack(cmd, MAV_RESULT_TEMPORARILY_REJECTED, text="a configuration switch is already running")
             return
-        req = req or SwitchRequest(**{a: name for a in arms})
+        req = req or SwitchRequest(presets={a: self._preset_name(a, name) for a in arms})
         # a setpoint that followed the measurement (after a stop) may sit a hair outside a limit (encoder noise
         # at a gripper's end stop): plan from the nearest configuration within the limits
         q_start = np.minimum(np.maximum(np.asarray(q_setpoint, dtype=float), self.model.lower), self.model.upper)
@@ -96,16 +97,27 @@ class SwitchCoordinator:
     def from_command(self, cmd: Command, q_setpoint: np.ndarray, tick: int) -> None:
         """COMMAND_LONG 31010: param1 arm (0 long, 1 short, 2 both), param2 preset (0 folded, 1 extended, 255
         a random safe configuration with param3 the seed)."""
-        arms = {0: ("long_arm",), 1: ("short_arm",), 2: ARMS}.get(cmd.arm if cmd.arm is not None else -1)
+        every = self.model.arms
+        by_index = {i: (a,) for i, a in enumerate(every[:2])} | {2: every}   # the dialect's 0, 1: the first two
+        arms = by_index.get(cmd.arm if cmd.arm is not None else -1)
         if cmd.preset == PRESET_RANDOM:
             seed = int(cmd.params[2]) if len(cmd.params) > 2 and math.isfinite(cmd.params[2]) else tick
-            self.start(cmd, ARMS, "random", q_setpoint, SwitchRequest(random_seed=seed))
+            self.start(cmd, every, "random", q_setpoint, SwitchRequest(random_seed=seed))
             return
         name = PRESET_NAMES[cmd.preset] if cmd.preset is not None and 0 <= cmd.preset < len(PRESET_NAMES) else None
         if arms is None or name is None:
             self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown arm {cmd.arm} or preset {cmd.preset}")
             return
         self.start(cmd, arms, name, q_setpoint)
+
+    def _preset_name(self, arm: str, name: str) -> str:
+        """The dialect's preset names (folded, extended) for an arm that has them; for another robot's arm the
+        preset of the same index among its own (in their files' order), e.g. Baxter's untucked / neutral."""
+        own = self.presets.in_order(arm) if self.presets is not None else []
+        if name in own or name not in PRESET_NAMES:
+            return name
+        i = PRESET_NAMES.index(name)
+        return own[i] if i < len(own) else name
 
     def cancel_command(self, cmd: Command) -> None:
         """COMMAND_CANCEL of a running switch: the cancelled command is answered with CANCELLED (the cancel

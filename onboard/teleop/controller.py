@@ -121,7 +121,11 @@ class TeleopController:
             # paper eq. 1 toward the preset whose button is held (both held: neither)
             names = [n for n in ("folded", "extended") if f"preset_{n}" in held]
             if len(names) == 1:
-                target = self.presets.get(arm, names[0])
+                # the buttons are named for our presets; another robot's arm: its preset of the same index
+                own = self.presets.in_order(arm)
+                i = ("folded", "extended").index(names[0])
+                name = names[0] if names[0] in own else own[min(i, len(own) - 1)]
+                target = self.presets.get(arm, name)
                 self.joint_target[arm] = target
                 idx = self.model.arm_q_indices[arm]
                 q_des[idx] = joint_mode_step(q[idx], target, self.cfg, self.dt_s)
