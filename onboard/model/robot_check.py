@@ -238,10 +238,11 @@ def check(cfg) -> Report:
         problems.append(Problem("drives", f"no [motors.nodes] entry names a joint of {urdf.name}"))
     # what the layers above the model drive today
     if arms != tuple(ARMS):
-        problems.append(Problem("service", f"onboard run drives the arms {', '.join(ARMS)} (the model, supervisor, "
-                                           "teleop and planner follow the description; the link's telemetry, the "
-                                           "service's wiring, the twin and the ground station do not yet, issue "
-                                           f"15): this description ({', '.join(arms)}) can be checked, not driven"))
+        problems.append(Problem("service", f"the link and the ground station know the arms {', '.join(ARMS)} only "
+                                           "(issue 15): onboard run drives this description "
+                                           f"({', '.join(arms)}), but DUALARM_JOINT_STATE sends its joints as NaN, "
+                                           "a third or fourth arm is not reported, its walls are not MAVLink "
+                                           "parameters, and the ground station shows our robot's joints"))
     return Report(summary, list(dict.fromkeys(problems)))   # each once (a preset is met with every other's)
 
 
