@@ -174,10 +174,11 @@ class RobotModel:
         self._q_index = {n: self.model.joints[self.model.getJointId(n)].idx_q for n in self.joint_names}
         self.arm_q_indices = {a.name: np.array([self._q_index[j] for j in a.joints]) for a in description.arms}
         self.gripper_joints: dict[str, str] = {a.name: a.gripper_joint for a in description.arms if a.gripper_joint}
-        # prismatic joints (metres, not radians: the gate's margins and the measured guard's lever arms)
+        # prismatic joints (metres, not radians: the gate's margins and the measured guard's lever arms); every
+        # joint here has one position value (checked above), so "JointModelP..." is PX/PY/PZ or PrismaticUnaligned
         self.prismatic_joints: tuple[str, ...] = tuple(
-            n for n in self.joint_names if self.model.joints[self.model.getJointId(n)].shortname().startswith(
-                ("JointModelP", "JointModelPrismatic")))
+            n for n in self.joint_names
+            if self.model.joints[self.model.getJointId(n)].shortname().startswith("JointModelP"))
         self.flipper_joints: tuple[str, ...] = tuple(description.flippers)
         self.planning_q_indices = np.concatenate([self.arm_q_indices[a] for a in self.arms])
         self.mimic: dict[str, tuple[str, float, float]] = {}   # joint -> (the joint it follows, multiplier, offset)
