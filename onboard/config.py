@@ -170,6 +170,11 @@ class LoopConfig:
     # the twin's heartbeats and TPDOs stop with everything else). The tests and the demo set it; a robot has
     # no twin and always runs its configured times
     sim_tolerant_timeouts: bool = False
+    # --sim only: the in-process twin advances exactly one loop period per tick, however long the tick took (a
+    # paced run of the whole system on a host too slow to run its loop in real time: the drives and the physics
+    # see the nominal rate, and the CAN master keeps the twin's clock; the operator's heartbeat, the link and the
+    # log keep the wall clock). A robot has no twin: without --sim it changes nothing
+    sim_lockstep: bool = False
 
 
 def package_dirs() -> list[Path]:
@@ -236,3 +241,6 @@ class RobotConfig:
     capsules: bool = True   # elongated cylinders collide as capsules (analytic, conservative by a radius per end)
     decompose_meshes: tuple[str, ...] = ()   # links whose concave collision meshes become convex parts (meshes.py)
     mesh_parts: str = ""   # folder (relative to models/) keeping those parts; "": ~/.cache/dualarm-teleop/mesh-parts
+    # joints whose gravity load the robot carries outside its drives' torque (its controller's gravity model,
+    # a spring), which the URDF does not say: the twin adds their static gravity torque while the drive holds
+    gravity_compensated: tuple[str, ...] = ()

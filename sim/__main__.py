@@ -12,27 +12,29 @@ import signal
 import sys
 import threading
 import time
-import tomllib
 
-from onboard.config import MODELS_DIR
+from onboard.model.presets import Presets, UnknownPresetError
+from onboard.model.robot_model import RobotModel
 from onboard.motors.buses import CanSpecError, open_buses
-from onboard.motors.config import JOINT_NAMES
 
 
-def _initial(args: argparse.Namespace, joints: tuple[str, ...]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    if args.preset:
-        data = tomllib.loads((MODELS_DIR / "presets.toml").read_text())
-        for arm in ("long_arm", "short_arm"):
-            values = data.get(arm, {}).get(args.preset)
-            if values is None:
-                raise SystemExit(f"sim: no preset {args.preset!r} for {arm} in models/presets.toml")
-            arm_joints = [j for j in JOINT_NAMES if j.startswith(arm + "_") and not j.endswith("gripper")]
-            out.update(zip(arm_joints, map(float, values), strict=True))
+def _initial(args: argparse.Namespace, model: RobotModel, presets: Presets, joints: tuple[str, ...]
+             ) -> dict[str, float]:
+    """The driven joints' start: every arm in ``--preset`` (default: where the service starts each arm, ''
+    = the model's zeros), grippers open, then ``--initial``'s values."""
+    if args.preset == "":
+        q = model.neutral()
+    else:
+        try:
+            q = presets.full_configuration({a: presets.start(a) if args.preset is None else args.preset
+                                            for a in model.arms})
+        except UnknownPresetError as e:
+            raise SystemExit(f"sim: {e.args[0]}") from None
+    out = {j: float(q[model.q_index(j)]) for j in model.joint_names}
     for item in filter(None, (args.initial or "").split(",")):
         name, _, value = item.partition("=")
         out[name.strip()] = float(value)
-    return {j: q for j, q in out.items() if j in joints}
+    return {j: v for j, v in out.items() if j in joints}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--can", required=True, help="INTERFACE:CH1,CH2 (udp_multicast:GROUP[@PORT],...)")
     ap.add_argument("--config", help="TOML file whose keys override models/default.toml")
     ap.add_argument("--physics-hz", type=float, default=None, help="default: loop.sim_physics_hz, as --sim")
-    ap.add_argument("--preset", default="folded", help="initial arm preset from models/presets.toml ('' = zeros)")
+    ap.add_argument("--preset", default=None, help="every arm's initial preset (default: where the service starts "
+                                                  "each arm; '' = zeros)")
     ap.add_argument("--initial", help="initial joint values, e.g. long_arm_shoulder=0.5,front_flipper=0.2")
     ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     ap.add_argument("--status-s", type=float, default=5.0)
@@ -50,7 +53,10 @@ def main(argv: list[str] | None = None) -> int:
     from sim.robot import SimulatedRobot
 
     full = load_config(args.config)
+    model = RobotModel.from_config(full)
+    presets = Presets(model, full.model.path(full.model.presets))
     cfg = full.motors
+    initial = _initial(args, model, presets, cfg.joint_names)
     physics_hz = args.physics_hz or full.loop.sim_physics_hz
     try:
         buses = open_buses(args.can, cfg.buses)
@@ -61,7 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     robot = SimulatedRobot(cfg, buses=buses, realtime=True, physics_hz=physics_hz,
-                           initial_positions=_initial(args, cfg.joint_names))
+                           initial_positions=initial,
+                           urdf_path=str(full.model.path(full.model.urdf)),
+                           gravity_compensated=model.description.gravity_compensated)
     robot.start()
     print(f"sim: {len(robot.drives)} drives on {args.can} at {physics_hz:g} Hz physics", flush=True)
     t0 = time.monotonic()

@@ -5,6 +5,12 @@ whose force is limited to the URDF ``effort`` and whose speed to the URDF ``velo
 not
 clamped here (the drive's 0x607D does that; pybullet's joint limits are the mechanical end stops). A closed
 holding brake is a stiff position hold; a drive without torque and with the brake open leaves the joint free.
+
+A gravity-compensated joint (``[robot].gravity_compensated``: the robot carries its gravity load outside the
+drive, by its controller's gravity model or a spring, which the URDF does not describe) gets its static gravity
+torque at the current configuration (pybullet's inverse dynamics, zero speed and acceleration) added as a joint
+torque every step while its drive holds torque (position or velocity control, not free, not braked); the drive's
+torque limit and its reported actual torque are then the rest.
 """
 
 from __future__ import annotations
@@ -56,6 +62,7 @@ class JointPhysics:
         dt_s: float = 0.001,
         urdf_path: str | Path = DEFAULT_URDF,
         gravity: bool = True,
+        gravity_compensated: Sequence[str] = (),
     ) -> None:
         self.client = pb.connect(pb.DIRECT)
         c = self.client
@@ -80,6 +87,15 @@ class JointPhysics:
                 f"joint(s) {', '.join(missing)} not movable in {urdf_path}; movable: {', '.join(by_name)}"
             )
         self.indices = [by_name[n] for n in self.joint_names]
+        unknown = [n for n in gravity_compensated if n not in self.joint_names]
+        if unknown:
+            pb.disconnect(c)
+            raise UnknownUrdfJoint(f"gravity-compensated joint(s) {', '.join(unknown)} not driven here; driven: "
+                                   f"{', '.join(self.joint_names)}")
+        # inverse dynamics takes every movable joint (driven or not, e.g. a mimic finger) in the URDF's order
+        self._movable = sorted(by_name.values())
+        self._compensated = [(self.joint_names.index(n), self._movable.index(by_name[n]))
+                             for n in gravity_compensated] if gravity else []
         self.limits: list[JointLimits] = []
         for n in self.joint_names:
             ji = info[n]
@@ -168,12 +184,28 @@ class JointPhysics:
             physicsClientId=self.client,
         )
 
+    def _compensate_gravity(self) -> None:
+        c = self.client
+        q = [s[0] for s in pb.getJointStates(self.robot, self._movable, physicsClientId=c)]
+        zero = [0.0] * len(q)
+        tau = pb.calculateInverseDynamics(self.robot, q, zero, zero, physicsClientId=c)
+        for k, m in self._compensated:
+            cmd = self._last_cmd[k]
+            holding = cmd is not None and cmd[0] in ("p", "v") and cmd[-1] > 0.0
+            # TORQUE_CONTROL adds a joint torque for the next step beside the joint's motor constraint
+            pb.setJointMotorControl2(self.robot, self.indices[k], pb.TORQUE_CONTROL,
+                                     force=float(tau[m]) if holding else 0.0, physicsClientId=c)
+
     def step(self) -> None:
+        if self._compensated:
+            self._compensate_gravity()
         pb.stepSimulation(physicsClientId=self.client)
         self.read()
 
     def advance(self) -> None:
         """One period with the current motor commands, without reading the joint states back (catch-up)."""
+        if self._compensated:
+            self._compensate_gravity()
         pb.stepSimulation(physicsClientId=self.client)
 
     def read(self) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import can
@@ -52,6 +52,7 @@ class SimRig:
         master_buses: Mapping[str, can.BusABC] | None = None,
         tolerant: bool = True,
         urdf_path: str | None = None,
+        gravity_compensated: Sequence[str] = (),
         **master_kwargs: Any,
     ) -> None:
         """``hardware``: the twin's physical facts per joint where they differ from the configuration (a
@@ -60,14 +61,16 @@ class SimRig:
         heartbeat consumer times (both ways) at least ``TOLERANT_HEARTBEAT_S`` and the PDO timeout at least
         ``TOLERANT_PDO_CYCLES``, so that a test rig on a shared, loaded host survives the 150-200 ms stalls
         seen there; tests of those times read them from ``rig.config``. Benchmarks pass False. ``urdf_path``:
-        another robot's description (the twin's physics and the master's URDF limits; default ours)."""
+        another robot's description (the twin's physics and the master's URDF limits; default ours);
+        ``gravity_compensated``: its joints whose gravity load is carried outside the drives (``sim/physics.py``)."""
         base = config or MotorsConfig()
         if tolerant:
             base = tolerant_motors(base)
         self.config = base.with_channels(f"rig-{uuid.uuid4().hex[:10]}")
         more = {"urdf_path": str(urdf_path)} if urdf_path is not None else {}
         self.sim = SimulatedRobot(
-            self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware, **more
+            self.config, initial_positions=initial_positions, physics_hz=physics_hz, hardware=hardware,
+            gravity_compensated=gravity_compensated, **more
         )
         if urdf_path is not None:
             master_kwargs.setdefault("urdf_path", urdf_path)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import can
@@ -63,7 +63,10 @@ class SimulatedRobot:
         urdf_path: str = str(DEFAULT_URDF),
         gravity: bool = True,
         hardware: Mapping[str, JointHardware] | None = None,
+        gravity_compensated: Sequence[str] = (),
     ) -> None:
+        """``gravity_compensated``: joints whose gravity load the robot carries outside the drives
+        (``[robot].gravity_compensated``, ``sim/physics.py``)."""
         if not 240.0 <= physics_hz <= 10_000.0:
             raise ValueError(f"physics_hz = {physics_hz}: must be in [240, 10000]")
         self.config = config
@@ -71,7 +74,8 @@ class SimulatedRobot:
         self.dt_s = 1.0 / physics_hz
         self.hardware = {**hardware_from_config(config), **dict(hardware or {})}
         self.joint_names = tuple(self.hardware)
-        self.physics = JointPhysics(self.joint_names, initial_positions, self.dt_s, urdf_path, gravity)
+        self.physics = JointPhysics(self.joint_names, initial_positions, self.dt_s, urdf_path, gravity,
+                                    gravity_compensated)
         self.drives: dict[str, DriveEmulator] = {}
         for k, joint in enumerate(self.joint_names):
             d = DriveEmulator(self.hardware[joint], self.physics.limits[k], float(self.physics.q[k]))
@@ -122,6 +126,7 @@ class SimulatedRobot:
         self._clock_offset_s = 0.0
         self.lockstep = False      # while True the twin's thread and assist() leave it to step_period()
         self._lock_t = 0.0
+        self._lock_due = 0.0       # in lockstep: the twin time the periods given so far add up to
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -276,17 +281,21 @@ class SimulatedRobot:
         with self._iter_lock:
             self.lockstep = True
             self._lock_t = max(self.clock(), self._next_t - self.dt_s)
+            self._lock_due = self._lock_t
             for d in self._drive_list:
                 d.restart_sync_timing()
             return self._lock_t
 
     def step_period(self, period_s: float) -> float:
         """In lockstep: run the iterations (one physics step each) that fill ``period_s`` of twin time, the first
-        of which drains what the master sent. Returns the twin's time after them."""
+        of which drains what the master sent. Returns the twin's time after them. A period that is not a whole
+        number of physics steps (5 ms at 500 Hz) carries its remainder to the next call: the twin's time stays
+        within half a step of the periods given (rounding each call alone ran 4 ms of physics per 5 ms tick)."""
         if not self.lockstep:
             raise RuntimeError("step_period() outside begin_lockstep() / end_lockstep()")
         with self._iter_lock:
-            for _ in range(max(1, round(period_s / self.dt_s))):
+            self._lock_due += period_s
+            for _ in range(max(1, round((self._lock_due - self._lock_t) / self.dt_s))):
                 self._lock_t += self.dt_s
                 self.max_gap_s = max(self.max_gap_s, self._lock_t - self._last_iter_s)
                 self._last_iter_s = self._lock_t

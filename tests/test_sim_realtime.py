@@ -125,3 +125,23 @@ def test_with_a_backup_time_the_thread_only_runs_when_nobody_else_has():
         r.stop()
         for b in buses.values():
             b.shutdown()
+
+
+def test_lockstep_periods_that_are_not_whole_physics_steps_keep_the_twins_time():
+    """A 5 ms loop period on 500 Hz physics is 2.5 steps: the remainder is carried, so 200 periods are 1 s of
+    twin time and 500 physics steps (rounding each period alone stepped 2, 4 ms a tick: the twin fell behind the
+    loop by a fifth)."""
+    cfg = MotorsConfig()
+    buses = {n: can.Bus(interface="virtual", channel=f"ls-{n}-{time.monotonic_ns()}") for n in cfg.buses}
+    r = SimulatedRobot(cfg, buses=buses, realtime=True, physics_hz=500.0)
+    try:
+        t0, steps0 = r.begin_lockstep(), r.physics_steps
+        for _ in range(200):
+            r.step_period(0.005)
+        assert r.clock() - t0 == pytest.approx(1.0, abs=r.dt_s)
+        assert r.physics_steps - steps0 == pytest.approx(500, abs=1)
+        r.end_lockstep()
+    finally:
+        r.stop()
+        for b in buses.values():
+            b.shutdown()

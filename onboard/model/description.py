@@ -56,6 +56,7 @@ class RobotDescription:
     capsules: bool = True          # elongated cylinders as capsules (robot_model.py)
     decompose_meshes: tuple[str, ...] = ()   # links whose meshes are cut into convex parts (meshes.py)
     mesh_parts: str = ""           # where those parts are kept (relative to models/; "": the user's cache)
+    gravity_compensated: tuple[str, ...] = ()   # joints whose gravity load is carried outside the drives
 
     @property
     def arm_names(self) -> tuple[str, ...]:
@@ -139,11 +140,15 @@ class RobotDescription:
         base = str(getattr(robot, "base", "fixed"))
         if base not in BASE_KINDS:
             raise DescriptionError(f"[robot].base = {base!r}: one of {', '.join(BASE_KINDS)}")
-        extra: dict[str, Sequence[str]] = {k: tuple(getattr(robot, k, ()) or ()) for k in ("flippers", "tracks")}
+        extra: dict[str, Sequence[str]] = {k: tuple(getattr(robot, k, ()) or ())
+                                           for k in ("flippers", "tracks", "gravity_compensated")}
         for k, names in extra.items():
             for j in names:
                 if j not in joints:
                     raise DescriptionError(f"[robot].{k}: {j!r} is not a joint of {urdf_path.name}")
+                if k == "gravity_compensated" and joints[j].get("type") not in ACTUATED:
+                    raise DescriptionError(f"[robot].{k}: {j!r} is a {joints[j].get('type')} joint of "
+                                           f"{urdf_path.name}: only a moving joint carries a load")
         if base == "tracked" and not extra["tracks"]:
             raise DescriptionError("[robot].base = \"tracked\" needs its two track joints in [robot].tracks")
         decompose = tuple(getattr(robot, "decompose_meshes", ()) or ())
@@ -152,4 +157,4 @@ class RobotDescription:
                 raise DescriptionError(f"[robot].decompose_meshes: {link!r} is not a link of {urdf_path.name}")
         return cls(tuple(arms), base, tuple(extra["flippers"]), tuple(extra["tracks"]), presets,
                    float(getattr(robot, "ground_z_m", 0.0)), bool(getattr(robot, "capsules", True)), decompose,
-                   str(getattr(robot, "mesh_parts", "") or ""))
+                   str(getattr(robot, "mesh_parts", "") or ""), tuple(extra["gravity_compensated"]))

@@ -62,6 +62,10 @@ class Presets:
         the service starts, the first two are the dialect's presets 0 and 1."""
         return list(self.by_arm[arm])
 
+    def start(self, arm: str) -> str:
+        """Where ``arm`` starts (the service, the twin): its "folded" preset, else the first it has."""
+        return "folded" if "folded" in self.by_arm[arm] else self.in_order(arm)[0]
+
     def get(self, arm: str, name: str) -> np.ndarray:
         """The preset's values for ``arm``'s joints."""
         try:

@@ -134,6 +134,13 @@ def read_disabled_pairs(srdf_path: Path) -> set[frozenset[str]]:
 class RobotModel:
     """Kinematics and collision geometry of the dual-arm robot (see module docstring)."""
 
+    @classmethod
+    def from_config(cls, cfg: object) -> RobotModel:
+        """The configured robot (a ``ServiceConfig``: its ``[model]`` URDF and SRDF, its ``[robot]`` table)."""
+        mc = cfg.model  # type: ignore[attr-defined]
+        urdf, srdf = mc.path(mc.urdf), mc.path(mc.srdf)
+        return cls(urdf, srdf, description=RobotDescription.load(urdf, srdf, cfg.robot))  # type: ignore[attr-defined]
+
     def __init__(self, urdf_path: Path = URDF_PATH, srdf_path: Path | None = SRDF_PATH,
                  description: RobotDescription | None = None) -> None:
         """``description``: the arms, grippers, flippers and tracks (``description.py``); default: read from

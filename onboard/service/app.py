@@ -45,7 +45,6 @@ from onboard.link.dialect_loader import load_dialect
 from onboard.link.endpoint import MavlinkEndpoint
 from onboard.link.params import ParamStore
 from onboard.model import Presets, RobotModel
-from onboard.model.description import RobotDescription
 from onboard.motors.buses import CanSpecError, open_buses
 from onboard.motors.errors import MotorsError
 from onboard.motors.faults import FaultReason
@@ -186,14 +185,14 @@ class OnboardService:
         self.record("/robot_description", T.robot_description(self.model.urdf_text, srdf.read_text()))
         self.reporter.config(cfg.to_log_dict(), source="models/default.toml")
         # the start: each arm in its "folded" preset (the first of its presets if it has none), grippers open
-        q0 = self.presets.full_configuration({a: "folded" if "folded" in self.presets.names(a)
-                                              else self.presets.in_order(a)[0] for a in self.model.arms})
+        q0 = self.presets.full_configuration({a: self.presets.start(a) for a in self.model.arms})
         buses = self._open_buses(q0)
         self.supervisor = Supervisor(self.model, cfg.safety, self.dt_s)
         try:
             self.master = DriveMaster(cfg.motors, buses=buses, frame_hook=self.reporter.can_hook,
                                       following_error_window_rad=self._following_error_windows(),
-                                      urdf_path=cfg.model.path(cfg.model.urdf))
+                                      urdf_path=cfg.model.path(cfg.model.urdf),
+                                      **({"clock": self.sim_robot.clock} if self.sim_robot is not None else {}))
         except MotorsError as e:   # e.g. a SocketCAN txqueuelen too short for one cycle's burst (names the fix)
             raise StartupError(f"drives: {e}") from e
         self._master_idx = np.array([self.model.q_index(j) if j in self.model.joint_names else -1
@@ -258,9 +257,7 @@ class OnboardService:
 
     def _load_model(self) -> RobotModel:
         """The configured robot: its URDF, SRDF and [robot] table (any description)."""
-        cfg = self.cfg
-        urdf, srdf = cfg.model.path(cfg.model.urdf), cfg.model.path(cfg.model.srdf)
-        return RobotModel(urdf, srdf, description=RobotDescription.load(urdf, srdf, cfg.robot))
+        return RobotModel.from_config(self.cfg)
 
     def _open_buses(self, q0: np.ndarray) -> dict[str, can.BusABC] | None:
         if self.sim:
@@ -278,7 +275,8 @@ class OnboardService:
             self.sim_robot = SimulatedRobot(self.cfg.motors, buses=sim_buses, realtime=self.sim_realtime,
                                             initial_positions=initial,
                                             physics_hz=self.cfg.loop.sim_physics_hz,
-                                            urdf_path=str(self.cfg.model.path(self.cfg.model.urdf)))
+                                            urdf_path=str(self.cfg.model.path(self.cfg.model.urdf)),
+                                            gravity_compensated=self.model.description.gravity_compensated)
             if self.cfg.loop.sim_tolerant_timeouts:
                 # a loop slowed by a slow or shared host: on this 2-core VM the loop ran 3-4x late idle and 8x
                 # late for more than the drives' 32-interval window in a clean-clone run (every drive then
@@ -341,7 +339,10 @@ class OnboardService:
         """The fixed-rate loop until stopped (signal, ``--duration``); then shut down. Returns the exit code."""
         period = self.dt_s
         sys.setswitchinterval(self.cfg.loop.gil_switch_interval_s)
-        if self.sim_robot is not None:
+        lockstep = self.sim_robot is not None and self.cfg.loop.sim_lockstep
+        if lockstep:
+            self.sim_robot.begin_lockstep()   # each tick steps it by one period (step())
+        elif self.sim_robot is not None:
             # the loop drives the twin; its own thread only if the loop stalls
             self.sim_robot.backup_after_s = BACKUP_PERIODS * period
         self.started_s = time.monotonic()
@@ -388,6 +389,7 @@ class OnboardService:
             raise
         finally:
             if self.sim_robot is not None:
+                self.sim_robot.end_lockstep()   # the shut-down sequence waits on the drives in their own time
                 self.sim_robot.backup_after_s = None   # the shut-down sequence waits on the drives: the thread
             self.shutdown()
         return self.exit_code
@@ -399,7 +401,9 @@ class OnboardService:
         stamp_ns = time.time_ns()
         clock = time.perf_counter
         t0 = clock()
-        if self.sim_robot is not None:   # the in-process twin, driven by the loop (its thread is the backup)
+        if self.sim_robot is not None and self.sim_robot.lockstep:   # [loop] sim_lockstep: one period a tick
+            self.sim_robot.step_period(self.dt_s)
+        elif self.sim_robot is not None:   # the in-process twin, driven by the loop (its thread is the backup)
             self.sim_robot.assist(now, after_s=0.0)
         t_twin = clock()
         fb = self.master.feedback()
