@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from onboard.link.commands import CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_FLIGHTTERMINATION
 from onboard.link.modes import (
-    ARM_NAMES,
+    ARM_ALL,
+    ARM_BOTH,
     CMD_FAULT_RESET,
     CMD_HOME,
     CMD_PRESET_SWITCH,
     MODE_BY_NAME,
     MODE_NAMES,
     PRESET_NAMES,
+    PRESET_RANDOM,
 )
 from onboard.link.telemetry import JOINT_NAMES
 
@@ -36,10 +38,69 @@ def _index(value: object, by_name: Mapping[str, int], what: str) -> int:
     raise UnknownActionError(f"{what} {value!r}: use one of {', '.join(sorted(by_name))} or an integer")
 
 
-def action_command(action: str | Mapping[str, object]) -> tuple[str, int, tuple[float, ...]]:
+class AnyName(dict):
+    """For checking a script before a vehicle has described itself: every joint, arm and preset name is taken
+    (as 0); the names are looked up when the step is sent."""
+
+    def __contains__(self, key: object) -> bool:
+        return isinstance(key, str)
+
+    def __getitem__(self, key: object) -> int:
+        return 0
+
+
+def _vehicle_names(vehicle: object | None) -> tuple[dict[str, int], dict[str, int], Callable[[int], dict]]:
+    """(joint index, arm index, preset index of an arm) by name: the vehicle's (a ``HudState`` that has heard
+    its DUALARM_ROBOT_INFO), else the project robot's."""
+    if isinstance(vehicle, AnyName):
+        return vehicle, vehicle, lambda arm: vehicle
+    if vehicle is None:
+        return JOINT_INDEX, ARM_BY_NAME, lambda arm: PRESET_BY_NAME
+    arms = {n: i for i, n in enumerate(vehicle.arm_names)}
+    if len(arms) == 2:
+        arms["both"] = ARM_BOTH
+    arms["all"] = ARM_ALL
+    if tuple(vehicle.arm_names) == ("long_arm", "short_arm"):
+        arms |= ARM_BY_NAME
+
+    def presets(arm: int) -> dict[str, int]:
+        index = 0 if arm in (ARM_BOTH, ARM_ALL) and arm >= len(vehicle.arm_names) else arm
+        return {n: i for i, n in enumerate(vehicle.preset_names(index))} | {"random": PRESET_RANDOM}
+    return {n: i for i, n in enumerate(vehicle.joint_names)}, arms, presets
+
+
+def param_action(action: str | Mapping[str, object]) -> tuple[str, float] | None:
+    """``"param NAME VALUE"`` or ``{name = "param", id = "WALL_0_XMAX", value = 0.5}``: a PARAM_SET (the
+    vehicle checks it and echoes what it took); None for any other action."""
+    if isinstance(action, str):
+        parts = action.split()
+        if parts[:1] != ["param"]:
+            return None
+        if len(parts) != 3:
+            raise UnknownActionError(f"{action!r}: use 'param NAME VALUE'")
+        pid, raw = parts[1], parts[2]
+    else:
+        if action.get("name") != "param":
+            return None
+        pid, raw = action.get("id"), action.get("value")
+    if not isinstance(pid, str) or not 0 < len(pid.encode()) <= 16:
+        raise UnknownActionError(f"param id {pid!r}: a parameter name of 1 to 16 characters")
+    try:
+        value = float(raw)   # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise UnknownActionError(f"param {pid}: value {raw!r} is not a number") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise UnknownActionError(f"param {pid}: value {raw!r} is not finite")
+    return pid, value
+
+
+def action_command(action: str | Mapping[str, object], vehicle: object | None = None
+                   ) -> tuple[str, int, tuple[float, ...]]:
     """``"arm"``, ``"disarm"``, ``"estop"``, ``"estop_reset"``, ``"fault_reset"``, ``"home [joint]"``,
     ``"mode joint"`` or a table ``{name = "mode", mode = "joint"}`` /
-    ``{name = "preset", arm = "long", preset = "extended"}``."""
+    ``{name = "preset", arm = "long", preset = "extended"}``. Joint, arm and preset names are the vehicle's
+    (``vehicle``: the ``HudState`` that heard its DUALARM_ROBOT_INFO; None: the project robot's names)."""
+    joint_index, arm_index, preset_index = _vehicle_names(vehicle)
     if isinstance(action, str):
         parts = action.split()
         spec: dict[str, object] = {"name": parts[0]} if parts else {"name": ""}
@@ -66,17 +127,20 @@ def action_command(action: str | Mapping[str, object]) -> tuple[str, int, tuple[
         joint = spec.get("joint")
         if joint is None:
             return "home", CMD_HOME, (-1.0,)
-        return f"home {joint}", CMD_HOME, (float(_index(joint, JOINT_INDEX, "joint")),)
+        return f"home {joint}", CMD_HOME, (float(_index(joint, joint_index, "joint")),)
     if name == "mode":
         mode = _index(spec.get("mode"), MODE_BY_NAME, "mode")
         params = (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode))
         return f"mode {MODE_NAMES.get(mode, mode)}", CMD_DO_SET_MODE, params
     if name == "preset":
-        arm = _index(spec.get("arm", "long"), ARM_BY_NAME, "arm")
-        preset = _index(spec.get("preset"), PRESET_BY_NAME, "preset")
+        arm = _index(spec.get("arm", 0), arm_index, "arm")
+        preset = _index(spec.get("preset"), preset_index(arm), "preset")
         params = (float(arm), float(preset))
         if "seed" in spec:  # param3: seed of a random safe configuration (preset "random")
             params += (float(_index(spec["seed"], {}, "seed")),)
-        return f"preset {ARM_NAMES.get(arm, arm)} {preset}", CMD_PRESET_SWITCH, params
+        names = vehicle.arm_names if vehicle is not None and not isinstance(vehicle, AnyName) else ("long_arm",
+                                                                                                   "short_arm")
+        shown = names[arm] if arm < len(names) else {ARM_BOTH: "both", ARM_ALL: "all"}.get(arm, arm)
+        return f"preset {shown} {preset}", CMD_PRESET_SWITCH, params
     raise UnknownActionError(f"unknown action {name!r}; use arm, disarm, estop, estop_reset, fault_reset, "
                              "home [joint], mode <cartesian|joint|base>, preset <long|short|both> <folded|extended|N>")

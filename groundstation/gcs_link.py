@@ -16,7 +16,7 @@ import json
 import time
 from pathlib import Path
 
-from groundstation.actions import action_command
+from groundstation.actions import action_command, param_action
 from groundstation.command_sender import CommandSender, PendingCommand
 from groundstation.hud_state import HudState
 from onboard.link.dialect_loader import load_dialect
@@ -94,9 +94,19 @@ class GcsLink:
     def send_heartbeat(self) -> None:
         self._send(self.d.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
 
-    def command(self, action: object) -> PendingCommand:
-        """Queue an action (see :func:`groundstation.actions.action_command`); sent with retries by tick()."""
-        name, cmd_id, params = action_command(action)
+    def set_param(self, name: str, value: float) -> None:
+        """PARAM_SET (REAL32) to the robot; its PARAM_VALUE echo (the value it took) is recorded."""
+        self.state.last_command = f"param {name} {value:g}"
+        self._send(self.d.MAVLink_param_set_message(self.target, 1, name.encode(), float(value), 9))
+
+    def command(self, action: object) -> PendingCommand | None:
+        """Queue an action (see :func:`groundstation.actions.action_command`); sent with retries by tick(). A
+        ``param`` action is a PARAM_SET instead (no command: None)."""
+        param = param_action(action)   # type: ignore[arg-type]
+        if param is not None:
+            self.set_param(*param)
+            return None
+        name, cmd_id, params = action_command(action, self.state)   # the vehicle's names once it gave them
         self.state.last_command = name
         return self.commands.submit(name, cmd_id, params, time.monotonic())
 

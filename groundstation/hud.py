@@ -22,7 +22,6 @@ from onboard.link.telemetry import WALL_NAMES
 SIZE = (1100, 720)
 BG, FG, DIM = (18, 20, 26), (230, 230, 230), (110, 115, 125)
 GREEN, RED, AMBER, BLUE = (60, 200, 90), (230, 60, 60), (240, 180, 40), (70, 140, 240)
-ARMS = ("long arm", "short arm")
 COLLISION_NAMES = ("normal", "limited", "input while limited")
 HOME_KEY = "F10"   # groundstation/app.py FUNCTION_KEYS: "home"
 
@@ -70,7 +69,9 @@ class Hud:
         x = 22
         x += self.text("ARMED" if s.armed else "DISARMED", (x, 22), RED if s.armed else GREEN, self.big) + 24
         x += self.text(f"mode: {s.mode_name}", (x, 28)) + 20
-        x += self.text(f"arm: {ARMS[s.selected_arm] if s.selected_arm < 2 else s.selected_arm}", (x, 28)) + 20
+        arms = s.arm_names
+        x += self.text(f"arm: {arms[s.selected_arm] if s.selected_arm < len(arms) else s.selected_arm}",
+                       (x, 28)) + 20
         x += self.text(f"deadman: {'held' if s.deadman else 'released'}", (x, 28),
                        GREEN if s.deadman else AMBER) + 20
         x += self.text("E-STOP" if s.estop else "e-stop off", (x, 28), RED if s.estop else DIM) + 20
@@ -117,9 +118,9 @@ class Hud:
 
     def _walls_and_distance(self, s: HudState, x0: int, y0: int) -> None:
         self.text("virtual walls (lit = touching)", (x0, y0), DIM)
-        for arm in range(2):
+        for arm, arm_name in enumerate(s.arm_names[:2]):   # the dialect's wall fields: the first two arms
             y = y0 + 24 + arm * 70
-            self.text(ARMS[arm], (x0, y + 4))
+            self.text(arm_name.replace("_", " "), (x0, y + 4))
             touched = s.wall_names(arm)
             for j, w in enumerate(WALL_NAMES):
                 wx, wy = x0 + 90 + (j % 3) * 82, y + (j // 3) * 28
@@ -129,13 +130,14 @@ class Hud:
         y = y0 + 180
         self.text("min distance vs threshold", (x0, y), DIM)
         scale = max(0.2, 3 * s.threshold_m) if math.isfinite(s.threshold_m) else 0.2
-        for arm in range(2):
+        for arm, arm_name in enumerate(s.arm_names[:2]):
             d = s.min_distance_m[arm]
             yy = y + 26 + arm * 52
             state = s.collision_state[arm]
             color = GREEN if state == 0 else (AMBER if state == 1 else RED)
             dtxt = f"{100 * d:.1f} cm" if math.isfinite(d) else "-"
-            self.text(f"{ARMS[arm]}: {dtxt}  ({COLLISION_NAMES[state] if state < 3 else state})", (x0, yy))
+            self.text(f"{arm_name.replace('_', ' ')}: {dtxt}  ({COLLISION_NAMES[state] if state < 3 else state})",
+                      (x0, yy))
             self.bar(x0, yy + 20, 330, 14, d / scale if math.isfinite(d) else math.nan, color,
                      s.threshold_m / scale if math.isfinite(s.threshold_m) else None)
         thr = f"{100 * s.threshold_m:.1f} cm" if math.isfinite(s.threshold_m) else "-"
@@ -156,12 +158,10 @@ class Hud:
             names = ", ".join(s.unreferenced)
             self.text(f"NOT REFERENCED: {names}  (home: {HOME_KEY})", (x0, y + 40), RED, self.small)
         y += 60
-        lt, st = s.long_tool_m, s.short_tool_m
-        if all(math.isfinite(v) for v in lt):
-            self.text(f"long tool  ({lt[0]:+.2f}, {lt[1]:+.2f}, {lt[2]:+.2f}) m", (x0, y), DIM, self.small)
-        if all(math.isfinite(v) for v in st):
-            self.text(f"short tool ({st[0]:+.2f}, {st[1]:+.2f}, {st[2]:+.2f}) m", (x0, y + 18), DIM,
-                      self.small)
+        for k, (arm_name, tool) in enumerate(zip(s.arm_names[:2], (s.long_tool_m, s.short_tool_m), strict=False)):
+            if all(math.isfinite(v) for v in tool):
+                self.text(f"{arm_name.replace('_', ' ')} tool ({tool[0]:+.2f}, {tool[1]:+.2f}, {tool[2]:+.2f}) m",
+                          (x0, y + 18 * k), DIM, self.small)
 
     def _statustext(self, s: HudState, x0: int, y0: int) -> None:
         self.text("messages", (x0, y0), DIM)

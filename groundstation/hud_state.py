@@ -11,7 +11,15 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from onboard.link.modes import MODE_NAMES
-from onboard.link.telemetry import CAN_STATES, JOINT_NAMES, PLANNER_STATES, WALL_NAMES
+from onboard.link.telemetry import (
+    CAN_STATES,
+    ITEM_ARM,
+    ITEM_JOINT,
+    ITEM_PRESET,
+    JOINT_NAMES,
+    PLANNER_STATES,
+    WALL_NAMES,
+)
 
 
 def _safety_code_bits() -> tuple[tuple[int, str], ...]:
@@ -56,6 +64,11 @@ class HudState:
     can_error_frames: int = 0
     unreferenced: tuple[str, ...] = ()   # joints without a position reference (home them: DUALARM_CMD_HOME)
     joints: dict[str, float] = field(default_factory=dict)
+    # the vehicle's structure, from its DUALARM_ROBOT_INFO items (index -> name; count of each kind)
+    info_arms: dict[int, str] = field(default_factory=dict)
+    info_joints: dict[int, str] = field(default_factory=dict)
+    info_presets: dict[tuple[int, int], str] = field(default_factory=dict)   # (arm, index) -> name
+    info_counts: dict[object, int] = field(default_factory=dict)   # ITEM_ARM, ITEM_JOINT, (ITEM_PRESET, arm)
     long_tool_m: tuple[float, float, float] = (math.nan,) * 3
     short_tool_m: tuple[float, float, float] = (math.nan,) * 3
     statustext: deque = field(default_factory=lambda: deque(maxlen=8))
@@ -71,6 +84,32 @@ class HudState:
     buttons: int = 0
     input_source: str = "none"
     last_command: str = ""
+
+    def _complete(self, key: object, have: dict) -> bool:
+        n = self.info_counts.get(key)
+        return n is not None and len(have) >= n
+
+    @property
+    def arm_names(self) -> tuple[str, ...]:
+        """The vehicle's arms (DUALARM_ARM order) once it has named them all; until then the project robot's."""
+        if self._complete(ITEM_ARM, self.info_arms):
+            return tuple(self.info_arms[i] for i in range(self.info_counts[ITEM_ARM]))
+        return ("long_arm", "short_arm")
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The vehicle's joint list (DUALARM_JOINT_STATE slots) once it has named every joint; until then (or
+        from a vehicle that does not send DUALARM_ROBOT_INFO) the project robot's 18."""
+        if self._complete(ITEM_JOINT, self.info_joints):
+            return tuple(self.info_joints[i] for i in range(self.info_counts[ITEM_JOINT]))
+        return JOINT_NAMES
+
+    def preset_names(self, arm: int) -> tuple[str, ...]:
+        """Arm ``arm``'s presets (the DUALARM_CMD_PRESET_SWITCH numbers) once named; until then ours."""
+        mine = {i: n for (a, i), n in self.info_presets.items() if a == arm}
+        if self._complete((ITEM_PRESET, arm), mine):
+            return tuple(mine[i] for i in range(self.info_counts[(ITEM_PRESET, arm)]))
+        return ("folded", "extended")
 
     @property
     def loss(self) -> float:
@@ -132,13 +171,32 @@ class HudState:
             self.can_nodes_expected = int(msg.can_nodes_expected)
             self.can_error_frames = int(msg.can_error_frames)
             mask = int(getattr(msg, "can_joints_unreferenced_mask", 0) or 0)   # a MAVLink 2 extension field
-            self.unreferenced = tuple(n for i, n in enumerate(JOINT_NAMES) if mask >> i & 1)
+            self.unreferenced = tuple(n for i, n in enumerate(self.joint_names) if mask >> i & 1)
         elif t == "DUALARM_TOOL_STATE":
             self.long_tool_m = tuple(msg.long_tool_m)
             self.short_tool_m = tuple(msg.short_tool_m)
             self.selected_arm = int(msg.selected_arm)
-        elif t == "DUALARM_JOINT_STATE":
-            self.joints = dict(zip(JOINT_NAMES, msg.position, strict=True))
+        elif t == "DUALARM_JOINT_STATE":   # 18 slots from first_index (MAVLink 2 extensions; 0 from old senders)
+            names = self.joint_names
+            first = int(getattr(msg, "first_index", 0) or 0)
+            count = int(getattr(msg, "joint_count", 0) or 0) or len(names)
+            if first == 0:
+                self.joints = {}
+            for k, value in enumerate(msg.position):
+                i = first + k
+                if i < min(count, len(names)):
+                    self.joints[names[i]] = value
+        elif t == "DUALARM_ROBOT_INFO":
+            item, index, count, name = int(msg.item), int(msg.index), int(msg.count), str(msg.name)
+            if item == ITEM_ARM:
+                self.info_arms[index] = name
+                self.info_counts[ITEM_ARM] = count
+            elif item == ITEM_JOINT:
+                self.info_joints[index] = name
+                self.info_counts[ITEM_JOINT] = count
+            elif item == ITEM_PRESET:
+                self.info_presets[(int(msg.arm), index)] = name
+                self.info_counts[(ITEM_PRESET, int(msg.arm))] = count
         elif t == "SYS_STATUS":
             self.robot_rx_loss = int(msg.drop_rate_comm) / 10000.0
             self.robot_rx_errors = int(msg.errors_comm)

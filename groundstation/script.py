@@ -7,7 +7,7 @@
     hold = ["LB"]                                     # buttons held from this step on (SDL names)
     [[step]]
     at_s = 0.5
-    command = "arm"             # or { name = "preset", arm = "long", preset = "extended" }
+    command = "arm"             # or { name = "preset", arm = "long", preset = "extended" }, "param WALL_0_XMAX 0.5"
     [[step]]
     at_s = 1.0
     press = ["A"]                                     # down for ``press_s`` (default 0.1 s), then up
@@ -23,7 +23,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from groundstation.actions import action_command
+from groundstation.actions import AnyName, action_command, param_action
 from groundstation.gamepad import InputFrame
 from onboard.link.button_map import bit_of
 
@@ -115,7 +115,8 @@ def parse_script(data: dict, where: str = "script") -> Script:
             _bits(hold or ())
             _bits(press)
             if "command" in s:
-                action_command(s["command"])
+                if param_action(s["command"]) is None:
+                    action_command(s["command"], AnyName())   # names are the vehicle's: looked up when sent
         except (ValueError, TypeError) as e:
             raise ScriptError(f"{w}: {e}") from e
         steps.append(Step(float(s["at_s"]), sticks, hold, press, float(s.get("press_s", 0.1)),

@@ -169,8 +169,8 @@ def test_the_robot_check_reads_the_description_and_names_what_stops_it(baxter, t
     assert "left_arm walls (in left_arm_mount)" in text and "mesh torso_0: cut into" in text
     assert "joint l_gripper_r_finger_joint mimics l_gripper_l_finger_joint" in text
     assert "drives: 17 on buses left, right" in text      # one per joint, none for the mimic fingers
-    # the description, geometry, presets, walls and drives pass; what is left is what the service cannot drive yet
-    assert [p.where for p in report.problems] == ["service"], report.problems
+    # the description, geometry, presets, walls and drives pass, and the service drives and reports two arms
+    assert report.problems == [], report.problems
 
 
 def test_its_drives_replace_ours_and_a_drive_for_a_joint_it_lacks_is_named(tmp_path):

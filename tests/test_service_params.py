@@ -57,3 +57,27 @@ def test_persisted_values_are_part_of_the_configuration(tmp_path):
     s, cfg = store(path)
     new = apply_changes(cfg, {k: v for k, v in s.values().items() if k in PARAMS})
     assert new.safety.threshold_m == 0.07 and new.safety.d0_m == 0.06
+
+
+def test_another_robots_wall_boxes_are_parameters_by_arm_number_and_reach_its_supervisor():
+    """A description with its own arms (Baxter): each arm's box is WALL_<n>_* (n its DUALARM_ARM number) on
+    ``safety.arm_walls.<arm>``; our WALL_L_* / WALL_S_* do not exist there; a box turned inside out is refused,
+    a valid change makes a configuration whose walls the supervisor builds."""
+    from onboard.config import REPO_ROOT
+    from onboard.model.robot_model import RobotModel
+    from onboard.safety.supervisor import Supervisor
+
+    cfg = load_config(REPO_ROOT / "models/baxter/robot.toml")
+    s = ParamStore()
+    register_service_params(s, cfg)
+    walls = sorted(n for n in s.names() if n.startswith("WALL_"))
+    assert walls == sorted(f"WALL_{n}_{a}{b}" for n in (0, 1) for a in "XYZ" for b in ("MIN", "MAX"))
+    assert s.get("WALL_1_YMIN") == -1.2 and s.get("WALL_0_XMAX") == 1.35   # models/baxter/robot.toml
+    r = s.set("WALL_1_ZMIN", 0.9)
+    assert not r.accepted and "WALL_1_ZMAX" in r.reason and s.get("WALL_1_ZMIN") == -0.9
+    assert s.set("WALL_0_XMAX", 0.5).accepted
+    new = apply_changes(cfg, s.take_changes())
+    assert new.safety.wall_box("left_arm")[1] == (0.5, 1.2, 0.8)
+    assert new.safety.wall_box("right_arm") == cfg.safety.wall_box("right_arm")
+    sup = Supervisor(RobotModel.from_config(cfg), new.safety, 0.005)
+    assert sup.walls.upper["left_arm"][0] == 0.5

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from onboard.link.constants import (
@@ -114,7 +115,9 @@ def _describe(allowed: range | tuple[int, ...] | dict) -> str:
     return "/".join(str(v) for v in allowed)
 
 
-def parse_command(msg: object, now_s: float) -> Command:
+def parse_command(msg: object, now_s: float, joints: Sequence[str] = JOINT_NAMES, arms: int = 2) -> Command:
+    """``joints``: the vehicle's joint list (DUALARM_JOINT_STATE order, ``RobotInfo.joints``); ``arms``: how
+    many arms it has (DUALARM_ARM: 0..arms-1, 2 both arms of two, 255 every arm)."""
     """Service command from a COMMAND_LONG/COMMAND_INT; raises :class:`CommandRejected` on bad parameters."""
     cmd = int(msg.command)
     p1, p2 = float(msg.param1), float(msg.param2)
@@ -135,7 +138,8 @@ def parse_command(msg: object, now_s: float) -> Command:
                                   f"got {p1:g}")
         return Command("estop" if p1 > 0.5 else "estop_reset", detail="DO_FLIGHTTERMINATION", **common)
     if cmd == CMD_PRESET_SWITCH:
-        arm = required_int("preset switch: param1 (arm: 0 long, 1 short, 2 both)", p1, (0, 1, 2))
+        arm = required_int(f"preset switch: param1 (arm: 0..{arms - 1}{', 2 both' if arms == 2 else ''}, 255 all)",
+                           p1, (*range(3 if arms == 2 else arms), 255))
         preset = required_int("preset switch: param2 (preset)", p2, range(256))
         return Command("preset", arm=arm, preset=preset, **common)
     if cmd == CMD_FAULT_RESET:
@@ -143,9 +147,9 @@ def parse_command(msg: object, now_s: float) -> Command:
     if cmd == CMD_HOME:
         if not given(p1) or p1 == -1:
             return Command("home", **common)
-        index = required_int(f"home: param1 (joint index 0..{len(JOINT_NAMES) - 1}, or NaN / -1 for all)", p1,
-                             range(len(JOINT_NAMES)))
-        return Command("home", joint=JOINT_NAMES[index], **common)
+        index = required_int(f"home: param1 (joint index 0..{len(joints) - 1}, or NaN / -1 for all)", p1,
+                             range(len(joints)))
+        return Command("home", joint=joints[index], **common)
     raise CommandRejected(f"command {cmd} is not supported")
 
 

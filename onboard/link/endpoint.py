@@ -69,7 +69,7 @@ from onboard.link.signing import (
     read_keys,
 )
 from onboard.link.streams import StreamIntervalError, Streams
-from onboard.link.telemetry import TelemetrySnapshot, encode_snapshot
+from onboard.link.telemetry import RobotInfo, TelemetrySnapshot, encode_snapshot, robot_info_message
 from onboard.link.transport import SHARED, Transport, UdpTransport, open_transport
 from onboard.teleop.operator_input import OperatorInput
 
@@ -95,7 +95,7 @@ DROP_PER_TURN = 64       # datagrams read and dropped unparsed from the shared s
 MAINTAIN_S = 0.5
 # streamed messages, in the order they are sent when a serial line cannot take them all
 STREAM_PRIORITY = ("DUALARM_SAFETY_STATUS", "SYS_STATUS", "DUALARM_SYSTEM_STATUS", "DUALARM_TOOL_STATE",
-                   "DUALARM_JOINT_STATE")
+                   "DUALARM_JOINT_STATE", "DUALARM_ROBOT_INFO")
 SIGNATURE_FAILURES = {"unsigned": "unsigned", "replayed": "replayed", "stale_stream": "stale_stream",
                       "future": "future_timestamp"}
 
@@ -218,6 +218,8 @@ class MavlinkEndpoint:
         d = self.dialect
         self._stream_ids = {getattr(d, f"MAVLINK_MSG_ID_{n}"): n for n in STREAM_PRIORITY}
         self.streams = Streams(tuple(self._stream_ids), 1.0 / config.telemetry_rate_hz, 50.0)
+        self._robot_info: RobotInfo | None = None   # the vehicle's structure (set_robot_info)
+        self._info_next = 0                         # the DUALARM_ROBOT_INFO item streamed next
         self._param_queue: deque[str] = deque()
         self._param_bucket = statustext.TokenBucket(config.param_rate_hz, max(1.0, config.param_rate_hz / 50), now)
         self._peer_sysid: dict[object, int] = {}
@@ -392,6 +394,12 @@ class MavlinkEndpoint:
             self.counters.statustext_summarised += 1
         else:
             self._text(severity, out)
+
+    def set_robot_info(self, info: RobotInfo) -> None:
+        """The vehicle's arms, joints and presets: streamed as DUALARM_ROBOT_INFO, one item per telemetry
+        period in turn, every item at once on MAV_CMD_REQUEST_MESSAGE."""
+        with self._lock:
+            self._robot_info = info
 
     def send_telemetry(self, snapshot: TelemetrySnapshot) -> None:
         """Store the latest snapshot; the I/O thread streams it. Never blocks."""
@@ -829,7 +837,10 @@ class MavlinkEndpoint:
             self._send(recent[1])
             return
         try:
-            command = commands.parse_command(msg, now)
+            with self._lock:
+                info = self._robot_info
+            command = (commands.parse_command(msg, now) if info is None else
+                       commands.parse_command(msg, now, info.joints, len(info.arms)))
         except commands.CommandRejected as e:
             self.counters.command_bad_params += 1
             self._send_ack(cmd_id, DENIED, src, comp)
@@ -908,6 +919,10 @@ class MavlinkEndpoint:
             return [d.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)]
         if wanted == d.MAVLINK_MSG_ID_HEARTBEAT:
             return [self._heartbeat_message()]
+        if wanted == d.MAVLINK_MSG_ID_DUALARM_ROBOT_INFO:
+            with self._lock:
+                info = self._robot_info
+            return [robot_info_message(d, item) for item in info.items()] if info is not None else []
         if wanted in self._stream_ids:
             return [m for m in self._telemetry_messages() if m.id == wanted]
         return []
@@ -1135,6 +1150,11 @@ class MavlinkEndpoint:
         msgs = encode_snapshot(self.dialect, snap or TelemetrySnapshot(), t_ms, self._window[2], errors)
         if snap is None:             # before the service reports: SYS_STATUS alone (what it knows is the link)
             msgs = [m for m in msgs if m.get_type() == "SYS_STATUS"]
+        with self._lock:
+            info = self._robot_info
+        if info is not None:         # one item of the robot's structure, the next one each time
+            items = info.items()
+            msgs.append(robot_info_message(self.dialect, items[self._info_next % len(items)]))
         return msgs
 
     def _send_streams(self, now: float) -> None:
@@ -1144,6 +1164,8 @@ class MavlinkEndpoint:
         if not due:
             return
         msgs = [m for m in self._telemetry_messages() if m.id in due]
+        if any(m.get_type() == "DUALARM_ROBOT_INFO" for m in msgs):
+            self._info_next += 1
         msgs.sort(key=lambda m: STREAM_PRIORITY.index(m.get_type()))
         for m in msgs:
             self._send(m, self._tx_budget)

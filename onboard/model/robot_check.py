@@ -67,7 +67,7 @@ def check(cfg) -> Report:
     """Check the description of ``cfg`` (a :class:`onboard.service.config.ServiceConfig`): its own arms (the
     description's groups), whatever robot it is."""
     from onboard.model.presets import Presets
-    from onboard.model.robot_model import ARMS, RobotModel
+    from onboard.model.robot_model import RobotModel
 
     problems: list[Problem] = []
     summary: list[str] = []
@@ -237,12 +237,11 @@ def check(cfg) -> Report:
     else:
         problems.append(Problem("drives", f"no [motors.nodes] entry names a joint of {urdf.name}"))
     # what the layers above the model drive today
-    if arms != tuple(ARMS):
-        problems.append(Problem("service", f"the link and the ground station know the arms {', '.join(ARMS)} only "
-                                           "(issue 15): onboard run drives this description "
-                                           f"({', '.join(arms)}), but DUALARM_JOINT_STATE sends its joints as NaN, "
-                                           "a third or fourth arm is not reported, its walls are not MAVLink "
-                                           "parameters, and the ground station shows our robot's joints"))
+    if len(arms) > 2:
+        problems.append(Problem("service", f"the dialect's status messages carry two arms (issue 15): onboard run "
+                                           f"drives every arm of this description ({', '.join(arms)}), but the "
+                                           f"tools, walls and distances of {', '.join(arms[2:])} are not reported "
+                                           "to the ground station"))
     return Report(summary, list(dict.fromkeys(problems)))   # each once (a preset is met with every other's)
 
 

@@ -21,8 +21,8 @@ OWN_ARMS = ("long_arm", "short_arm")   # our robot's arms: their walls are the k
 @dataclass(frozen=True)
 class WallBox:
     """The wall box of an arm other than our robot's two (``[safety.arm_walls.<arm>]``), in the arm's base frame
-    (its SRDF chain's base_link). Not a MAVLink parameter yet: the per-arm wall parameters (``WALL_LA_XMIN``,
-    ...) are named for our two arms."""
+    (its SRDF chain's base_link). Also MAVLink parameters: ``WALL_<n>_XMIN`` ... ``WALL_<n>_ZMAX``, ``n`` the arm's
+    index in ``[robot].arms`` (``onboard/service/service_params.py``; ours are ``WALL_L_*`` and ``WALL_S_*``)."""
 
     lower_m: Vec3 = field(default=(-0.5, -0.5, -0.5), metadata=rng(-10.0, 10.0))
     upper_m: Vec3 = field(default=(0.5, 0.5, 0.5), metadata=rng(-10.0, 10.0))

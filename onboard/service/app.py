@@ -59,7 +59,7 @@ from onboard.safety.operator_state import quiet
 from onboard.safety.status import DRIVE_FAULT, INTERNAL_ERROR, PROTECTIVE_STOP, SupervisorStatus
 from onboard.safety.supervisor import Supervisor
 from onboard.service.config import ServiceConfig
-from onboard.service.reporter import Reporter, telemetry_snapshot
+from onboard.service.reporter import Reporter, robot_info, telemetry_snapshot
 from onboard.service.service_params import register_service_params
 from onboard.service.switch_coordinator import PRESET_NAMES, SwitchCoordinator
 from onboard.teleop.controller import TeleopController
@@ -218,6 +218,8 @@ class OnboardService:
                                         signing_key=self.signing_key, packet_hook=self.reporter.mavlink_hook)
         except OSError as e:
             raise StartupError(f"MAVLink {self.mavlink_url}: {e}") from e
+        self.robot_info = robot_info(self.model, self.presets, self.master.joint_names)
+        self.link.set_robot_info(self.robot_info)
         self.link.start()
         self.coordinator = SwitchCoordinator(self.switch, self.model, self.link, self.dt_s, self.event, self.record)
         self._record_params()
@@ -732,11 +734,12 @@ class OnboardService:
     def _apply_persisted_params(self) -> None:
         """Persisted parameter values (checked against the whole configuration when they were registered) are
         part of the configuration from the start: applied before the supervisor enforces anything."""
-        from onboard.service.service_params import PARAMS, apply_changes
+        from onboard.service.service_params import apply_changes, params_for
 
         if self.params.last_load_error:
             self.event("WARNING", f"parameters: {self.params.last_load_error}")
-        values = {k: v for k, v in self.params.values().items() if k in PARAMS}
+        table = params_for(self.cfg)
+        values = {k: v for k, v in self.params.values().items() if k in table}
         new = apply_changes(self.cfg, values)
         if new != self.cfg:
             self.cfg = new
@@ -800,7 +803,7 @@ class OnboardService:
                 self.model, self.q_setpoint, st, fb, inp, hb_age, mode=self.teleop.mode, arm=self.teleop.arm,
                 safety_cfg=self.cfg.safety, estop=self.supervisor.operator.estop_latched,
                 switch_status=self.switch.status(), master=self.master, max_tick_s=self.stats.max_tick_s,
-                dt_s=self.dt_s))
+                dt_s=self.dt_s, joint_names=self.robot_info.joints))
 
     # ------------------------------------------------------------------ shutdown
     def shutdown(self) -> None:

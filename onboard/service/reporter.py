@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import can
 import numpy as np
 
-from onboard.link.telemetry import TelemetrySnapshot
+from onboard.link.telemetry import NO_ARM, RobotInfo, TelemetrySnapshot
 from onboard.model import RobotModel
 from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING
 from onboard.record import topics as T
@@ -98,9 +98,33 @@ class Reporter:
             self._last_codes = codes
 
 
+def robot_info(model: RobotModel, presets, driven: Sequence[str] = ()) -> RobotInfo:
+    """The vehicle's structure as the link reports it (DUALARM_ROBOT_INFO). The joint list: each arm's joints
+    then its gripper, in the description's arm order, then the flippers, the tracks, every other joint of the
+    model (e.g. a mimic finger) and every other driven joint (``driven``: the CAN master's). For the project's
+    robot that is the dialect's original 18-slot order (``JOINT_NAMES``)."""
+    d = model.description
+    joints: list[str] = []
+    arm_of: list[int] = []
+
+    def add(names, arm: int) -> None:
+        for j in names:
+            if j is not None and j not in joints:
+                joints.append(j)
+                arm_of.append(arm)
+    for i, a in enumerate(d.arms):
+        add((*a.joints, a.gripper_joint), i)
+    add(d.flippers, NO_ARM)
+    add(d.tracks, NO_ARM)
+    for j in (*model.joint_names, *driven):
+        add((j,), next((i for i, a in enumerate(d.arms) if j in model.mimic and model.mimic[j][0] in
+                        (*a.joints, a.gripper_joint)), NO_ARM))
+    return RobotInfo(model.arms, tuple(joints), tuple(arm_of), tuple(tuple(presets.in_order(a)) for a in model.arms))
+
+
 def telemetry_snapshot(model: RobotModel, q_setpoint: np.ndarray, status, fb, inp, hb_age_s: float, *, mode: str,
                        arm: str, safety_cfg, estop: bool, switch_status, master, max_tick_s: float,
-                       dt_s: float) -> TelemetrySnapshot:
+                       dt_s: float, joint_names: Sequence[str] | None = None) -> TelemetrySnapshot:
     """What the link streams to the ground station (HUD), from the tick's results."""
     m = model
     m.forward(q_setpoint)
@@ -115,9 +139,15 @@ def telemetry_snapshot(model: RobotModel, q_setpoint: np.ndarray, status, fb, in
         if not two[i]:
             return (math.nan, math.nan, math.nan)
         return tuple(m.frame_position(m.description.arm(two[i]).tool_frame))
+    more = {"joint_names": tuple(joint_names)} if joint_names is not None else {}
+    positions = {j: float(p) if r else math.nan
+                 for j, p, r in zip(fb.joint_names, fb.positions, referenced, strict=True)}
+    for j, (lead, k, o) in m.mimic.items():   # a mimic joint has no drive: it is where its lead puts it
+        if j not in positions and lead in positions:
+            positions[j] = k * positions[lead] + o
     return TelemetrySnapshot(   # an unreferenced joint's reading is not a joint angle: sent as NaN (unknown)
-        joint_positions={j: float(p) if r else math.nan
-                         for j, p, r in zip(fb.joint_names, fb.positions, referenced, strict=True)},
+        **more,
+        joint_positions=positions,
         joint_velocities=dict(zip(fb.joint_names, map(float, fb.velocities), strict=True)),
         # the dialect's "long" and "short" arm fields carry the description's first two arms
         long_tool_m=tool(0),

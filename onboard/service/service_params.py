@@ -31,10 +31,50 @@ PARAMS: dict[str, tuple[str, str, int | None]] = {
     "TEL_TURN_RATE": ("teleop", "max_turn_rate_rad_s", None),
     "TEL_JOINT_TOL": ("teleop", "joint_tolerance_rad", None),
 }
-for _arm, _tag in (("long_arm", "L"), ("short_arm", "S")):
+_BASE = dict(PARAMS)   # the parameters every robot has
+OWN_WALL_TAGS = {"long_arm": "L", "short_arm": "S"}   # our robot's wall parameters (WALL_L_XMIN, ...)
+for _arm, _tag in OWN_WALL_TAGS.items():
     for _i, _axis in enumerate("XYZ"):
         PARAMS[f"WALL_{_tag}_{_axis}MIN"] = ("safety", f"{_arm}_wall_lower_m", _i)
         PARAMS[f"WALL_{_tag}_{_axis}MAX"] = ("safety", f"{_arm}_wall_upper_m", _i)
+
+
+def params_for(cfg: Any) -> dict[str, tuple[str, str, int | None]]:
+    """The parameters of ``cfg``'s robot: ours (:data:`PARAMS`), or for another description the common ones
+    and each arm's wall box as ``WALL_<n>_XMIN`` ... ``WALL_<n>_ZMAX``, ``n`` the arm's index in
+    ``[robot].arms`` (its DUALARM_ARM number), on the key ``safety.arm_walls.<arm>.lower_m / upper_m``."""
+    arms = tuple(cfg.robot.arms)
+    if set(arms) <= set(OWN_WALL_TAGS):
+        return PARAMS
+    out = dict(_BASE)
+    for n, arm in enumerate(arms):
+        for i, axis in enumerate("XYZ"):
+            out[f"WALL_{n}_{axis}MIN"] = ("safety", f"arm_walls.{arm}.lower_m", i)
+            out[f"WALL_{n}_{axis}MAX"] = ("safety", f"arm_walls.{arm}.upper_m", i)
+    return out
+
+
+def _wall_pairs(table: dict[str, tuple[str, str, int | None]]) -> list[tuple[str, str]]:
+    return [(name, name[:-3] + "MAX") for name in table if name.startswith("WALL_") and name.endswith("MIN")]
+
+
+def _value(section: Any, key: str) -> Any:
+    """``key`` of a section; a dotted key reaches into a table of sections (``arm_walls.<arm>.lower_m``)."""
+    head, _, rest = key.partition(".")
+    value = getattr(section, head)
+    while rest:
+        name, _, rest = rest.partition(".")
+        value = value[name] if isinstance(value, dict) else getattr(value, name)
+    return value
+
+
+def _range(section: Any, key: str) -> tuple[float | None, float | None]:
+    """The ``rng()`` range of ``key`` (of the innermost dataclass a dotted key reaches)."""
+    parts = key.split(".")
+    owner = section
+    for name in parts[:-1]:
+        owner = owner[name] if isinstance(owner, dict) else getattr(owner, name)
+    return _field(owner, parts[-1]).metadata.get("range", (None, None))
 
 
 def _field(cfg_section: Any, key: str) -> dataclasses.Field:
@@ -42,10 +82,11 @@ def _field(cfg_section: Any, key: str) -> dataclasses.Field:
 
 
 def register_service_params(store: ParamStore, cfg: Any) -> None:
-    for name, (section, key, idx) in PARAMS.items():
+    table = params_for(cfg)
+    for name, (section, key, idx) in table.items():
         sec = getattr(cfg, section)
-        value = getattr(sec, key) if idx is None else getattr(sec, key)[idx]
-        lo, hi = _field(sec, key).metadata.get("range", (None, None))
+        value = _value(sec, key) if idx is None else _value(sec, key)[idx]
+        lo, hi = _range(sec, key)
         store.register(name, float(value), ptype=float, minimum=lo, maximum=hi,
                        description=f"{section}.{key}" + ("" if idx is None else f"[{idx}]"))
 
@@ -57,19 +98,18 @@ def register_service_params(store: ParamStore, cfg: Any) -> None:
     store.add_check(["SAF_D0_M", "SAF_THRESH_M"], pair("SAF_D0_M", "SAF_THRESH_M", "d0 >= threshold"))
     store.add_check(["SAF_GND_D0_M", "SAF_GND_THR_M"],
                     pair("SAF_GND_D0_M", "SAF_GND_THR_M", "ground d0 >= ground threshold"))
-    for tag in ("L", "S"):
-        for axis in "XYZ":
-            lo, hi = f"WALL_{tag}_{axis}MIN", f"WALL_{tag}_{axis}MAX"
-            store.add_check([lo, hi], pair(lo, hi, "wall min > max"))
+    for lo, hi in _wall_pairs(table):
+        store.add_check([lo, hi], pair(lo, hi, "wall min > max"))
     # every rule of the whole configuration (e.g. the thresholds below collision_watch_m), on the proposed
     # values: a PARAM_SET is accepted only if the configuration it makes loads like a file would
-    store.add_check(list(PARAMS), lambda values: configuration_problem(cfg, values))
+    store.add_check(list(table), lambda values: configuration_problem(cfg, values))
 
 
 def configuration_problem(cfg: Any, values: dict[str, float]) -> str:
     """"" if ``cfg`` with the parameter ``values`` applied is a valid configuration, else why not."""
     try:
-        new = apply_changes(cfg, {k: v for k, v in values.items() if k in PARAMS})
+        table = params_for(cfg)
+        new = apply_changes(cfg, {k: v for k, v in values.items() if k in table})
         new.safety.validate()
     except ConfigError as e:
         return str(e)
@@ -79,17 +119,21 @@ def configuration_problem(cfg: Any, values: dict[str, float]) -> str:
 def apply_changes(cfg: Any, changes: dict[str, float]) -> Any:
     """A new configuration with the parameter changes applied (validated like a file); raises ConfigError."""
     sections: dict[str, dict[str, Any]] = {}
+    table = params_for(cfg)
     for name, value in changes.items():
-        if name not in PARAMS:
+        if name not in table:
             continue  # button functions etc. belong to the link
-        section, key, idx = PARAMS[name]
+        section, key, idx = table[name]
         d = sections.setdefault(section, to_dict(getattr(cfg, section)))
+        *path, last = key.split(".")
+        for part in path:   # a dotted key: the table of sections it names (arm_walls.<arm>)
+            d = d[part]
         if idx is None:
-            d[key] = value
+            d[last] = value
         else:
-            vec = list(d[key])
+            vec = list(d[last])
             vec[idx] = value
-            d[key] = vec
+            d[last] = vec
     out = cfg
     for section, d in sections.items():
         cls = type(getattr(cfg, section))

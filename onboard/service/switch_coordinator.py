@@ -30,7 +30,7 @@ from onboard.link.constants import (
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_SEVERITY_WARNING,
 )
-from onboard.link.modes import PRESET_RANDOM
+from onboard.link.modes import ARM_ALL, ARM_BOTH, PRESET_RANDOM
 from onboard.model import RobotModel
 from onboard.planning.request import SwitchRequest
 from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING, ConfigurationSwitch
@@ -95,20 +95,35 @@ class SwitchCoordinator:
             self.link.ack(cmd, MAV_RESULT_IN_PROGRESS, progress=0.0, text=f"planning {'+'.join(arms)} -> {name}")
 
     def from_command(self, cmd: Command, q_setpoint: np.ndarray, tick: int) -> None:
-        """COMMAND_LONG 31010: param1 arm (0 long, 1 short, 2 both), param2 preset (0 folded, 1 extended, 255
-        a random safe configuration with param3 the seed)."""
+        """COMMAND_LONG 31010: param1 arm (its index in the model's arms, as DUALARM_ROBOT_INFO lists them; 2
+        both arms of a two-arm robot, 255 every arm), param2 preset (its index in each arm's presets, as
+        DUALARM_ROBOT_INFO lists them: ours 0 folded, 1 extended; 255 a random safe configuration with param3
+        the seed)."""
         every = self.model.arms
-        by_index = {i: (a,) for i, a in enumerate(every[:2])} | {2: every}   # the dialect's 0, 1: the first two
+        by_index = {i: (a,) for i, a in enumerate(every)} | {ARM_ALL: every}
+        if len(every) == 2:
+            by_index[ARM_BOTH] = every
         arms = by_index.get(cmd.arm if cmd.arm is not None else -1)
         if cmd.preset == PRESET_RANDOM:
             seed = int(cmd.params[2]) if len(cmd.params) > 2 and math.isfinite(cmd.params[2]) else tick
             self.start(cmd, every, "random", q_setpoint, SwitchRequest(random_seed=seed))
             return
-        name = PRESET_NAMES[cmd.preset] if cmd.preset is not None and 0 <= cmd.preset < len(PRESET_NAMES) else None
-        if arms is None or name is None:
-            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown arm {cmd.arm} or preset {cmd.preset}")
+        if arms is None:
+            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"unknown arm {cmd.arm} (arms: {', '.join(every)})")
             return
-        self.start(cmd, arms, name, q_setpoint)
+        names = {a: self._preset_by_index(a, cmd.preset) for a in arms}
+        missing = [a for a, n in names.items() if n is None]
+        if missing:
+            self.link.ack(cmd, MAV_RESULT_DENIED, text=f"no preset {cmd.preset} for {', '.join(missing)}")
+            return
+        shown = next(iter(names.values())) if len(set(names.values())) == 1 else "+".join(names.values())
+        self.start(cmd, arms, shown, q_setpoint, SwitchRequest(presets=names))
+
+    def _preset_by_index(self, arm: str, index: int | None) -> str | None:
+        """The dialect's preset number: the index among ``arm``'s presets in their files' order (what
+        DUALARM_ROBOT_INFO lists; ours: 0 folded, 1 extended)."""
+        own = self.presets.in_order(arm) if self.presets is not None else list(PRESET_NAMES)
+        return own[index] if index is not None and 0 <= index < len(own) else None
 
     def _preset_name(self, arm: str, name: str) -> str:
         """The dialect's preset names (folded, extended) for an arm that has them; for another robot's arm the

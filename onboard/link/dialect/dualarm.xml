@@ -18,21 +18,29 @@
       <description>Project commands (COMMAND_LONG.command), in the MAV_CMD_USER_* range.</description>
       <entry value="31010" name="DUALARM_CMD_PRESET_SWITCH">
         <description>Plan and move to a preset configuration. Answered IN_PROGRESS with progress, then ACCEPTED or FAILED (reason in STATUSTEXT).</description>
-        <param index="1">Arm (DUALARM_ARM).</param>
-        <param index="2">Preset (DUALARM_PRESET, or index of a configured preset).</param>
+        <param index="1">Arm (DUALARM_ARM): the index of an arm in the vehicle's arm list (DUALARM_ROBOT_INFO), 2 both arms of a two-arm vehicle, 255 every arm.</param>
+        <param index="2">Preset (DUALARM_PRESET): the index of a preset in each arm's preset list (DUALARM_ROBOT_INFO), or 255 a random safe configuration.</param>
       </entry>
       <entry value="31011" name="DUALARM_CMD_FAULT_RESET">
         <description>Clear latched faults (drive faults, e-stop latch once the e-stop is released).</description>
       </entry>
       <entry value="31012" name="DUALARM_CMD_HOME">
         <description>Reference unreferenced joints by their configured homing method (CiA 402 homing mode, 0x6098), each joint held at its configured home position (a fixture). Refused while the e-stop is latched, a switch runs, the sticks are not neutral or a drive fault other than "not referenced" is latched. ACCEPTED: homing started (DUALARM_SYSTEM_STATUS.can_joints_unreferenced_mask clears as each joint is referenced; a failure is reported as a drive fault).</description>
-        <param index="1">Joint index in DUALARM_JOINT_STATE order, or NaN / -1: every unreferenced joint configured for homing.</param>
+        <param index="1">Joint index in the vehicle's joint list (DUALARM_JOINT_STATE order, named by DUALARM_ROBOT_INFO), or NaN / -1: every unreferenced joint configured for homing.</param>
       </entry>
     </enum>
     <enum name="DUALARM_ARM">
-      <entry value="0" name="DUALARM_ARM_LONG"><description>The long arm on the turret.</description></entry>
-      <entry value="1" name="DUALARM_ARM_SHORT"><description>The short arm at the front.</description></entry>
-      <entry value="2" name="DUALARM_ARM_BOTH"><description>Both arms.</description></entry>
+      <description>An arm by its index in the vehicle's arm list (DUALARM_ROBOT_INFO; 0 to 3), or all of them.</description>
+      <entry value="0" name="DUALARM_ARM_LONG"><description>The vehicle's first arm (the long arm on the turret of the project's robot).</description></entry>
+      <entry value="1" name="DUALARM_ARM_SHORT"><description>The vehicle's second arm (the short arm at the front of the project's robot).</description></entry>
+      <entry value="2" name="DUALARM_ARM_BOTH"><description>Both arms of a two-arm vehicle (the third arm of a vehicle with more).</description></entry>
+      <entry value="255" name="DUALARM_ARM_ALL"><description>Every arm of the vehicle.</description></entry>
+    </enum>
+    <enum name="DUALARM_ROBOT_ITEM">
+      <description>What a DUALARM_ROBOT_INFO message names.</description>
+      <entry value="0" name="DUALARM_ROBOT_ITEM_ARM"><description>A teleoperated arm (its index is the DUALARM_ARM number).</description></entry>
+      <entry value="1" name="DUALARM_ROBOT_ITEM_JOINT"><description>A joint (its index is its slot in DUALARM_JOINT_STATE and the bit of the joint masks).</description></entry>
+      <entry value="2" name="DUALARM_ROBOT_ITEM_PRESET"><description>A preset of one arm (its index is the DUALARM_CMD_PRESET_SWITCH param2 number).</description></entry>
     </enum>
     <enum name="DUALARM_PRESET">
       <entry value="0" name="DUALARM_PRESET_FOLDED"><description>Folded for driving.</description></entry>
@@ -118,6 +126,9 @@
       <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
       <field type="float[18]" name="position">Joint positions (rad, m for grippers; track angles wrapped).</field>
       <field type="float[18]" name="velocity">Joint velocities (rad/s, m/s for grippers).</field>
+      <extensions/>
+      <field type="uint8_t" name="first_index">Index of position[0] in the vehicle's joint list: a vehicle of more than 18 joints sends one message per 18 (unused slots NaN).</field>
+      <field type="uint8_t" name="joint_count">Number of joints in the vehicle's joint list (0: a sender without this field, 18 joints).</field>
     </message>
     <message id="53201" name="DUALARM_TOOL_STATE">
       <description>Tool frame positions of both arms in base_link, and the selected arm.</description>
@@ -155,6 +166,14 @@
       <field type="uint8_t" name="planner_arm" enum="DUALARM_ARM">Arm(s) being switched.</field>
       <extensions/>
       <field type="uint32_t" name="can_joints_unreferenced_mask" display="bitmask">Bit i: joint i of DUALARM_JOINT_STATE has no position reference (absolute encoder invalid, or homing not done): the drives stay disabled until it is referenced (DUALARM_CMD_HOME).</field>
+    </message>
+    <message id="53204" name="DUALARM_ROBOT_INFO">
+      <description>Names one arm, joint or preset of the vehicle, so that a ground station takes the robot's structure from the vehicle: streamed one item per telemetry period in turn, all of them at once on MAV_CMD_REQUEST_MESSAGE.</description>
+      <field type="uint8_t" name="item" enum="DUALARM_ROBOT_ITEM">What is named.</field>
+      <field type="uint8_t" name="index">Its index among the items of its kind (for a preset: among its arm's presets).</field>
+      <field type="uint8_t" name="count">How many items of its kind there are (for a preset: its arm's presets).</field>
+      <field type="uint8_t" name="arm">The arm a joint or preset belongs to (DUALARM_ARM index), 255: none (a base joint) or an arm itself.</field>
+      <field type="char[32]" name="name">The item's name (SRDF group, URDF joint, preset).</field>
     </message>
   </messages>
 </mavlink>
