@@ -51,6 +51,7 @@ class Step:
     expect: tuple[str, ...]          # codes that must be seen in the window (any one of a "|" group)
     script: list[dict] = field(default_factory=list)
     check: str = ""                  # extra check: "tracks", "wall", "collision", "switch", "pause"
+    params: dict[str, float] = field(default_factory=dict)   # parameters in force in the step (set by its script)
 
 
 def scenario() -> list[Step]:
@@ -106,6 +107,76 @@ def scenario() -> list[Step]:
     return s
 
 
+def generic_scenario(cfg) -> list[Step]:   # noqa: ANN001 - a ServiceConfig
+    """The demo's steps for any description (``--config``): arm; the first arm's front wall moved in over
+    MAVLink (``WALL_0_XMAX``, 10 cm ahead of its tool) and the Cartesian stick into it; the first arm's tool
+    driven toward the second arm's (the stick along the line between them, in the arm's base frame); planned
+    switches of every arm to its second preset, a random safe configuration, its first preset and its second
+    again with the deadman released mid-way; e-stop, reset, disarm. Positions from the model at each arm's
+    start preset (where the service starts)."""
+    import numpy as np
+
+    from onboard.model.presets import Presets
+    from onboard.model.robot_model import RobotModel
+
+    model = RobotModel.from_config(cfg)
+    presets = Presets(model, cfg.model.path(cfg.model.presets))
+    model.forward(presets.full_configuration({a: presets.start(a) for a in model.arms}))
+    arms = [model.description.arm(a) for a in model.arms]
+
+    def in_base(arm, frame: str) -> np.ndarray:
+        base = model.data.oMf[model.frame_ids[arm.base_frame]]
+        return base.inverse().act(model.data.oMf[model.frame_ids[frame]].translation)
+
+    first = arms[0]
+    tool_x = float(in_base(first, first.tool_frame)[0])
+    wall_x = round(tool_x + 0.10, 3)
+    x_max = float(cfg.safety.wall_box(first.name)[1][0])
+    lb = ["LB"]
+    s: list[Step] = [Step("arm", 0.5, 2.0, (), [{"at_s": 0.5, "command": "arm"}], check="armed")]
+    s.append(Step(f"{first.name}: front wall moved to {wall_x:.2f} m, stick into it", 2.0, 8.0, ("WALL_CONTACT",), [
+        {"at_s": 2.0, "command": f"param WALL_0_XMAX {wall_x}"},
+        {"at_s": 2.5, "hold": lb, "sticks": {"x": 1.0}}], check="wall", params={"WALL_0_XMAX": wall_x}))
+    s.append(Step("back off the wall", 8.0, 9.5, (), [
+        {"at_s": 8.0, "sticks": {"x": -1.0}},
+        {"at_s": 9.0, "sticks": {"x": 0.0}},
+        {"at_s": 9.2, "command": f"param WALL_0_XMAX {x_max}"}], params={"WALL_0_XMAX": wall_x}))
+    t = 9.5
+    if len(arms) > 1:
+        d = in_base(first, arms[1].tool_frame) - in_base(first, first.tool_frame)
+        d = d / max(float(np.abs(d).max()), 1e-9)   # the largest component at full stick
+        stick = {"x": round(float(d[0]), 3), "y": round(float(-d[1]), 3), "z": round(float(d[2]), 3)}
+        back = {k: -v for k, v in stick.items()}
+        s.append(Step(f"{first.name} toward {arms[1].name} (5.2)", t, t + 7.0,
+                      ("DECELERATE_FOR_COLLISION|HALT_FOR_COLLISION",), [{"at_s": t, "sticks": stick}],
+                      check="collision"))
+        s.append(Step(f"back away from {arms[1].name}", t + 7.0, t + 8.5, (), [
+            {"at_s": t + 7.0, "sticks": back},
+            {"at_s": t + 8.0, "sticks": {"x": 0.0, "y": 0.0, "z": 0.0}}], check="away"))
+        t += 8.5
+    names = presets.in_order(model.arms[0])
+    second = 1 if len(names) > 1 else 0
+    for name, command in ((f"every arm to {names[second]} (5.3)", {"preset": second}),
+                          (f"{names[second]} -> random safe configuration (5.3)",
+                           {"preset": "random", "seed": RANDOM_SEED}),
+                          (f"random -> {names[0]} (5.3)", {"preset": 0})):
+        s.append(Step(name, t, t + 20.0, ("PLANNED_MOTION",), [
+            {"at_s": t + 0.1, "command": {"name": "preset", "arm": "all", **command}}], check="switch"))
+        t += 20.0
+    s.append(Step(f"{names[0]} -> {names[second]}, deadman released mid-way", t, t + 22.0,
+                  ("PLANNED_MOTION", "DEADMAN_RELEASED"), [
+                      {"at_s": t + 0.1, "command": {"name": "preset", "arm": "all", "preset": second}},
+                      {"at_s": t + 1.2, "hold": []},
+                      {"at_s": t + 2.7, "hold": lb}], check="switch_pause"))
+    t += 22.0
+    s.append(Step("e-stop latches", t, t + 2.0, ("ESTOP_LATCHED",), [{"at_s": t + 0.2, "press": ["GUIDE"]}],
+                  check="estop"))
+    s.append(Step("e-stop reset with sticks neutral", t + 2.0, t + 4.0, (),
+                  [{"at_s": t + 2.2, "press": ["BACK"]}], check="estop_reset"))
+    s.append(Step("disarm", t + 4.0, t + 5.5, ("DISARMED",), [{"at_s": t + 4.2, "command": "disarm"}]))
+    return s
+
+
 def scaled(steps: list[Step], k: float) -> list[Step]:
     """The scenario with every time (step windows, script entries, button presses) multiplied by ``k``."""
     if k == 1.0:
@@ -118,7 +189,8 @@ def scaled(steps: list[Step], k: float) -> list[Step]:
             if "press" in e:
                 e["press_s"] = round(e.get("press_s", ScriptStep.press_s) * k, 3)
             script.append(e)
-        out.append(Step(st.name, round(st.at_s * k, 3), round(st.until_s * k, 3), st.expect, script, st.check))
+        out.append(Step(st.name, round(st.at_s * k, 3), round(st.until_s * k, 3), st.expect, script, st.check,
+                        st.params))
     return out
 
 
@@ -176,11 +248,14 @@ class StepResult:
     measured_min_m: float = float("nan")    # the drives' measured configuration, by the independent oracle
 
 
-def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResult]:
+def analyse(steps: list[Step], log_path: Path, gs_record: dict, cfg=None) -> list[StepResult]:  # noqa: ANN001
+    """``cfg``: the service's configuration (default: ours); a step's ``params`` are applied to its walls."""
     from onboard.model import RobotModel
+    from onboard.record.oracle import ARM_BASE_LINKS, srdf_arms
     from onboard.record.reader import read_log
     from onboard.safety.walls import Walls
     from onboard.service.config import load_config
+    from onboard.service.service_params import apply_changes
 
     log = read_log(log_path)
     status = log.topic("/supervisor/status")
@@ -191,12 +266,18 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResu
     # script time 0 = the first MANUAL_CONTROL the ground station sent; the log stamps its arrival
     t_first_sent = sent[0]["t_s"] if sent else 0.0
     t0_ns = (inputs[0][0] if inputs else status[0][0]) - int(t_first_sent * 1e9)
-    cfg = load_config()
-    model = RobotModel()
-    walls = Walls(model, cfg.safety, 1.0 / cfg.loop.rate_hz)  # the supervisor's own wall geometry
+    cfg = cfg or load_config()
+    model = RobotModel.from_config(cfg)
     from onboard.record.oracle import GeometryOracle
 
-    oracle = GeometryOracle()   # exhaustive distances on the URDF's own geometry (not the supervisor's query)
+    # exhaustive distances on the URDF's own geometry (not the supervisor's query); another robot's arms and its
+    # makers' touch-by-design pairs from its SRDF, as `onboard log check` takes them
+    if set(model.arms) == set(ARM_BASE_LINKS):
+        oracle = GeometryOracle()
+    else:
+        bases, tools, given = srdf_arms(cfg.model.path(cfg.model.srdf).read_text(), model.arms)
+        oracle = GeometryOracle(urdf_path=model.urdf_path, arm_base_links=bases, tool_frames=tools,
+                                excluded_link_pairs=given)
     joint_states = log.topic("/joint_states")
 
     def window(rows, st):
@@ -205,6 +286,8 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict) -> list[StepResu
 
     out = []
     for st in steps:
+        # the supervisor's own wall geometry, with the walls the step's parameters put in force
+        walls = Walls(model, apply_changes(cfg, st.params).safety if st.params else cfg.safety, 1.0 / cfg.loop.rate_hz)
         ws = window(status, st)
         codes = {c for m in ws for c in m.get("active_codes", [])}
         dmin = min((m["min_distance_m"] for m in ws if m.get("min_distance_m") is not None), default=math.nan)
@@ -276,9 +359,15 @@ def format_table(results: list[StepResult]) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- the run
-def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
+def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False, config: Path | None = None) -> int:
+    """``config``: another robot's configuration file (its generic steps, :func:`generic_scenario`); default
+    ours (the paper's experiments, :func:`scenario`)."""
+    from onboard.service.config import load_config
+
     out_dir.mkdir(parents=True, exist_ok=True)
-    steps = scenario()
+    cfg = load_config(config)
+    ours = config is None or set(cfg.robot.arms) == {"long_arm", "short_arm"}
+    steps = scenario() if ours else generic_scenario(cfg)
     script_path = out_dir / "demo_script.toml"
     log_path, gs_json, plot_png, hud_png = (out_dir / "demo.mcap", out_dir / "groundstation.json",
                                             out_dir / "demo_plot.png", out_dir / "demo_hud.png")
@@ -291,8 +380,12 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
     # the simulated robot on a shared machine: tolerant CAN timeouts (LoopConfig.sim_tolerant_timeouts)
     overrides = out_dir / "demo_overrides.toml"
     # and an overrun report each second: the demo paces its script by the loop's measured rate
-    overrides.write_text("[loop]\nsim_tolerant_timeouts = true\noverrun_report_s = 1.0\n")
-    onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", "--config", str(overrides),
+    # another robot's loop may run several times slower than real time on this host (Baxter: 4-5x, issue 14):
+    # its twin then runs in lockstep with the loop ([loop] sim_lockstep), as its tests do
+    overrides.write_text("[loop]\nsim_tolerant_timeouts = true\noverrun_report_s = 1.0\n"
+                         + ("" if ours else "sim_lockstep = true\n"))
+    robot_cfg = [] if config is None else ["--config", str(config)]
+    onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", *robot_cfg, "--config", str(overrides),
                    "--mavlink", f"udpin:127.0.0.1:{port}",
                    "--log", str(log_path), "--params", str(out_dir / "params.json"),
                    "--duration", str(steps[-1].until_s * PACE_MAX + 60)]
@@ -302,9 +395,7 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
     say(f"[demo] starting: {' '.join(onboard_cmd[2:])}")
     onboard = subprocess.Popen(onboard_cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
                                cwd=REPO_ROOT)
-    from onboard.service.config import load_config
-
-    rate_hz = load_config().loop.rate_hz
+    rate_hz = cfg.loop.rate_hz
     lines: list[tuple[float, str]] = []   # every line of the service, stamped when read (a thread reads them)
     reader = threading.Thread(target=_read_lines, args=(onboard.stdout, lines), daemon=True)
     reader.start()
@@ -355,7 +446,7 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False) -> int:
         if re.search(r"stopped after|ERROR|FATAL", line):
             say(f"[onboard] {line}")
     record = json.loads(gs_json.read_text())
-    results = analyse(steps, log_path, record)
+    results = analyse(steps, log_path, record, cfg)
     table = format_table(results)
     say("\n" + table + "\n")
     (out_dir / "summary.txt").write_text(table + "\n")
@@ -384,11 +475,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="./run demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="logs/demo", help="output folder (MCAP, PNGs, summary)")
     ap.add_argument("--gui", action="store_true", help="open the pybullet view and the HUD (needs a display)")
+    ap.add_argument("--config", help="another robot's configuration file (e.g. models/baxter/robot.toml): its "
+                                     "generic steps instead of the paper's experiments on ours")
     args = ap.parse_args(argv)
     if args.gui and not os.environ.get("DISPLAY"):
         print("[demo] --gui needs a display (DISPLAY is not set); running headless", file=sys.stderr)
         args.gui = False
-    return run_demo(REPO_ROOT / args.out if not os.path.isabs(args.out) else Path(args.out), gui=args.gui)
+    config = None if args.config is None else Path(args.config).resolve()
+    return run_demo(REPO_ROOT / args.out if not os.path.isabs(args.out) else Path(args.out), gui=args.gui,
+                    config=config)
 
 
 if __name__ == "__main__":

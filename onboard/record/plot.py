@@ -68,19 +68,29 @@ def plot_log(log: LogFile, out: str | Path, model: Any = None) -> Path:
             ],
             dtype=float,
         )
-        for col, (arm, title) in enumerate((("long_arm", "long arm"), ("short_arm", "short arm + flippers"))):
+        if model is None and desc is not None:
+            from onboard.record.replay_model import ReplayModel
+
+            config = cfg_msg.get("config") if cfg_msg else None
+            model = ReplayModel(desc.get("data"), desc.get("srdf"),
+                                config.get("robot") if isinstance(config, dict) else None)
+        # each of the first two arms' joints and gripper; the base's flippers with the last
+        from onboard.model.robot_model import DEFAULT_DESCRIPTION
+
+        d = model.model.description if model is not None else DEFAULT_DESCRIPTION
+        columns = [(a.name, (*a.joints, a.gripper_joint)) for a in d.arms[:2]]
+        if columns and d.flippers:
+            columns[-1] = (f"{columns[-1][0]} + flippers", (*columns[-1][1], *d.flippers))
+        for col, (title, joints) in enumerate(columns):
             a = ax[0, col]
+            prefix = title.split(" ")[0] + "_"
             for i, n in enumerate(names):
-                if n.startswith(arm) or (col == 1 and n.endswith("flipper")):
-                    a.plot(ts, pos[:, i], lw=1, label=n.replace(f"{arm}_", ""))
-            a.set_title(f"joint positions: {title} (rad, gripper m)")
+                if n in joints:
+                    a.plot(ts, pos[:, i], lw=1, label=n.replace(prefix, ""))
+            a.set_title(f"joint positions: {title.replace('_', ' ')} (rad, gripper m)")
             a.legend(fontsize=7, ncol=4, loc="upper right")
             a.grid(alpha=0.3)
     # 2. tool positions against the walls
-    if states and model is None and (desc is not None):
-        from onboard.record.replay_model import ReplayModel
-
-        model = ReplayModel(desc.get("data"), desc.get("srdf"))
     if states and model is not None:
         stride = max(1, len(states) // MAX_FK_POINTS)
         sub = states[::stride]
@@ -90,7 +100,7 @@ def plot_log(log: LogFile, out: str | Path, model: Any = None) -> Path:
             q = model.q([j["name"] for j in m["joints"]], [j.get("position") for j in m["joints"]])
             for a, p in model.tool_positions(q).items():
                 tools[a].append(p)
-        for col, arm in enumerate(model.arms):
+        for col, arm in enumerate(model.arms[:2]):
             a = ax[1, col]
             p = np.array(tools[arm])
             for k, axis in enumerate("xyz"):

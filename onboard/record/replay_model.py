@@ -30,7 +30,10 @@ class ReplayModel:
 
     arms = ARMS
 
-    def __init__(self, urdf_text: str | None = None, srdf_text: str | None = None) -> None:
+    def __init__(self, urdf_text: str | None = None, srdf_text: str | None = None,
+                 robot: Mapping[str, object] | None = None) -> None:
+        """``robot``: the logged configuration's ``[robot]`` table (another robot's arms, base, meshes); None:
+        ours."""
         if urdf_text is None:
             self.model = RobotModel(URDF_PATH, SRDF_PATH)
             self.source = f"{URDF_PATH} (the log has no /robot_description)"
@@ -44,7 +47,16 @@ class ReplayModel:
                 srdf.write_text(srdf_text)
             elif urdf_text == URDF_PATH.read_text():
                 srdf = SRDF_PATH
-            self.model = RobotModel(urdf, srdf)
+            if robot and srdf is not None and set(robot.get("arms") or ARMS) != set(ARMS):
+                from onboard.config import RobotConfig, load_section
+                from onboard.model.description import RobotDescription
+
+                table = {k: v for k, v in robot.items() if k in RobotConfig.__dataclass_fields__}
+                desc = RobotDescription.load(urdf, srdf, load_section(RobotConfig, table, "robot"))
+                self.model = RobotModel(urdf, srdf, description=desc)
+                self.arms = self.model.arms
+            else:
+                self.model = RobotModel(urdf, srdf)
         self.source = "the logged /robot_description" + ("" if srdf_text else " (no SRDF logged)")
 
     @property
@@ -65,11 +77,11 @@ class ReplayModel:
     def tool_positions(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Tool-frame origin of each arm in its arm base frame (m)."""
         self.model.forward(q)
-        return {a: self.model.tool_position_in_arm_base(a) for a in ARMS}
+        return {a: self.model.tool_position_in_arm_base(a) for a in self.arms}
 
     def distances(self, q: np.ndarray) -> dict[str, ArmDistance]:
         out = {}
-        for a in ARMS:
+        for a in self.arms:
             r = self.model.min_distance(q, a, ground=False)
             g = self.model.min_distance(q, a, ground=True)
             out[a] = ArmDistance(r.distance_m, r.pair, g.distance_m)

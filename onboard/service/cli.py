@@ -11,7 +11,8 @@ from onboard.config import ConfigError
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="onboard run", description="safety-supervised teleoperation service")
-    ap.add_argument("--config", help="TOML file whose keys override models/default.toml")
+    ap.add_argument("--config", action="append", help="TOML file whose keys override models/default.toml; "
+                                                      "given again, each file overrides the ones before")
     ap.add_argument("--sim", action="store_true", help="emulated drives + pybullet physics on a virtual CAN bus")
     ap.add_argument("--gui", action="store_true", help="with --sim: a pybullet view (not available yet: says so)")
     ap.add_argument("--mavlink", default=None, help="MAVLink URL (default udpin:0.0.0.0:14550)")

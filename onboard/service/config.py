@@ -4,6 +4,7 @@ user file whose keys override the defaults (``onboard run --config FILE``)."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -75,11 +76,14 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> ServiceConfig:
-    """Defaults from ``models/default.toml``, then ``path``'s keys, then ``overrides`` (a nested dict)."""
+def load_config(path: str | Path | Sequence[str | Path] | None = None,
+                overrides: dict[str, Any] | None = None) -> ServiceConfig:
+    """Defaults from ``models/default.toml``, then ``path``'s keys (several files: each overrides the ones before,
+    e.g. a robot's file and a run's settings), then ``overrides`` (a nested dict)."""
     data = read_toml(DEFAULT_CONFIG_PATH)
-    if path is not None:
-        own = read_toml(path)
+    paths = [] if path is None else [path] if isinstance(path, (str, Path)) else list(path)
+    for p in paths:
+        own = read_toml(p)
         data = _merge(data, own)
         # a file that describes its own robot ([robot]) gives its own drives: its [motors.nodes] and
         # [motors.buses] replace ours instead of adding to them
