@@ -49,3 +49,20 @@ def test_a_preset_outside_the_limits_is_refused_at_load(model, tmp_path):
     bad.write_text("[long_arm]\nfolded = [0, 0, 9.0, 0, 0, 0]\n[short_arm]\nfolded = [0, 0, 0, 0, 0, 0]\n")
     with pytest.raises(ConfigError, match="long_arm.folded: long_arm_elbow = 9.0 outside"):
         Presets(model, bad)
+
+
+def test_a_button_named_for_our_presets_selects_the_same_number_on_another_robot(presets):
+    """``Presets.for_button``: the one answer of the teleop's joint-mode buttons and the planned switch's
+    buttons: ours by name; Baxter's arms their first and second presets; an arm with fewer presets none (the
+    button does nothing: it used to take the arm's last preset in joint mode and the name itself elsewhere)."""
+    from onboard.config import REPO_ROOT
+    from onboard.model.robot_model import RobotModel
+    from onboard.service.config import load_config
+
+    assert presets.for_button("long_arm", "extended") == "extended"
+    cfg = load_config(REPO_ROOT / "models/baxter/robot.toml")
+    baxter = Presets(RobotModel.from_config(cfg), cfg.model.path(cfg.model.presets))
+    assert [baxter.for_button("right_arm", n) for n in ("folded", "extended")] == ["untucked", "neutral"]
+    assert baxter.for_button("left_arm", "level") == "level" and baxter.for_button("left_arm", "nope") is None
+    baxter.by_arm["left_arm"] = {"untucked": baxter.by_arm["left_arm"]["untucked"]}
+    assert baxter.for_button("left_arm", "extended") is None

@@ -12,6 +12,7 @@ from onboard.config import MODELS_DIR, ConfigError, read_toml
 from onboard.model.robot_model import RobotModel
 
 PRESETS_PATH = MODELS_DIR / "presets.toml"
+DIALECT_PRESETS = ("folded", "extended")   # the dialect's preset numbers 0 and 1 by name (DUALARM_PRESET)
 
 
 class UnknownPresetError(KeyError):
@@ -65,6 +66,17 @@ class Presets:
     def start(self, arm: str) -> str:
         """Where ``arm`` starts (the service, the twin): its "folded" preset, else the first it has."""
         return "folded" if "folded" in self.by_arm[arm] else self.in_order(arm)[0]
+
+    def for_button(self, arm: str, name: str) -> str | None:
+        """The preset a button named for the dialect's presets (``folded``, ``extended``: 0 and 1) selects on
+        ``arm``: that name if the arm has it, else the arm's preset of the same number (its files' order, what
+        DUALARM_ROBOT_INFO lists), None if it has fewer. One answer for the teleop's joint-mode buttons and the
+        planned switch's."""
+        own = self.in_order(arm)
+        if name in own:
+            return name
+        number = DIALECT_PRESETS.index(name) if name in DIALECT_PRESETS else None
+        return own[number] if number is not None and number < len(own) else None
 
     def get(self, arm: str, name: str) -> np.ndarray:
         """The preset's values for ``arm``'s joints."""

@@ -128,11 +128,9 @@ class SwitchCoordinator:
     def _preset_name(self, arm: str, name: str) -> str:
         """The dialect's preset names (folded, extended) for an arm that has them; for another robot's arm the
         preset of the same index among its own (in their files' order), e.g. Baxter's untucked / neutral."""
-        own = self.presets.in_order(arm) if self.presets is not None else []
-        if name in own or name not in PRESET_NAMES:
+        if self.presets is None:
             return name
-        i = PRESET_NAMES.index(name)
-        return own[i] if i < len(own) else name
+        return self.presets.for_button(arm, name) or name   # none of that number: the planner names it
 
     def cancel_command(self, cmd: Command) -> None:
         """COMMAND_CANCEL of a running switch: the cancelled command is answered with CANCELLED (the cancel

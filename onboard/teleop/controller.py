@@ -120,11 +120,10 @@ class TeleopController:
         elif mode == "joint" and not self.state.pending and deadman:
             # paper eq. 1 toward the preset whose button is held (both held: neither)
             names = [n for n in ("folded", "extended") if f"preset_{n}" in held]
-            if len(names) == 1:
-                # the buttons are named for our presets; another robot's arm: its preset of the same index
-                own = self.presets.in_order(arm)
-                i = ("folded", "extended").index(names[0])
-                name = names[0] if names[0] in own else own[min(i, len(own) - 1)]
+            # the buttons are named for our presets; another robot's arm: its preset of the same number (none
+            # when it has fewer: the button does nothing)
+            name = self.presets.for_button(arm, names[0]) if len(names) == 1 else None
+            if name is not None:
                 target = self.presets.get(arm, name)
                 self.joint_target[arm] = target
                 idx = self.model.arm_q_indices[arm]
