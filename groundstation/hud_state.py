@@ -69,6 +69,9 @@ class HudState:
     info_joints: dict[int, str] = field(default_factory=dict)
     info_presets: dict[tuple[int, int], str] = field(default_factory=dict)   # (arm, index) -> name
     info_counts: dict[object, int] = field(default_factory=dict)   # ITEM_ARM, ITEM_JOINT, (ITEM_PRESET, arm)
+    tools_m: tuple[tuple[float, float, float], ...] = ()   # every arm's tool (the first two also below)
+    walls_all: tuple[int, ...] = ()                         # every arm's wall bits (the first two: walls)
+    min_distance_all_m: tuple[float, ...] = ()
     long_tool_m: tuple[float, float, float] = (math.nan,) * 3
     short_tool_m: tuple[float, float, float] = (math.nan,) * 3
     statustext: deque = field(default_factory=lambda: deque(maxlen=8))
@@ -161,6 +164,10 @@ class HudState:
             self.input_age_s = float(msg.input_age_s)
             self.estop = bool(msg.estop)
             self.deadman = bool(msg.deadman)
+            n = len(self.arm_names)   # arms three and four: MAVLink 2 extensions (absent from old senders)
+            self.walls_all = (*self.walls, *tuple(getattr(msg, "wall_contacts34", None) or (0, 0)))[:n]
+            self.min_distance_all_m = (*self.min_distance_m,
+                                       *tuple(getattr(msg, "min_distance34_m", None) or (math.nan,) * 2))[:n]
         elif t == "DUALARM_SYSTEM_STATUS":
             self.planner_state = int(msg.planner_state)
             self.planner_progress = float(msg.planner_progress)
@@ -175,6 +182,8 @@ class HudState:
         elif t == "DUALARM_TOOL_STATE":
             self.long_tool_m = tuple(msg.long_tool_m)
             self.short_tool_m = tuple(msg.short_tool_m)
+            more = [tuple(getattr(msg, f, None) or (math.nan,) * 3) for f in ("tool3_m", "tool4_m")]
+            self.tools_m = (self.long_tool_m, self.short_tool_m, *more)[:len(self.arm_names)]
             self.selected_arm = int(msg.selected_arm)
         elif t == "DUALARM_JOINT_STATE":   # 18 slots from first_index (MAVLink 2 extensions; 0 from old senders)
             names = self.joint_names

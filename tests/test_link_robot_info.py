@@ -187,3 +187,29 @@ def test_the_ground_station_sets_a_parameter_by_name_and_records_what_the_vehicl
             continue
         raise AssertionError(f"{bad!r} was taken")
     assert param_action("arm") is None
+
+
+def test_a_third_and_fourth_arm_are_reported_in_the_extension_fields(ep, gcs):
+    """Four arms (1-4 are supported): the first two in the messages' original fields, the third and fourth
+    in their MAVLink 2 extensions; the HUD state holds all four (a two-arm vehicle's extensions stay NaN)."""
+    from onboard.link.telemetry import ArmTelemetry
+
+    arms = ("a", "b", "c", "d")
+    ep.set_robot_info(RobotInfo(arms, ("j0", "j1", "j2", "j3"), (0, 1, 2, 3), (("p",),) * 4))
+    ep.send_telemetry(TelemetrySnapshot(
+        joint_names=("j0", "j1", "j2", "j3"), long_tool_m=(0.0, 0.0, 0.5), short_tool_m=(1.0, 0.0, 0.5),
+        min_distance_m=(0.25, 0.5), selected_arm=3,
+        more_arms=(ArmTelemetry((2.0, 0.0, 0.5), frozenset({"x_max"}), 0.125, 1),
+                   ArmTelemetry((3.0, 0.0, 0.5), frozenset({"z_min", "z_max"}), 0.75, 0))))
+    gcs.command(512, gcs.d.MAVLINK_MSG_ID_DUALARM_ROBOT_INFO)
+    hud = _hud_from(gcs, 4 + 4 + 4)
+    assert hud.arm_names == arms
+    tool, safety = gcs.wait("DUALARM_TOOL_STATE"), gcs.wait("DUALARM_SAFETY_STATUS")
+    hud.update(tool, 0.0)
+    hud.update(safety, 0.0)
+    assert tool.selected_arm == 3 and [t[0] for t in hud.tools_m] == [0.0, 1.0, 2.0, 3.0]
+    assert hud.min_distance_all_m == (0.25, 0.5, 0.125, 0.75)
+    assert hud.walls_all[2:] == (2, 16 | 32) and tuple(safety.collision_state34) == (1, 0)
+    ep.set_robot_info(BAXTER)
+    ep.send_telemetry(TelemetrySnapshot(joint_names=JOINTS))
+    gcs.wait("DUALARM_TOOL_STATE", pred=lambda m: all(math.isnan(v) for v in m.tool3_m))   # two arms: NaN

@@ -74,6 +74,16 @@ def robot_info_message(dialect: object, item: tuple[int, int, int, int, str]) ->
 
 
 @dataclass(frozen=True)
+class ArmTelemetry:
+    """An arm beyond the first two (whose fields are the messages' original ones)."""
+
+    tool_m: Sequence[float] = (math.nan, math.nan, math.nan)
+    walls: frozenset[str] = frozenset()
+    min_distance_m: float = math.nan
+    collision_state: int = 0
+
+
+@dataclass(frozen=True)
 class TelemetrySnapshot:
     joint_names: tuple[str, ...] = JOINT_NAMES                             # the vehicle's joint list (RobotInfo)
     joint_positions: Mapping[str, float] = field(default_factory=dict)     # rad / m, by joint name
@@ -105,6 +115,7 @@ class TelemetrySnapshot:
     can_nodes_expected: int = 0
     unreferenced_joints: frozenset[str] = frozenset()                      # no position reference (joint_names)
     cpu_load: float = 0.0                                                  # 0..1 of the control loop budget
+    more_arms: tuple[ArmTelemetry, ...] = ()                               # the third and fourth arm, if any
 
 
 def code_bits(dialect: object, codes: Sequence[str]) -> tuple[int, list[str]]:
@@ -160,13 +171,17 @@ def encode_snapshot(dialect: object, s: TelemetrySnapshot, time_boot_ms: int, dr
         joints.append(d.MAVLink_dualarm_joint_state_message(
             t, [_f(s.joint_positions.get(n, math.nan)) for n in page] + pad,
             [_f(s.joint_velocities.get(n, math.nan)) for n in page] + pad, first, len(names)))
+    more = (list(s.more_arms) + [ArmTelemetry(), ArmTelemetry()])[:2]   # arms 3 and 4 (MAVLink 2 extensions)
     tools = d.MAVLink_dualarm_tool_state_message(t, [_f(v) for v in s.long_tool_m],
-                                                 [_f(v) for v in s.short_tool_m], _u(s.selected_arm, 2))
+                                                 [_f(v) for v in s.short_tool_m], _u(s.selected_arm, 3),
+                                                 [_f(v) for v in more[0].tool_m], [_f(v) for v in more[1].tool_m])
     safety = d.MAVLink_dualarm_safety_status_message(
         t, codes, [_f(v) for v in s.min_distance_m], _f(s.threshold_m),
         min(_f(s.input_age_s), 1e9), [wall_bits(s.long_walls), wall_bits(s.short_walls)],
         [_u(v, 2) for v in s.collision_state], int(bool(s.watchdog_ok)), int(bool(s.estop)),
-        int(bool(s.deadman)), s.min_pair.encode("ascii", "replace")[:40])
+        int(bool(s.deadman)), s.min_pair.encode("ascii", "replace")[:40],
+        [_f(a.min_distance_m) for a in more], [wall_bits(a.walls) for a in more],
+        [_u(a.collision_state, 2) for a in more])
     planner_state = PLANNER_STATES.index(s.planner_state) if s.planner_state in PLANNER_STATES else 0
     can_state = CAN_STATES.index(s.can_state) if s.can_state in CAN_STATES else 3
     system = d.MAVLink_dualarm_system_status_message(

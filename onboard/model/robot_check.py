@@ -237,11 +237,9 @@ def check(cfg) -> Report:
     else:
         problems.append(Problem("drives", f"no [motors.nodes] entry names a joint of {urdf.name}"))
     # what the layers above the model drive today
-    if len(arms) > 2:
-        problems.append(Problem("service", f"the dialect's status messages carry two arms (issue 15): onboard run "
-                                           f"drives every arm of this description ({', '.join(arms)}), but the "
-                                           f"tools, walls and distances of {', '.join(arms[2:])} are not reported "
-                                           "to the ground station"))
+    if len(arms) > 2:   # reported (the status messages' extension fields), shown by the HUD for two only
+        summary.append(f"link: {', '.join(arms[2:])} reported in the status messages' extension fields; the "
+                       "HUD's panels show the first two arms")
     return Report(summary, list(dict.fromkeys(problems)))   # each once (a preset is met with every other's)
 
 

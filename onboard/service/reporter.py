@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import can
 import numpy as np
 
-from onboard.link.telemetry import NO_ARM, RobotInfo, TelemetrySnapshot
+from onboard.link.telemetry import NO_ARM, ArmTelemetry, RobotInfo, TelemetrySnapshot
 from onboard.model import RobotModel
 from onboard.planning.switch import DONE, EXECUTING, FAILED, PAUSED, PLANNING
 from onboard.record import topics as T
@@ -176,4 +176,9 @@ def telemetry_snapshot(model: RobotModel, q_setpoint: np.ndarray, status, fb, in
         can_nodes_expected=len(fb.joint_names),
         unreferenced_joints=frozenset(j for j, r in zip(fb.joint_names, fb.referenced, strict=False) if not r),
         cpu_load=min(1.0, max_tick_s / dt_s),
+        more_arms=tuple(ArmTelemetry(   # a third and fourth arm: the messages' extension fields
+            tuple(m.frame_position(m.description.arm(a).tool_frame)),
+            frozenset(SR.wall_names(status, a, m.arm_of_frame)),
+            arms[a].distance_m if a in arms else math.nan,
+            arms[a].collision_state if a in arms else 0) for a in m.arms[2:4]),
     )

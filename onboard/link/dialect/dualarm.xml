@@ -136,6 +136,9 @@
       <field type="float[3]" name="long_tool_m" units="m">long_arm_tool position x, y, z in base_link.</field>
       <field type="float[3]" name="short_tool_m" units="m">short_arm_tool position x, y, z in base_link.</field>
       <field type="uint8_t" name="selected_arm" enum="DUALARM_ARM">Arm the sticks move.</field>
+      <extensions/>
+      <field type="float[3]" name="tool3_m" units="m">The vehicle's third arm's tool position x, y, z in its root frame (NaN: no third arm).</field>
+      <field type="float[3]" name="tool4_m" units="m">The vehicle's fourth arm's tool position (NaN: no fourth arm).</field>
     </message>
     <message id="53202" name="DUALARM_SAFETY_STATUS">
       <description>The supervisor's status of the latest tick.</description>
@@ -150,6 +153,10 @@
       <field type="uint8_t" name="estop">1: e-stop active or latched.</field>
       <field type="uint8_t" name="deadman">1: deadman held.</field>
       <field type="char[40]" name="min_pair">Closest pair of the overall minimum distance, "linkA|linkB".</field>
+      <extensions/>
+      <field type="float[2]" name="min_distance34_m" units="m">Minimum self-collision distance of the vehicle's third, fourth arm (NaN: none).</field>
+      <field type="uint8_t[2]" name="wall_contacts34" enum="DUALARM_WALL" display="bitmask">Walls touched by the third, fourth arm.</field>
+      <field type="uint8_t[2]" name="collision_state34" enum="DUALARM_COLLISION_STATE">Collision state of the third, fourth arm.</field>
     </message>
     <message id="53203" name="DUALARM_SYSTEM_STATUS">
       <description>Planner progress and CAN health.</description>
