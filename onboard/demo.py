@@ -362,11 +362,12 @@ def format_table(results: list[StepResult]) -> str:
 def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False, config: Path | None = None) -> int:
     """``config``: another robot's configuration file (its generic steps, :func:`generic_scenario`); default
     ours (the paper's experiments, :func:`scenario`)."""
+    from onboard.model.robot_model import ARMS
     from onboard.service.config import load_config
 
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = load_config(config)
-    ours = config is None or set(cfg.robot.arms) == {"long_arm", "short_arm"}
+    ours = config is None or set(cfg.robot.arms) == set(ARMS)   # our robot: the paper's experiments
     steps = scenario() if ours else generic_scenario(cfg)
     script_path = out_dir / "demo_script.toml"
     log_path, gs_json, plot_png, hud_png = (out_dir / "demo.mcap", out_dir / "groundstation.json",

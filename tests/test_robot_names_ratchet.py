@@ -16,7 +16,7 @@ CEILING = {
     "onboard/model/description.py": 7, "onboard/model/presets.py": 6, "onboard/model/robot_model.py": 5,
     "onboard/motors/config.py": 36, "onboard/planning/request.py": 10, "onboard/planning/switch.py": 2,
     "onboard/record/oracle.py": 8,   # one of them the SRDF's attribute name base_link
-    "onboard/record/plot.py": 2, "onboard/record/synthetic.py": 16, "onboard/record/topics.py": 1,
+    "onboard/record/synthetic.py": 16, "onboard/record/topics.py": 1,
     "onboard/safety/config.py": 6, "onboard/safety/status.py": 1, "onboard/service/service_params.py": 2,
     "onboard/service/status_report.py": 4, "onboard/teleop/config.py": 1, "onboard/teleop/mode_state.py": 3,
 }
