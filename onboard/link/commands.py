@@ -116,9 +116,9 @@ def _describe(allowed: range | tuple[int, ...] | dict) -> str:
 
 
 def parse_command(msg: object, now_s: float, joints: Sequence[str] = JOINT_NAMES, arms: int = 2) -> Command:
-    """``joints``: the vehicle's joint list (DUALARM_JOINT_STATE order, ``RobotInfo.joints``); ``arms``: how
-    many arms it has (DUALARM_ARM: 0..arms-1, 2 both arms of two, 255 every arm)."""
-    """Service command from a COMMAND_LONG/COMMAND_INT; raises :class:`CommandRejected` on bad parameters."""
+    """Service command from a COMMAND_LONG/COMMAND_INT; raises :class:`CommandRejected` on bad parameters.
+    ``joints``: the vehicle's joint list (DUALARM_JOINT_STATE order, ``RobotInfo.joints``); ``arms``: how many
+    arms it has (DUALARM_ARM: 0..arms-1, 2 both arms of two, 255 every arm)."""
     cmd = int(msg.command)
     p1, p2 = float(msg.param1), float(msg.param2)
     common = dict(command_id=cmd, source_sysid=msg.get_srcSystem(), source_compid=msg.get_srcComponent(),
