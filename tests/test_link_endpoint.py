@@ -34,9 +34,14 @@ def test_plain_pymavlink_client_sees_heartbeat_lists_sets_params_arms_and_drives
             if m:
                 seen[m.param_id] = m
         assert len(seen) == len(ep.params) and seen["BTN9_FN"].param_count == len(ep.params)
-        c.mav.param_set_send(1, 1, b"BTN15_FN", 3, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
-        pv = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2,
-                          condition="PARAM_VALUE.param_id=='BTN15_FN'")
+        # the parameter protocol's client retries a PARAM_SET that is not answered (a loaded host's receive
+        # budget may have dropped it right after the list's burst: one CI run did)
+        for _ in range(3):
+            c.mav.param_set_send(1, 1, b"BTN15_FN", 3, mavutil.mavlink.MAV_PARAM_TYPE_INT32)
+            pv = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2,
+                              condition="PARAM_VALUE.param_id=='BTN15_FN'")
+            if pv is not None:
+                break
         assert pv.param_value == 3 and ep.params.get("BTN15_FN") == 3
         assert ep.params.take_changes() == {"BTN15_FN": 3}
         c.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
