@@ -69,10 +69,13 @@ def test_the_stick_moves_one_arm_of_baxter_then_a_planned_switch_both_on_the_twi
         # the vehicle names itself: the ground station's HUD state, folding what came over the link, has
         # Baxter's arms, 19 joints (two DUALARM_JOINT_STATE pages) with the twin's angles, and presets
         assert op.command(512, 53204.0)[-1].result == 0   # MAV_CMD_REQUEST_MESSAGE DUALARM_ROBOT_INFO
-        run.wait_for(lambda: len(op.messages("DUALARM_ROBOT_INFO")) >= 27, 3.0, "every DUALARM_ROBOT_INFO item")
         hud = HudState()
-        for m in op.messages("DUALARM_ROBOT_INFO"):
-            hud.update(m, 0.0)
+
+        def every_item() -> bool:   # the streamed items and the burst interleave: fold until each was seen
+            for m in op.messages("DUALARM_ROBOT_INFO"):
+                hud.update(m, 0.0)
+            return len(hud.info_arms) + len(hud.info_joints) + len(hud.info_presets) >= 27
+        run.wait_for(every_item, 3.0, "every DUALARM_ROBOT_INFO item")
         assert hud.arm_names == ("left_arm", "right_arm") and hud.joint_names == svc.robot_info.joints
         assert len(hud.joint_names) == 19 and hud.preset_names(0) == ("untucked", "neutral", "level")
         run.wait_for(lambda: {m.first_index for m in op.messages("DUALARM_JOINT_STATE")[-4:]} == {0, 18}, 3.0,
