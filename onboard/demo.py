@@ -381,10 +381,13 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False, config: Path
     # the simulated robot on a shared machine: tolerant CAN timeouts (LoopConfig.sim_tolerant_timeouts)
     overrides = out_dir / "demo_overrides.toml"
     # and an overrun report each second: the demo paces its script by the loop's measured rate
-    # another robot's loop may run several times slower than real time on this host (Baxter: 4-5x, issue 14):
-    # its twin then runs in lockstep with the loop ([loop] sim_lockstep), as its tests do
-    overrides.write_text("[loop]\nsim_tolerant_timeouts = true\noverrun_report_s = 1.0\n"
-                         + ("" if ours else "sim_lockstep = true\n"))
+    # and its twin runs in lockstep with the loop ([loop] sim_lockstep: one period of physics and drive time per
+    # tick), as the service's tests do: the demo judges behaviour, not this host's real-time performance (that is
+    # `./run bench service`). Another robot's loop may run several times slower than real time here (Baxter:
+    # 4-5x, issue 14), and on a loaded host ours too: with a real-time twin a CI run once starved the twin's
+    # thread for 155 ms (its physics lost the time: a following error stopped the arm mid-switch), and a 0.6 s
+    # stall of the whole loop expired every drive's heartbeat consumer (a drive fault for the rest of the run)
+    overrides.write_text("[loop]\nsim_tolerant_timeouts = true\noverrun_report_s = 1.0\nsim_lockstep = true\n")
     robot_cfg = [] if config is None else ["--config", str(config)]
     onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", *robot_cfg, "--config", str(overrides),
                    "--mavlink", f"udpin:127.0.0.1:{port}",

@@ -24,10 +24,12 @@ from sim.robot import SimulatedRobot
 TargetsFn = Callable[[float, Feedback], tuple[object, object]]
 TOLERANT_HEARTBEAT_S = 0.4
 TOLERANT_PDO_CYCLES = 60
+TOLERANT_SDO_S = 1.0   # a twin sharing a loaded host (its thread starved) answered a first SDO after > 200 ms
 
 
 def tolerant_motors(config: MotorsConfig) -> MotorsConfig:
-    """Heartbeat consumer times (both ways) >= TOLERANT_HEARTBEAT_S, PDO timeout >= TOLERANT_PDO_CYCLES."""
+    """Heartbeat consumer times (both ways) >= TOLERANT_HEARTBEAT_S, PDO timeout >= TOLERANT_PDO_CYCLES, SDO
+    timeout >= TOLERANT_SDO_S."""
     nodes = {
         j: dataclasses.replace(
             n,
@@ -37,7 +39,8 @@ def tolerant_motors(config: MotorsConfig) -> MotorsConfig:
         for j, n in config.nodes.items()
     }
     return dataclasses.replace(
-        config, nodes=nodes, pdo_timeout_cycles=max(config.pdo_timeout_cycles, TOLERANT_PDO_CYCLES)
+        config, nodes=nodes, pdo_timeout_cycles=max(config.pdo_timeout_cycles, TOLERANT_PDO_CYCLES),
+        sdo_timeout_s=max(config.sdo_timeout_s, TOLERANT_SDO_S),
     )
 
 

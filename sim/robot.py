@@ -108,6 +108,7 @@ class SimulatedRobot:
         self.physics_steps = 0   # physics periods simulated (steps counts loop iterations)
         self.max_gap_s = 0.0     # the longest time between the starts of two iterations
         self.assists = 0         # iterations run by assist() from another thread
+        self.assist_skips = 0    # assist() calls that found the twin's thread iterating (and did not wait long enough)
         # None: the twin's thread runs every physics period. A float: another thread drives the twin with
         # assist() (the service's loop, every tick) and the twin's thread only runs an iteration when none ran
         # for that long (while the loop waits on something, at start-up, at shut-down)
@@ -248,15 +249,21 @@ class SimulatedRobot:
         self._iteration(now, steps)
         self._next_t += steps * self.dt_s
 
-    def assist(self, now: float | None = None, after_s: float = 0.01) -> bool:
+    def assist(self, now: float | None = None, after_s: float = 0.01, wait_s: float = 0.0) -> bool:
         """Run one iteration from the caller's thread if the twin's own thread has not run one for ``after_s``
         (it is starved of the GIL by the process it shares, e.g. the service's loop with ``onboard run --sim``):
-        real drives do not wait for the master's interpreter. Skipped while the twin's thread is iterating, before
-        start and after stop. True if it ran one."""
+        real drives do not wait for the master's interpreter. While the twin's thread is iterating, wait up to
+        ``wait_s`` for it to finish (0: skip): the waiting caller gives up the GIL, so a thread starved of it in
+        the middle of its iteration gets it back and finishes (measured in the paced demo on a loaded host: the
+        loop skipped for 155 ms while the twin's thread held the lock, its physics lost 105 ms, a following
+        error stopped the arm). Nothing before start and after stop. True if it ran one."""
         if self._thread is None or self._stop.is_set() or not self.realtime or self.lockstep:
             return False
         if not self._iter_lock.acquire(blocking=False):
-            return False
+            if wait_s <= 0.0 or not self._iter_lock.acquire(timeout=wait_s):
+                self.assist_skips += 1
+                return False
+            now = None   # waited: the clock has moved on
         try:
             now = self.clock() if now is None or self._clock_offset_s else now
             if self._stop.is_set() or self.lockstep or now - self._last_iter_s < after_s:

@@ -101,6 +101,35 @@ def test_assist_runs_the_iteration_when_the_twins_thread_is_starved_and_not_othe
     assert not twin.assist()
 
 
+def test_assist_waits_for_an_iteration_in_progress_instead_of_skipping_it(twin):
+    """A loop that finds the twin's thread in the middle of an iteration (the thread starved of the GIL while it
+    holds the iteration lock) waits for it with ``wait_s`` and then runs its own: a loaded demo once skipped the
+    twin for 155 ms this way, its physics lost the time and a following error stopped the arm. Without
+    ``wait_s`` the call skips and counts it."""
+    import threading
+
+    twin.start()
+    time.sleep(0.1)
+    held = threading.Event()
+
+    def iterating(hold_s: float) -> None:     # the twin's thread, mid-iteration, gets the CPU back after hold_s
+        with twin._iter_lock:
+            held.set()
+            time.sleep(hold_s)
+
+    for wait_s, hold_s, runs in ((0.0, 0.05, False), (0.2, 0.03, True), (0.01, 0.1, False)):
+        held.clear()
+        t = threading.Thread(target=iterating, args=(hold_s,))
+        t.start()
+        held.wait(1.0)
+        a0, k0, s0 = twin.assists, twin.assist_skips, twin.physics_steps
+        assert twin.assist(after_s=0.0, wait_s=wait_s) is runs
+        assert (twin.assists - a0, twin.assist_skips - k0) == ((1, 0) if runs else (0, 1))
+        if runs:   # it ran the physics the clock owed once the lock was free (the held time included)
+            assert twin.physics_steps - s0 >= round(0.8 * hold_s / twin.dt_s)
+        t.join()
+
+
 def test_with_a_backup_time_the_thread_only_runs_when_nobody_else_has():
     """backup_after_s (set by the service's loop while it drives the twin with assist every tick): the twin's
     thread runs an iteration only when none ran for that long, and the physics still keeps the clock's time."""

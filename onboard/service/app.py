@@ -406,7 +406,7 @@ class OnboardService:
         if self.sim_robot is not None and self.sim_robot.lockstep:   # [loop] sim_lockstep: one period a tick
             self.sim_robot.step_period(self.dt_s)
         elif self.sim_robot is not None:   # the in-process twin, driven by the loop (its thread is the backup)
-            self.sim_robot.assist(now, after_s=0.0)
+            self.sim_robot.assist(now, after_s=0.0, wait_s=self.dt_s)
         t_twin = clock()
         fb = self.master.feedback()
         self.q_measured = self._measured_q(fb, self.q_setpoint)
