@@ -137,3 +137,36 @@ def test_abort_during_execution_stops_it(model, presets, switch):
     assert switch.step(0.01, start, True) is None
     st = switch.status()
     assert st.state == "failed" and "e-stop" in st.reason
+
+
+def test_walls_moved_in_by_a_reconfiguration_reach_the_planner_and_cancel_the_running_switch(model, presets):
+    """A PARAM_SET that moves a wall reconfigures the planner as well as the supervisor (the service calls
+    ``reconfigure``): a switch that runs is cancelled with the reason (its path was planned inside the old walls),
+    and a goal the new wall excludes is refused by name; an unchanged configuration changes nothing."""
+    from dataclasses import replace
+
+    from onboard.planning.errors import GoalOutsideWallsError
+
+    s = SafetyConfig()
+    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
+                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    try:
+        start = presets.configuration("folded", "folded")
+        extended = SwitchRequest(long_arm="extended", short_arm="extended")
+        sw.request(start, extended)
+        assert wait_until_not_planning(sw).state == "executing"
+        assert not sw.reconfigure(replace(s))                 # the same configuration: the switch goes on
+        assert not sw.reconfigure(replace(s, stale_input_s=0.2))   # nothing the planner keeps to: recorded only
+        assert sw.status().state == "executing" and sw.planner.safety.stale_input_s == 0.2
+        # the long arm's tool is at x 0.34 m folded, 1.29 m extended (wall frame): a wall at 0.8 m excludes it
+        inner = replace(s, long_arm_wall_upper_m=(0.8, *s.long_arm_wall_upper_m[1:]))
+        assert sw.reconfigure(inner)
+        st = sw.status()
+        assert st.state == "failed" and "walls or clearances changed" in st.reason
+        assert sw.step(0.0, start, True) is None              # the cancelled path sends nothing more
+        sw.request(start, extended)
+        st = wait_until_not_planning(sw)
+        assert st.state == "failed" and isinstance(st.error, GoalOutsideWallsError), st.reason
+        assert "long_arm_tool" in st.reason
+    finally:
+        sw.shutdown()

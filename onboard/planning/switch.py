@@ -108,20 +108,53 @@ class ConfigurationSwitch:
         self._thread: threading.Thread | None = None
         self._plan_started = 0.0
         self._plan_budget = self.config.budget_s
+        self._roadmap_stop = threading.Event()   # ends this planner's roadmap build (a reconfiguration)
         _LIVE.add(self)
-        if build_roadmap and self.config.roadmap_nodes > 0:
-            self._roadmap_thread = threading.Thread(target=self._roadmap_worker, name="switch-roadmap", daemon=True)
-            self._roadmap_thread.start()
+        if build_roadmap:
+            self._start_roadmap()
 
-    def _roadmap_worker(self) -> None:
+    def _start_roadmap(self) -> None:
+        if self.config.roadmap_nodes <= 0:
+            return
+        self._roadmap_thread = threading.Thread(target=self._roadmap_worker, args=(self.planner, self._roadmap_stop),
+                                                name="switch-roadmap", daemon=True)
+        self._roadmap_thread.start()
+
+    def _roadmap_worker(self, planner: SwitchPlanner, stop: threading.Event) -> None:
         try:  # below the control loop for the CPU (Linux: per-thread niceness); the GIL is shared anyway
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
         except (AttributeError, OSError):
             pass
         try:
-            self.planner.build_roadmap(separate=True, should_stop=self._stop.is_set, in_process=True)
+            planner.build_roadmap(separate=True, should_stop=lambda: stop.is_set() or self._stop.is_set(),
+                                  in_process=True)
         except Exception:  # no roadmap: switches still plan with RRT-Connect alone
             pass
+
+    def _planning_view(self, s: SafetyConfig) -> tuple:
+        """What of the supervisor's configuration the planner keeps to: clearances and each arm's walls."""
+        return (s.threshold_m, s.ground_threshold_m, s.d0_m, s.ground_d0_m, tuple(s.wall_extra_frames),
+                tuple(s.wall_box(a) for a in self.model.arms))
+
+    def reconfigure(self, safety: SafetyConfig) -> bool:
+        """The supervisor's new configuration (a PARAM_SET): when it moves a wall, d0 or a threshold, planned
+        paths keep to it from now on: a running switch is cancelled (its path was planned inside the old walls;
+        the operator asks again), and the roadmap of the old walled free space is dropped and built again for
+        the new one (until it is ready, switches plan with RRT-Connect alone). Any other change (a watchdog
+        time, a speed scale) is only recorded. Raises what :class:`SwitchPlanner` raises for a configuration it
+        cannot use, with the old planner kept. True if the planner was rebuilt."""
+        old = self.planner
+        if old.safety is not None and self._planning_view(safety) == self._planning_view(old.safety):
+            old.safety = safety
+            return False
+        planner = SwitchPlanner(old.model, old.presets, self.config, safety.threshold_m, safety.ground_threshold_m,
+                                safety)
+        self.cancel("the walls or clearances changed (PARAM_SET) during the switch: request it again")
+        self._roadmap_stop.set()
+        self._roadmap_stop = threading.Event()
+        self.planner = planner
+        self._start_roadmap()
+        return True
 
     def wait_roadmap(self, timeout_s: float) -> bool:
         """For tests and tools: wait until the roadmap thread has finished; True if it did."""

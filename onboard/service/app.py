@@ -204,15 +204,15 @@ class OnboardService:
         for load in self.master.bus_loads.values():
             self.event("INFO", load.describe())
         self.teleop = TeleopController(self.model, self.presets, cfg.teleop, self.dt_s)
-        # the planner gets its own model: RobotModel keeps scratch data and is not thread-safe
-        self.switch = ConfigurationSwitch(
-            self.model, self.presets, cfg.planning, threshold_m=cfg.safety.threshold_m,
-            ground_threshold_m=cfg.safety.ground_threshold_m,
-            planner_model=self._load_model(),
-            safety=cfg.safety)
         self.params = ParamStore(path=Path(self.param_file) if self.param_file else None)
         register_service_params(self.params, cfg)
         self._apply_persisted_params()
+        # the planner gets its own model: RobotModel keeps scratch data and is not thread-safe; its walls and
+        # clearances are the supervisor's (persisted parameters included; a PARAM_SET reconfigures both)
+        safety = self.cfg.safety
+        self.switch = ConfigurationSwitch(
+            self.model, self.presets, self.cfg.planning, threshold_m=safety.threshold_m,
+            ground_threshold_m=safety.ground_threshold_m, planner_model=self._load_model(), safety=safety)
         try:
             self.link = MavlinkEndpoint(_replace_url(cfg.link, self.mavlink_url), self.params,
                                         signing_key=self.signing_key, packet_hook=self.reporter.mavlink_hook)
@@ -760,7 +760,12 @@ class OnboardService:
         try:
             new = apply_changes(self.cfg, changes)
             self.supervisor.reconfigure(new.safety)
-        except ConfigError as e:
+            try:
+                self.switch.reconfigure(new.safety)   # planned paths inside the same walls as the supervisor's
+            except Exception:
+                self.supervisor.reconfigure(self.cfg.safety)   # every layer on one configuration: the old one
+                raise
+        except (ConfigError, ValueError) as e:
             self.event("ERROR", f"parameters {', '.join(changes)} not applied: {e}")
             self.link.statustext(SEV_WARNING, f"params not applied: {e}"[:50])
             return
