@@ -17,7 +17,7 @@ CEILING = {
     "onboard/motors/config.py": 36, "onboard/planning/request.py": 10, "onboard/planning/switch.py": 2,
     "onboard/record/oracle.py": 8,   # one of them the SRDF's attribute name base_link
     "onboard/record/synthetic.py": 16, "onboard/record/topics.py": 1,
-    "onboard/safety/config.py": 6, "onboard/safety/status.py": 1, "onboard/service/service_params.py": 2,
+    "onboard/safety/config.py": 6, "onboard/safety/status.py": 1,
     "onboard/service/status_report.py": 4, "onboard/teleop/config.py": 1, "onboard/teleop/mode_state.py": 3,
 }
 

@@ -13,6 +13,7 @@ from typing import Any
 
 from onboard.config import ConfigError, load_section, to_dict
 from onboard.link.params import ParamStore
+from onboard.safety.config import OWN_ARMS
 
 # name (<= 16 chars) -> (section, key, index into a vector key or None)
 PARAMS: dict[str, tuple[str, str, int | None]] = {
@@ -32,7 +33,7 @@ PARAMS: dict[str, tuple[str, str, int | None]] = {
     "TEL_JOINT_TOL": ("teleop", "joint_tolerance_rad", None),
 }
 _BASE = dict(PARAMS)   # the parameters every robot has
-OWN_WALL_TAGS = {"long_arm": "L", "short_arm": "S"}   # our robot's wall parameters (WALL_L_XMIN, ...)
+OWN_WALL_TAGS = {a: a[0].upper() for a in OWN_ARMS}   # our robot's wall parameters: WALL_L_XMIN, WALL_S_XMIN, ...
 for _arm, _tag in OWN_WALL_TAGS.items():
     for _i, _axis in enumerate("XYZ"):
         PARAMS[f"WALL_{_tag}_{_axis}MIN"] = ("safety", f"{_arm}_wall_lower_m", _i)
