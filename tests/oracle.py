@@ -39,8 +39,9 @@ class Snapshot:
 class Oracle(GeometryOracle):
     """:class:`GeometryOracle` addressed with vectors in a given joint order."""
 
-    def __init__(self, joint_names: Sequence[str], urdf_text: str | None = None) -> None:
-        super().__init__(urdf_text)
+    def __init__(self, joint_names: Sequence[str], urdf_text: str | None = None, **kwargs) -> None:
+        """``kwargs``: :class:`GeometryOracle`'s (another robot: ``urdf_path``, ``arm_base_links``, ...)."""
+        super().__init__(urdf_text, **kwargs)
         self.order = tuple(joint_names)
         missing = [n for n in self.order if n not in self.limits]
         if missing:

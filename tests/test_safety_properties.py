@@ -32,6 +32,13 @@ re-arm, fault reset, parameter change, moving trajectory requests, liveness chec
 prints the counts, so a generator change that stops reaching a state fails. ``PROPERTY_EXAMPLES=N`` runs N
 sequences per campaign instead of 250 (two campaigns with fixed seeds: 500 in CI, about 90 s on one core).
 
+Campaign 3 runs the same kinds of sequence on another robot, Baxter as published (issue 15): its arms, presets,
+tool frames and wall boxes from ``models/baxter/robot.toml``, judged by the oracle on the published URDF and
+meshes with only the makers' own disabled pairs excluded (621 pairs, about 15 ms a tick), 40 sequences
+(``PROPERTY_EXAMPLES_BAXTER``), about 130 s. A pair the product watches and the oracle excludes is measured by
+coal on the oracle's geometry for the liveness check. Removing the wall stage gives hundreds of (c) violations
+there, removing the self-collision rows and acceptance check (b) violations (measured, docs/notes/issue-15.md).
+
 An invariant the current code still breaks is listed in ``KNOWN_FAILING`` for its campaign: the campaign then
 ends as xfail naming it (any other violation still fails), and it fails once the invariant holds again (strict),
 so the entry has to go. ``_replay(start, segs)`` reruns a failing sequence printing every tick.
@@ -52,8 +59,8 @@ import pytest
 from hypothesis import strategies as st
 
 from onboard.model.presets import Presets
-from onboard.model.robot_model import ARMS, RobotModel
-from onboard.safety.config import SafetyConfig
+from onboard.model.robot_model import RobotModel
+from onboard.safety.config import SafetyConfig, WallBox
 from onboard.safety.motion_request import MotionRequest
 from onboard.safety.supervisor import Supervisor
 from onboard.teleop.config import TeleopConfig
@@ -65,7 +72,8 @@ DT_S = 0.005
 SYSID = 255
 EXAMPLES = int(os.environ.get("PROPERTY_EXAMPLES", "250"))
 # short watchdog times so that a segment of a few dozen ticks reaches them (both inside their ranges)
-BASE_CFG = SafetyConfig(stale_input_s=0.1, link_lost_s=0.4)
+WATCHDOGS = {"stale_input_s": 0.1, "link_lost_s": 0.4}
+BASE_CFG = SafetyConfig(**WATCHDOGS)
 EPS_M = 2e-6        # GJK tolerance of the product's queries (see tests/test_model_oracle.py)
 EPS_Q = 1e-12
 BRAKING_MIN_STEP = 1e-9   # a joint outside the group that still moves must slow down (coasting is motion)
@@ -116,10 +124,48 @@ def _group(req: MotionRequest, q: np.ndarray) -> tuple[int, ...]:
 
 
 # ---------------------------------------------------------------------------------------------- set-up
-@functools.lru_cache(maxsize=1)
-def _world() -> tuple[RobotModel, Presets, Oracle]:
-    m = RobotModel()
-    return m, Presets(m), Oracle(m.joint_names)
+@dataclass(frozen=True)
+class World:
+    """The robot a campaign runs on: the product's model and presets, the oracle, the base configuration."""
+    m: RobotModel
+    p: Presets
+    o: Oracle
+    cfg: SafetyConfig
+    tools: dict          # arm -> its tool frame (a walled point)
+    push_ticks: int = 80  # a reverse segment's push toward a contact, beyond its own n: an aimed push reaches
+                          # HALT_FOR_COLLISION in 60-100 ticks on ours, 40-390 from Baxter's pair starts
+
+    arms = property(lambda self: self.m.arms)
+
+    def presets(self, arm: str) -> list[str]:
+        return self.p.in_order(arm)
+
+    def wall_change(self, cfg: SafetyConfig, arm: str, lo: tuple, hi: tuple) -> dict:
+        """The ``dataclasses.replace`` keys that give ``arm`` the box (lo, hi)."""
+        if cfg.arm_walls:
+            return {"arm_walls": {**cfg.arm_walls, arm: WallBox(lower_m=tuple(lo), upper_m=tuple(hi))}}
+        return {f"{arm}_wall_lower_m": tuple(lo), f"{arm}_wall_upper_m": tuple(hi)}
+
+
+ROBOTS = ("dualarm", "baxter")
+
+
+@functools.lru_cache(maxsize=2)
+def _world(robot: str = "dualarm") -> World:
+    """Ours, or Baxter as published (``tests/test_safety_any_robot.py``): judged by the oracle on the published
+    URDF and meshes, excluding only the makers' own disabled pairs and the fingers of one gripper."""
+    if robot == "dualarm":
+        m = RobotModel()
+        return World(m, Presets(m), Oracle(m.joint_names), BASE_CFG, {a: f"{a}_tool" for a in m.arms})
+    from tests.test_safety_any_robot import _baxter, _Published
+
+    cfg, m, p = _baxter()
+    published = _Published(m).oracle
+    desc = m.description
+    o = Oracle(m.joint_names, urdf_path=m.urdf_path, arm_base_links=published.arm_base,
+               tool_frames=published.tool_frames, excluded_link_pairs=sorted(tuple(x) for x in published._given))
+    return World(m, p, o, dataclasses.replace(cfg.safety, **WATCHDOGS), {a.name: a.tool_frame for a in desc.arms},
+                 push_ticks=400)
 
 
 def _accel_limits(o: Oracle, cfg: SafetyConfig) -> dict[str, float]:
@@ -145,19 +191,22 @@ class Start:
 
 
 @functools.lru_cache(maxsize=1)
-def _start_pool() -> tuple[Start, ...]:
-    """Seeded: the four preset combinations, and configurations 2-15 mm (the product's distance) outside the
-    collision threshold of a pair or of the ground, or 3-15 mm (oracle) inside a wall face, found by rejection
-    sampling around the presets. Only a start: the invariants are computed with the oracle."""
-    m, p, o = _world()
-    cfg = BASE_CFG
+def _start_pool(robot: str = "dualarm") -> tuple[Start, ...]:
+    """Seeded: the preset combinations (each arm's, in the files' order), and configurations 2-15 mm (the
+    product's distance) outside the collision threshold of a pair or of the ground, or 3-15 mm (oracle) inside a
+    wall face, found by rejection sampling around the presets. Only a start: the invariants are computed with the
+    oracle."""
+    w = _world(robot)
+    m, p, o, cfg, arms = w.m, w.p, w.o, w.cfg, w.arms
     rng = np.random.default_rng(1116)
-    pool = [Start("preset", arm, p.configuration(a, b)) for a in ("folded", "extended")
-            for b in ("folded", "extended") for arm in ARMS]
-    want = {(k, a): 4 for k in ("wall", "pair", "ground") for a in ARMS}
+    combos: list[dict[str, str]] = [{}]
+    for a in arms:
+        combos = [{**c, a: n} for c in combos for n in w.presets(a)]
+    bases = [p.full_configuration(c) for c in combos]
+    pool = [Start("preset", arm, q) for q in bases for arm in arms]
+    want = {(k, a): 4 for k in ("wall", "pair", "ground") for a in arms}
     lo = m.lower + 0.05
-    hi = m.upper - 0.05
-    bases = [p.configuration(a, b) for a in ("folded", "extended") for b in ("folded", "extended")]
+    hi = np.maximum(m.upper - 0.05, m.lower)   # a joint shorter than 0.05 m (Baxter's 21 mm fingers): at its lower
     band = 0.013
     for _ in range(4000):
         if not any(want.values()):
@@ -165,14 +214,14 @@ def _start_pool() -> tuple[Start, ...]:
         q = bases[rng.integers(len(bases))] + rng.normal(0.0, 0.5, m.nq)
         q = np.minimum(np.maximum(q, lo), hi)
         walled = o.walled_points(o.full_q(q))
-        margins = {arm: _wall_margin(cfg, walled[f"{arm}_tool"], arm) for arm in ARMS}
+        margins = {arm: _wall_margin(cfg, walled[w.tools[arm]], arm) for arm in arms}
         if min(margins.values()) < 0.003:
             continue
-        d = {arm: m.min_distance(q, arm).distance_m - cfg.threshold_m - 0.002 for arm in ARMS}
-        g = {arm: m.min_distance(q, arm, ground=True).distance_m - cfg.ground_threshold_m - 0.002 for arm in ARMS}
+        d = {arm: m.min_distance(q, arm).distance_m - cfg.threshold_m - 0.002 for arm in arms}
+        g = {arm: m.min_distance(q, arm, ground=True).distance_m - cfg.ground_threshold_m - 0.002 for arm in arms}
         if min(d.values()) < 0.0 or min(g.values()) < 0.0:
             continue
-        for arm in ARMS:
+        for arm in arms:
             for tag, x in (("wall", margins[arm] - 0.003), ("pair", d[arm]), ("ground", g[arm])):
                 if 0.0 <= x <= band and want[(tag, arm)] > 0:
                     want[(tag, arm)] -= 1
@@ -205,7 +254,7 @@ class Segment:
     edge: str | None
     quiet_reset: bool        # the reset / arm attempt of the segment is made with sticks neutral
     walk_seed: int
-    param: tuple             # (d0, threshold, arm, face, delta) for "param"
+    param: tuple             # (d0, threshold, arm number (modulo the arms), face, delta) for "param"
     aim: bool = False        # drive / reverse: sticks toward the selected arm's nearest wall, pair or ground
 
 
@@ -219,7 +268,7 @@ segments = st.builds(
     edge=st.sampled_from(EDGES),
     quiet_reset=st.booleans(),
     walk_seed=st.integers(0, 2**16),
-    param=st.tuples(st.floats(0.02, 0.045), st.floats(0.003, 0.03), st.sampled_from(ARMS), st.integers(0, 5),
+    param=st.tuples(st.floats(0.02, 0.045), st.floats(0.003, 0.03), st.integers(0, 3), st.integers(0, 5),
                     st.floats(-0.05, 0.05)),
     aim=st.booleans(),
 )
@@ -249,10 +298,11 @@ BLOCKING = ("DISARMED", "ESTOP_LATCHED", "WAIT_FOR_NEUTRAL", "STALE_INPUT", "LIN
 class Driver:
     """The operator, the ground station and the link, as the control loop sees them, plus the checks."""
 
-    def __init__(self, start: Start, camp: Campaign, label: str) -> None:
-        m, p, o = _world()
+    def __init__(self, start: Start, camp: Campaign, label: str, robot: str = "dualarm") -> None:
+        self.w = w = _world(robot)
+        m, p, o = w.m, w.p, w.o
         self.m, self.o, self.camp, self.label = m, o, camp, label
-        self.cfg = BASE_CFG
+        self.cfg = w.cfg
         self.sup = Supervisor(m, self.cfg, DT_S)
         self.tel = TeleopController(m, p, TeleopConfig(initial_arm=start.arm), DT_S)
         self.sup.seed(start.q)
@@ -268,7 +318,7 @@ class Driver:
         _, self.pairs, self.ground, self.walled = self._evaluate(self.q)
         self.guard = True            # (e): seeded: waiting for a fresh deadman press
         self.guard_released = False
-        self.track = np.zeros(2)
+        self.track = np.zeros(0)     # the tracks' last velocities (none yet; a fixed base has none)
         self.prev_blocking: set[str] = set()
         self.ticks = 0
         self.verbose = False
@@ -285,10 +335,27 @@ class Driver:
         return d_min, pairs, ground, self.o.walled_points(fq, self.cfg.wall_extra_frames)
 
     def _link_pair_distance(self, q: np.ndarray, li: str, lj: str) -> float:
-        self.o.closest_pair(self.o.full_q(q))
-        d = self.o.distance_array()
-        ds = [d[k] for k in range(len(self.o.pairs)) if set(self.o.pair_links(k)) == {li, lj}]
-        return min(ds) if ds else math.nan
+        o = self.o
+        o.closest_pair(o.full_q(q))
+        d = o.distance_array()
+        ds = [d[k] for k in range(len(o.pairs)) if set(o.pair_links(k)) == {li, lj}]
+        if ds:
+            return min(ds)
+        # a pair the product watches and the oracle does not (on Baxter: one the makers' SRDF disables, e.g.
+        # left_upper_shoulder - left_upper_elbow_visual): the oracle's geometry, measured by coal here
+        import coal
+
+        objs, placed = o.geom.geometryObjects, o.gdata.oMg
+        ids = {n: [k for k, link in enumerate(o.obj_link) if link == n] for n in (li, lj)}
+        best = math.nan
+        for a in ids[li]:
+            for b in ids[lj]:
+                res = coal.DistanceResult()
+                coal.distance(objs[a].geometry, coal.Transform3s(placed[a].rotation, placed[a].translation),
+                              objs[b].geometry, coal.Transform3s(placed[b].rotation, placed[b].translation),
+                              coal.DistanceRequest(), res)
+                best = res.min_distance if not best <= res.min_distance else best
+        return best
 
     def _ground_of(self, q: np.ndarray, arm: str) -> float:
         return self.o.ground_distances(self.o.full_q(q))[arm].distance_m
@@ -432,7 +499,8 @@ class Driver:
                 j = int(np.flatnonzero(accel)[0])
                 c.fail("e", f"{where}: {self.m.joint_names[j]} {self.dq[j]:.3e} -> {dq[j]:.3e} before a fresh "
                             f"deadman press; codes {sorted(codes)}")
-            if np.any(np.abs(out.track_velocity_rad_s) > np.abs(self.track) + EPS_Q):
+            prev = self.track if self.track.shape == np.shape(out.track_velocity_rad_s) else 0.0
+            if np.any(np.abs(out.track_velocity_rad_s) > np.abs(prev) + EPS_Q):
                 c.fail("e", f"{where}: tracks sped up before a fresh deadman press")
         self.track = np.asarray(out.track_velocity_rad_s).copy()
         self.q, self.dq, self.pairs, self.ground, self.walled = q, dq, pairs, ground, walled
@@ -483,7 +551,7 @@ class Driver:
         g = o.ground_distances(None)[arm].distance_m - self.cfg.ground_threshold_m
         if g < best[0]:
             best = (g, np.array([0.0, 0.0, -1.0]))
-        p = self.walled[f"{arm}_tool"]
+        p = self.walled[self.w.tools[arm]]
         lo, hi = (np.array(v) for v in self.cfg.wall_box(arm))
         gaps = np.concatenate([p - lo, hi - p])
         f = int(np.argmin(gaps))
@@ -570,11 +638,12 @@ class Driver:
         self.push(seg, rng, walk, held, n=seg.n // 2)
 
     def seg_param(self, seg, rng, walk, held):
-        d0, gap, arm, face, delta = seg.param
+        d0, gap, k, face, delta = seg.param
+        arm = self.w.arms[k % len(self.w.arms)]
         lo, hi = (list(v) for v in self.cfg.wall_box(arm))
         (lo if face < 3 else hi)[face % 3] += delta
         new = dataclasses.replace(self.cfg, d0_m=d0, threshold_m=min(d0 + gap, self.cfg.collision_watch_m),
-                                  **{f"{arm}_wall_lower_m": tuple(lo), f"{arm}_wall_upper_m": tuple(hi)})
+                                  **self.w.wall_change(self.cfg, arm, lo, hi))
         try:
             self.sup.reconfigure(new)
         except Exception as e:          # a refused configuration keeps the old one
@@ -587,11 +656,11 @@ class Driver:
         self.push(seg, rng, walk, held)
 
     def seg_trajectory(self, seg, rng, walk, held):
-        m, _, _ = _world()
-        _, p, _ = _world()
-        names = ("folded", "extended")
-        target = p.configuration(names[seg.walk_seed % 2], names[(seg.walk_seed // 2) % 2])
-        idx = np.concatenate([m.arm_q_indices[a] for a in ARMS])
+        m, p, w = self.m, self.w.p, self.w
+        # a preset per arm from the walk seed's digits (base 2 for two presets each: ours)
+        target = p.full_configuration({a: w.presets(a)[(seg.walk_seed // 2 ** k) % len(w.presets(a))]
+                                       for k, a in enumerate(w.arms)})
+        idx = np.concatenate([m.arm_q_indices[a] for a in w.arms])
         v = m.velocity_limit * 0.6 * DT_S
         for k in range(seg.n):
             q = self.sup.q_setpoint
@@ -624,7 +693,7 @@ class Driver:
                                                    for i in range(4))
         arm = self.tel.arm
         out = None
-        for _ in range(seg.n + 80):     # an aimed push reaches HALT_FOR_COLLISION in 60-100 ticks
+        for _ in range(seg.n + self.w.push_ticks):
             out = self.tick(self.inp(ax, True))
             codes = {str(x) for x in out.status.codes}
             if "HALT_FOR_COLLISION" in codes or (codes & set(CONTACT_CODES) and not np.any(self.dq)):
@@ -676,18 +745,18 @@ def _draw_segment(rng: np.random.Generator) -> Segment:
         kind=pick(KINDS), n=int(rng.integers(4, 21)), axes=tuple(_draw_axis(rng) for _ in range(4)),
         deadman=pick(["fresh", "fresh", "held", "released", "toggle"]), held=pick(HELD), edge=pick(EDGES),
         quiet_reset=bool(rng.integers(2)), walk_seed=int(rng.integers(0, 2**16 + 1)),
-        param=(float(rng.uniform(0.02, 0.045)), float(rng.uniform(0.003, 0.03)), pick(ARMS),
+        param=(float(rng.uniform(0.02, 0.045)), float(rng.uniform(0.003, 0.03)), int(rng.integers(2)),
                int(rng.integers(0, 6)), float(rng.uniform(-0.05, 0.05))),
         aim=bool(rng.integers(2)))
 
 
-def _campaign(seed_value: int, n_examples: int) -> Campaign:
+def _campaign(seed_value: int, n_examples: int, robot: str = "dualarm") -> Campaign:
     """``n_examples`` sequences drawn from a numpy generator seeded with ``seed_value``: the same sequences in
     any process. (Hypothesis's engine, with ``@seed`` and even ``derandomize``, drew other sequences after other
     hypothesis tests had run in the same process, so a campaign reached HALT_FOR_COLLISION alone and not in the
     suite under xdist.) ``segments`` stays the description of what a segment is."""
     camp = Campaign()
-    pool = _start_pool()
+    pool = _start_pool(robot)
     rng = np.random.default_rng(seed_value)
     for _ in range(n_examples):
         start = int(rng.integers(len(pool)))
@@ -696,16 +765,16 @@ def _campaign(seed_value: int, n_examples: int) -> Campaign:
         camp.current = f"start={start}, segs={segs!r}"
         camp.counts[f"start {pool[start].kind}"] += 1
         drv = Driver(pool[start], camp, f"sequence {camp.counts['sequences']} (start {start} {pool[start].kind}, "
-                                       f"{[s.kind for s in segs]})")
+                                       f"{[s.kind for s in segs]})", robot)
         for s in segs:
             drv.run(s)
     return camp
 
 
-def _replay(start: int, segs: list[Segment], verbose: bool = True) -> Campaign:
+def _replay(start: int, segs: list[Segment], verbose: bool = True, robot: str = "dualarm") -> Campaign:
     """Run one sequence again (from a failure message), printing every tick."""
     camp = Campaign()
-    drv = Driver(_start_pool()[start], camp, f"replay of start {start}")
+    drv = Driver(_start_pool(robot)[start], camp, f"replay of start {start}", robot)
     drv.verbose = verbose
     for s in segs:
         if verbose:
@@ -727,10 +796,12 @@ _SINGULAR_BACKOUT = ("reversing the stick at a contact does not always back out:
 KNOWN_FAILING: dict[int, dict[str, str]] = {
     1: {"d": _DEAD_STOP, "f": _SINGULAR_BACKOUT},
     2: {"d": _DEAD_STOP, "f": _SINGULAR_BACKOUT},
+    3: {"d": _DEAD_STOP, "f": _SINGULAR_BACKOUT},   # Baxter: the same two (a 12 mrad braking step under
+                                                    # FINAL_CHECK_HOLD; a reversed stick that backs out 0.8 mm)
 }
 
 
-def _report(camp: Campaign, campaign: int) -> None:
+def _report(camp: Campaign, campaign: int, n_examples: int = EXAMPLES) -> None:
     print()
     for k in sorted(camp.counts):
         print(f"  {k}: {camp.counts[k]}")
@@ -743,7 +814,7 @@ def _report(camp: Campaign, campaign: int) -> None:
     old_lacks = ("fault reset", "parameter change") if OLD_API else ()   # no fault latch, no reconfigure
     missing = [k for k in REQUIRED if camp.counts[k] == 0 and k not in old_lacks]
     assert not missing, f"the generator never reached: {missing}"
-    assert camp.counts["sequences"] >= EXAMPLES
+    assert camp.counts["sequences"] >= n_examples
     fixed = sorted(set(known) - set(text))
     assert not fixed, f"invariant(s) {fixed} hold now: remove them from KNOWN_FAILING[{campaign}]"
     if known:
@@ -758,3 +829,13 @@ def test_invariants_hold_and_every_state_is_reached_campaign_1():
 
 def test_invariants_hold_and_every_state_is_reached_campaign_2():
     _report(_campaign(16, EXAMPLES), 2)
+
+
+BAXTER_EXAMPLES = int(os.environ.get("PROPERTY_EXAMPLES_BAXTER", "40"))
+
+
+def test_invariants_hold_and_every_state_is_reached_on_another_robot_campaign_3():
+    """The same sequences' kinds on Baxter as published (issue 15: the suite on both robots): its two arms,
+    walls and presets from its configuration, judged by the oracle on the published URDF and meshes (621
+    pairs, about 15 ms a tick: ``PROPERTY_EXAMPLES_BAXTER`` sequences, 40 by default)."""
+    _report(_campaign(2026, BAXTER_EXAMPLES, "baxter"), 3, BAXTER_EXAMPLES)
