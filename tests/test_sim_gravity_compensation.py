@@ -6,6 +6,8 @@ joint 0), where the shoulder s1 needs 56 N m against gravity and its published e
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import lru_cache
 
 import pinocchio as pin
@@ -26,7 +28,9 @@ def _baxter():
     return cfg, RobotModel.from_config(cfg)
 
 
-def _hold_level(compensated: bool, free_after: int = 0) -> tuple[JointPhysics, dict[str, float]]:
+@contextmanager
+def _hold_level(compensated: bool, free_after: int = 0) -> Iterator[tuple[JointPhysics, dict[str, float]]]:
+    """The twin's joints held level for STEPS, then ``free_after`` steps without torque; closed afterwards."""
     cfg, m = _baxter()
     names = list(cfg.motors.nodes)
     level = {j: 0.0 for j in names}
@@ -39,7 +43,10 @@ def _hold_level(compensated: bool, free_after: int = 0) -> tuple[JointPhysics, d
             else:
                 ph.command_free(k)
         ph.step()
-    return ph, level
+    try:
+        yield ph, level
+    finally:
+        ph.close()
 
 
 def test_the_published_shoulder_effort_cannot_hold_the_level_arm_against_gravity():
@@ -48,32 +55,21 @@ def test_the_published_shoulder_effort_cannot_hold_the_level_arm_against_gravity
     tau = pin.computeGeneralizedGravity(m.model, m.model.createData(), q)
     s1 = m.q_index("left_s1")
     assert abs(tau[s1]) > m.effort_limit[s1] + 5.0, (tau[s1], m.effort_limit[s1])
-    ph, level = _hold_level(compensated=False)
-    try:
-        k = ph.joint_names.index("left_s1")
-        assert abs(ph.q[k]) > 0.1, "the shoulder held 56 N m of gravity at its 50 N m effort"
-    finally:
-        ph.close()
+    with _hold_level(compensated=False) as (ph, _):
+        assert abs(ph.q[ph.joint_names.index("left_s1")]) > 0.1, "the shoulder held 56 N m at its 50 N m effort"
 
 
 def test_gravity_compensated_joints_hold_the_level_arm_and_the_drive_reports_only_the_rest():
-    ph, level = _hold_level(compensated=True)
-    try:
+    with _hold_level(compensated=True) as (ph, level):
         for k, j in enumerate(ph.joint_names):
             if j.startswith(("left_", "right_")):
                 assert abs(ph.q[k] - level[j]) < 1e-3, (j, ph.q[k])
                 assert abs(ph.tau[k]) < 1.0, (j, ph.tau[k])   # at rest: gravity is carried outside the drive
-    finally:
-        ph.close()
 
 
 def test_gravity_compensation_acts_only_while_the_drive_holds():
-    ph, level = _hold_level(compensated=True, free_after=300)
-    try:
-        k = ph.joint_names.index("left_s1")
-        assert abs(ph.q[k]) > 0.1, "a joint without torque (drive off, brake open) stayed up"
-    finally:
-        ph.close()
+    with _hold_level(compensated=True, free_after=300) as (ph, _):
+        assert abs(ph.q[ph.joint_names.index("left_s1")]) > 0.1, "a joint without torque (drive off) stayed up"
 
 
 def test_a_gravity_compensated_joint_must_be_a_driven_moving_joint():
