@@ -46,3 +46,11 @@ def gcs(ep):
     g.heartbeat()
     yield g
     g.close()
+
+
+@pytest.fixture(scope="session", params=("dualarm", "baxter"))
+def robot(request):
+    """(model, presets) of each robot the suite runs on (``tests/robots.py``): ours and Baxter as published."""
+    from tests.robots import load_robot
+
+    return load_robot(request.param)

@@ -1,23 +1,24 @@
-"""The whole-robot distance queries the planner uses agree with the per-arm ones the supervisor uses."""
+"""The whole-robot distance queries the planner uses agree with the per-arm ones the supervisor uses, on each
+robot the suite runs on (``robot``)."""
 
 import numpy as np
 
-from onboard.model.robot_model import ARMS
 
-
-def test_min_distance_all_equals_minimum_of_per_arm_min_distance(model):
+def test_min_distance_all_equals_minimum_of_per_arm_min_distance(robot):
+    model, _ = robot
     rng = np.random.default_rng(41)
     for _ in range(150):
         q = model.random_q(rng)
         robot, ground = model.min_distance_all(q)
-        per_arm = [model.min_distance(q, a) for a in ARMS]
-        per_arm_ground = [model.min_distance(q, a, ground=True) for a in ARMS]
+        per_arm = [model.min_distance(q, a) for a in model.arms]
+        per_arm_ground = [model.min_distance(q, a, ground=True) for a in model.arms]
         assert abs(robot.distance_m - min(r.distance_m for r in per_arm)) < 1e-8
         assert abs(ground.distance_m - min(r.distance_m for r in per_arm_ground)) < 1e-8
         assert ground.body_other == "ground"
 
 
-def test_is_clear_is_in_collision_negated_away_from_the_boundary(model):
+def test_is_clear_is_in_collision_negated_away_from_the_boundary(robot):
+    model, _ = robot
     rng = np.random.default_rng(42)
     checked = 0
     for _ in range(300):

@@ -1,0 +1,36 @@
+"""The robots the suite runs on (issue 15): ours (``models/dualarm.urdf``) and Baxter as published in
+``example-robot-data`` with its hand-written ``models/baxter/robot.toml``. A test module takes the ``robot``
+fixture (``tests/conftest.py``, parametrised over :data:`ROBOTS`) to run on both."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+
+from onboard.config import REPO_ROOT
+from onboard.model.presets import Presets
+from onboard.model.robot_model import RobotModel
+
+ROBOTS = ("dualarm", "baxter")
+
+
+@cache
+def load_robot(name: str) -> tuple[RobotModel, Presets]:
+    """(model, presets) of ``name``, loaded once per test process."""
+    if name == "dualarm":
+        m = RobotModel()
+        return m, Presets(m)
+    from onboard.service.config import load_config
+
+    cfg = load_config(REPO_ROOT / "models" / name / "robot.toml")
+    m = RobotModel.from_config(cfg)
+    return m, Presets(m, cfg.model.path(cfg.model.presets))
+
+
+def preset_combinations(m: RobotModel, p: Presets) -> list[np.ndarray]:
+    """Every combination of the arms' presets (each arm's in the files' order), as full configurations."""
+    combos: list[dict[str, str]] = [{}]
+    for a in m.arms:
+        combos = [{**c, a: n} for c in combos for n in p.in_order(a)]
+    return [p.full_configuration(c) for c in combos]
