@@ -1,7 +1,8 @@
 """The compiled collision measure (``CompiledMeasure``, ``vk_measure``: issue 14 item 2) against the Python path
 the supervisor uses today (``RobotModel.near_pairs_pruned`` / ``min_distance`` / ``last_pair_results`` and
 ``SelfCollision.gradient``), on 1,000 seeded configurations, and its gradient against central finite differences of
-coal's exact distance (an oracle that shares no Jacobian code with either).
+coal's exact distance (an oracle that shares no Jacobian code with either); on each robot the suite runs on
+(``robot``: ours, and Baxter as published, whose meshes the kernel measures as convex parts).
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ import pytest
 
 from onboard.model.collision_check import CompiledMeasure
 from onboard.model.native.build import load_kernel
-from onboard.model.presets import Presets
-from onboard.model.robot_model import ARMS, RobotModel
+from onboard.model.robot_model import RobotModel
 from onboard.safety.config import SafetyConfig
 from onboard.safety.self_collision import SelfCollision
 
@@ -23,8 +23,8 @@ HORIZON_M = SafetyConfig().collision_watch_m
 
 
 @pytest.fixture(scope="module")
-def model() -> RobotModel:
-    return RobotModel()
+def model(robot) -> RobotModel:
+    return robot[0]
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +34,14 @@ def measure(model) -> CompiledMeasure:
 
 def _configurations(model: RobotModel, n: int) -> list[np.ndarray]:
     """Half uniform in the joint limits, half around the presets (arms folded and near each other)."""
+    from tests.robots import load_robot
+
     rng = np.random.default_rng(20261218)
-    presets = Presets(model)
-    base = [presets.configuration(a, b) for a in presets.names("long_arm") for b in presets.names("short_arm")]
+    presets = next(p for m, p in map(load_robot, ("dualarm", "baxter")) if m is model)
+    combos: list[dict[str, str]] = [{}]
+    for a in model.arms:
+        combos = [{**c, a: n} for c in combos for n in presets.names(a)]
+    base = [presets.full_configuration(c) for c in combos]
     out = [model.random_q(rng) for _ in range(n // 2)]
     out += [np.clip(base[k % len(base)] + rng.normal(0.0, 0.3, model.nq), model.lower, model.upper)
             for k in range(n - n // 2)]
@@ -45,7 +50,7 @@ def _configurations(model: RobotModel, n: int) -> list[np.ndarray]:
 
 def _python_near(model: RobotModel, q: np.ndarray, horizon: float) -> dict:
     near = {}
-    for arm in ARMS:
+    for arm in model.arms:
         for r in model.near_pairs_pruned(q, arm, horizon):
             near.setdefault(r.pair_index, r)
         model.min_distance(q, arm, ground=True)
@@ -55,8 +60,19 @@ def _python_near(model: RobotModel, q: np.ndarray, horizon: float) -> dict:
     return near
 
 
+def _tolerances(model: RobotModel) -> tuple[float, float, float]:
+    """(distance, witness point, gradient) agreement of two GJK runs on this robot's shapes. Primitives: to
+    1e-9 / 1e-7 / 1e-9. Convex parts (a mesh robot): GJK stops within its 1e-6 m tolerance (measured on Baxter,
+    300 configurations: distances within 0.9 um), and two faces nearly parallel have no unique witness points:
+    0.27 mm apart, gradients within 0.018 (each a valid one: the next test checks them against finite
+    differences)."""
+    convex = any("Convex" in type(o.geometry).__name__ for o in model.geom.geometryObjects)
+    return (2e-6, 5e-4, 3e-2) if convex else (1e-9, 1e-7, 1e-9)
+
+
 def test_compiled_measure_finds_the_same_pairs_distances_points_and_gradients_as_the_python_path(model, measure):
     sc = SelfCollision(model, SafetyConfig(), 0.005)
+    tol_d, tol_pt, tol_gr = _tolerances(model)
     compared = with_gradient = 0
     for q in _configurations(model, 1000):
         near, closest = measure.measure(q, HORIZON_M)
@@ -64,19 +80,19 @@ def test_compiled_measure_finds_the_same_pairs_distances_points_and_gradients_as
         want = _python_near(model, q, HORIZON_M)
         # a pair within 1e-7 m of the horizon may fall on either side (GJK tolerance)
         differ = {k for k in set(got) ^ set(want)
-                  if abs((got[k] if k in got else want[k]).distance_m - HORIZON_M) > 1e-7}
+                  if abs((got[k] if k in got else want[k]).distance_m - HORIZON_M) > max(1e-7, tol_d)}
         assert not differ, f"pairs within {HORIZON_M} m differ at q={q.tolist()}: {sorted(differ)}"
         model.forward(q)
         pin.computeJointJacobians(model.model, model.data)
         cache: dict = {}
         for k in set(got) & set(want):
             e, r = got[k], want[k]
-            assert e.distance_m == pytest.approx(r.distance_m, abs=1e-9)
+            assert e.distance_m == pytest.approx(r.distance_m, abs=tol_d)
             p = model.geom.collisionPairs[k]
             first_is_arm = r.geom_arm == p.first
             pa, po = (e.point_first, e.point_second) if first_is_arm else (e.point_second, e.point_first)
             # penetrating pairs (random configurations in collision): EPA's witness points agree to its tolerance
-            tol_p, tol_g = (1e-7, 1e-9) if e.distance_m >= 0.0 else (1e-4, 1e-3)
+            tol_p, tol_g = (tol_pt, tol_gr) if e.distance_m >= 0.0 else (max(1e-4, tol_pt), max(1e-3, tol_gr))
             assert np.allclose(pa, r.point_arm, atol=tol_p) and np.allclose(po, r.point_other, atol=tol_p)
             g = sc.gradient(r, cache)
             assert (g is None) == (e.gradient is None)
@@ -84,10 +100,10 @@ def test_compiled_measure_finds_the_same_pairs_distances_points_and_gradients_as
                 assert np.allclose(e.gradient, g, atol=tol_g), (k, e.gradient, g)
                 with_gradient += 1
             compared += 1
-        for arm in ARMS:
+        for arm in model.arms:
             for ground in (False, True):
                 assert closest[(arm, ground)].distance_m == pytest.approx(
-                    model.min_distance(q, arm, ground=ground).distance_m, abs=1e-9)
+                    model.min_distance(q, arm, ground=ground).distance_m, abs=tol_d)
     assert compared > 5000 and with_gradient > 5000, (compared, with_gradient)
 
 
