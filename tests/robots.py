@@ -11,8 +11,12 @@ import numpy as np
 from onboard.config import REPO_ROOT
 from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
+from onboard.safety.config import SafetyConfig
 
 ROBOTS = ("dualarm", "baxter")
+
+
+_SAFETY: dict[int, SafetyConfig] = {}
 
 
 @cache
@@ -20,12 +24,25 @@ def load_robot(name: str) -> tuple[RobotModel, Presets]:
     """(model, presets) of ``name``, loaded once per test process."""
     if name == "dualarm":
         m = RobotModel()
+        _SAFETY[id(m)] = SafetyConfig()
         return m, Presets(m)
     from onboard.service.config import load_config
 
     cfg = load_config(REPO_ROOT / "models" / name / "robot.toml")
     m = RobotModel.from_config(cfg)
+    _SAFETY[id(m)] = cfg.safety
     return m, Presets(m, cfg.model.path(cfg.model.presets))
+
+
+def robot_safety(model: RobotModel) -> SafetyConfig:
+    """The safety configuration of a model :func:`load_robot` gave (ours: the defaults; another robot: its
+    file's, with its wall boxes)."""
+    return _SAFETY[id(model)]
+
+
+def start_configuration(p: Presets, m: RobotModel) -> np.ndarray:
+    """Each arm in the preset the service starts it in."""
+    return p.full_configuration({a: p.start(a) for a in m.arms})
 
 
 def preset_combinations(m: RobotModel, p: Presets) -> list[np.ndarray]:

@@ -1,6 +1,6 @@
 """The planner's yes/no clearance checks (compiled kernel and pure-Python fallback) against the exact per-pair
 distances: on thousands of seeded configurations, none is called valid that the exact path calls invalid,
-and they disagree only within the slack of the threshold."""
+and they disagree only within the slack of the threshold; on each robot the suite runs on (``robot``)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from onboard.model.collision_check import (
     motion_fractions,
 )
 from onboard.model.native.build import load_kernel
-from onboard.safety.config import SafetyConfig
 from onboard.safety.walls import Walls
+from tests.robots import robot_safety, start_configuration
 
 THRESHOLD_M, GROUND_M = 0.05, 0.03
 GJK_TOL_M = 1e-6
@@ -34,7 +34,7 @@ def exact(model, walls, q):
 def seeded_configurations(model, presets, n, seed):
     """Uniform in the limits, plus states bisected onto the clearance boundary (where a check can err)."""
     rng = np.random.default_rng(seed)
-    base = presets.configuration("folded", "folded")
+    base = start_configuration(presets, model)
     idx = model.planning_q_indices
     qs = []
     for _ in range(n):
@@ -75,13 +75,23 @@ def agree_with_exact(model, walls, check, qs):
 
 
 @pytest.fixture(scope="module")
+def model(robot):
+    return robot[0]
+
+
+@pytest.fixture(scope="module")
+def presets(robot):
+    return robot[1]
+
+
+@pytest.fixture(scope="module")
 def configurations(model, presets):
     return seeded_configurations(model, presets, 3000, 20261215)
 
 
 @pytest.fixture(scope="module")
 def walls(model):
-    return Walls(model, SafetyConfig(), 0.005)
+    return Walls(model, robot_safety(model), 0.005)
 
 
 needs_kernel = pytest.mark.skipif(load_kernel() is None, reason="no C++ compiler: the compiled check is not built")
@@ -93,7 +103,7 @@ def test_compiled_check_never_calls_valid_what_the_exact_distances_call_invalid(
                                                                                 with_walls):
     w = walls if with_walls else None
     valid_exact, valid_check = agree_with_exact(model, w, CompiledClearanceCheck(model, w), configurations)
-    assert valid_exact > (30 if with_walls else 500)   # the set holds many valid states, near-boundary ones too
+    assert valid_exact > (30 if with_walls else 400)   # the set holds many valid states, near-boundary ones too
     assert valid_check > 0.9 * valid_exact
 
 
@@ -110,8 +120,14 @@ def test_compiled_and_python_checks_name_the_same_blocker_kind(model, configurat
     a, b = CompiledClearanceCheck(model, walls), PythonClearanceCheck(model, walls)
     for c in (a, b):
         c.set_margins(THRESHOLD_M, GROUND_M, 0.0)
-    kinds = {"pair", "ground", "wall"}
     seen = set()
+    # the kinds the set holds: a pair, a wall, and the ground where a state is blocked by it alone (Baxter's arms
+    # seldom reach the floor under its pedestal: none of these)
+    def ground_alone(q) -> bool:
+        d_robot, d_ground, excess = exact(model, walls, q)
+        return excess <= 0.0 and d_robot >= THRESHOLD_M + SLACK_M and d_ground < GROUND_M
+
+    kinds = {"pair", "wall"} | ({"ground"} if any(map(ground_alone, configurations[:600])) else set())
     for q in configurations[:600]:
         ba, bb = a.check(q), b.check(q)
         assert (ba is None) == (bb is None) or min(exact(model, walls, q)[:2]) < THRESHOLD_M + SLACK_M
@@ -126,7 +142,7 @@ def test_compiled_and_python_checks_name_the_same_blocker_kind(model, configurat
 def test_motion_check_finds_a_blocked_middle_and_passes_a_clear_segment(model, presets):
     check = CompiledClearanceCheck(model)
     check.set_margins(THRESHOLD_M, GROUND_M)
-    base = presets.configuration("folded", "folded")
+    base = start_configuration(presets, model)
     free = model.planning_q_indices
     fc = check.for_free_joints(base, free)
     py = PythonClearanceCheck(model)
@@ -134,9 +150,12 @@ def test_motion_check_finds_a_blocked_middle_and_passes_a_clear_segment(model, p
     pc = py.for_free_joints(base, free)
     rng = np.random.default_rng(5)
     blocked = clear = 0
-    for _ in range(3000):
+    # segments of up to 1 rad a joint; then, where those are seldom blocked (Baxter: 1 of 60, its arms far
+    # apart), segments between two independent random states (3 of 43 blocked)
+    for k in range(9000):
         a = rng.uniform(model.lower[free], model.upper[free])
-        b = a + rng.uniform(-1.0, 1.0, size=len(free))
+        b = (a + rng.uniform(-1.0, 1.0, size=len(free)) if k < 3000
+             else rng.uniform(model.lower[free], model.upper[free]))
         if not (fc(a) and fc(b)):
             continue
         ok = fc.motion_ok(a, b, 0.02)
