@@ -1,5 +1,5 @@
 """Dense re-validation checks every 0.5 deg and catches a segment whose end points are clear but whose middle
-is not."""
+is not; on each robot the suite runs on (``robot``)."""
 
 import math
 
@@ -7,6 +7,7 @@ import numpy as np
 
 from onboard.planning.dense_validation import densify, segment_steps, validate_dense
 from onboard.planning.validity import StateValidity
+from tests.robots import start_configuration
 
 
 def test_densify_never_moves_a_joint_more_than_the_step():
@@ -19,16 +20,18 @@ def test_densify_never_moves_a_joint_more_than_the_step():
     assert len(d) == 1 + sum(segment_steps(a, b, step) for a, b in zip(w[:-1], w[1:], strict=True))
 
 
-def test_segment_with_clear_ends_and_a_colliding_middle_is_rejected(model, presets):
+def test_segment_with_clear_ends_and_a_colliding_middle_is_rejected(robot):
+    model, presets = robot
     validity = StateValidity(model)
     rng = np.random.default_rng(7)
-    base = presets.configuration("folded", "folded")
+    base = start_configuration(presets, model)
     idx = model.planning_q_indices
     found = None
-    for _ in range(20_000):
+    for k in range(40_000):   # 0.6 rad segments; then between independent states (a robot whose arms seldom meet)
         a, b = base.copy(), base.copy()
         a[idx] = rng.uniform(model.lower[idx], model.upper[idx])
-        b[idx] = a[idx] + rng.uniform(-0.6, 0.6, size=len(idx))
+        b[idx] = (a[idx] + rng.uniform(-0.6, 0.6, size=len(idx)) if k < 20_000
+                  else rng.uniform(model.lower[idx], model.upper[idx]))
         if not (model.within_limits(b) and validity.violation(a) is None and validity.violation(b) is None):
             continue
         if validity.violation(0.5 * (a + b)) is not None:
@@ -49,9 +52,10 @@ def test_segment_with_clear_ends_and_a_colliding_middle_is_rejected(model, prese
     assert "below the threshold" in check.describe()
 
 
-def test_clear_path_reports_its_closest_distances(model, presets):
+def test_clear_path_reports_its_closest_distances(robot):
+    model, presets = robot
     validity = StateValidity(model)
-    q = presets.configuration("folded", "folded")
+    q = start_configuration(presets, model)
     check = validate_dense(validity, np.array([q, q]), math.radians(0.5))
     robot, ground = model.min_distance_all(q)
     assert check.ok and check.n_states == 2
