@@ -1,20 +1,24 @@
 """The trajectory executor as a motion source: pauses when motion is not allowed, resumes from where the arms
-are, asks for a re-plan when they moved, stops for good on abort or when the arms do not follow."""
+are, asks for a re-plan when they moved, stops for good on abort or when the arms do not follow; on each robot
+the suite runs on (``robot``: a switch of every arm from its start preset to its second one)."""
 
 import numpy as np
 import pytest
 
 from onboard.planning import PlannerConfig, SwitchPlanner, SwitchRequest
 from onboard.planning.executor import ExecutorState, TrajectoryExecutor
+from tests.robots import start_configuration
 
 DT_S = 0.01
 
 
 @pytest.fixture(scope="module")
-def plan(model, presets):
+def plan(robot):
+    model, presets = robot
     planner = SwitchPlanner(model, presets, PlannerConfig())
-    start = presets.configuration("folded", "folded")
-    return planner, planner.plan(start, SwitchRequest(long_arm="extended", short_arm="extended"))
+    start = start_configuration(presets, model)
+    goal = {a: next(n for n in presets.in_order(a) if n != presets.start(a)) for a in model.arms}
+    return planner, planner.plan(start, SwitchRequest(presets=goal))
 
 
 def new_executor(planner, path):
@@ -54,7 +58,7 @@ def test_resume_after_the_arms_moved_asks_for_a_replan(plan):
         q = ex.step(k * DT_S, q, True)
     assert ex.step(0.31, q, False) is None
     moved = q.copy()
-    moved[planner.model.arm_q_indices["short_arm"][0]] += 0.1
+    moved[planner.model.arm_q_indices[planner.model.arms[-1]][0]] += 0.1
     assert ex.step(0.5, moved, True) is None
     assert ex.state is ExecutorState.NEEDS_REPLAN and "re-planning" in ex.reason
 
