@@ -25,8 +25,15 @@ class Loop:
     """teleop.step -> supervisor.tick at period dt, with a clock and an input sequence counter."""
 
     def __init__(self, q0: np.ndarray, dt_s: float = 0.01, safety: SafetyConfig | None = None,
-                 teleop: TeleopConfig | None = None) -> None:
-        self.model, self.presets = model_and_presets()
+                 teleop: TeleopConfig | None = None, robot: tuple[RobotModel, Presets] | None = None) -> None:
+        """``robot``: another robot's (model, presets) (``tests/robots.py``); its own safety configuration and
+        its first arm selected unless ``safety`` / ``teleop`` are given."""
+        self.model, self.presets = robot if robot is not None else model_and_presets()
+        if robot is not None:
+            from tests.robots import robot_safety
+
+            safety = safety or robot_safety(self.model)
+            teleop = teleop or TeleopConfig(initial_arm=self.model.arms[0])
         self.dt = dt_s
         self.sup = Supervisor(self.model, safety or SafetyConfig(), dt_s)
         self.tel = TeleopController(self.model, self.presets, teleop or TeleopConfig(), dt_s)

@@ -11,6 +11,7 @@ from onboard.teleop.input_filter import shape_axis
 from onboard.teleop.joint_mode import at_target, joint_mode_step
 from onboard.teleop.mode_state import ModeState
 from tests._loop_helpers import Loop, model_and_presets
+from tests.robots import start_configuration
 
 
 def test_deadband_is_continuous_and_rejects_nan():
@@ -19,31 +20,40 @@ def test_deadband_is_continuous_and_rejects_nan():
     assert shape_axis(-7.0, 0.05) == -1.0
 
 
-def test_cartesian_stick_moves_the_tool_on_a_straight_line_holding_orientation():
-    m, p = model_and_presets()
-    loop = Loop(p.configuration("folded", "folded"))
+def _first_arm_loop(robot) -> tuple[Loop, str, str]:
+    """A loop on ``robot`` from its start presets, its first arm selected: (loop, arm, tool frame)."""
+    m, p = robot
+    arm = m.arms[0]
+    loop = Loop(start_configuration(p, m), robot=robot)
+    return loop, arm, m.description.arm(arm).tool_frame
+
+
+def test_cartesian_stick_moves_the_tool_on_a_straight_line_holding_orientation(robot):
+    """On each robot the suite runs on (``robot``): its first arm from its start preset, stick up."""
+    loop, arm, tool = _first_arm_loop(robot)
+    m = loop.model
     loop.run(3)
-    R0 = loop.model.frame_pose("long_arm_tool", loop.sup.q_setpoint).rotation.copy()
-    p0 = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    R0 = m.frame_pose(tool, loop.sup.q_setpoint).rotation.copy()
+    p0 = m.tool_position_in_arm_base(arm, loop.sup.q_setpoint)
     loop.run(60, z=1.0)
-    p1 = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    p1 = m.tool_position_in_arm_base(arm, loop.sup.q_setpoint)
     d = p1 - p0
     assert d[2] > 0.08 and np.linalg.norm(d[:2]) < 0.01 * d[2] + 1e-3
-    R1 = loop.model.frame_pose("long_arm_tool", loop.sup.q_setpoint).rotation
+    R1 = m.frame_pose(tool, loop.sup.q_setpoint).rotation
     angle = np.arccos(np.clip((np.trace(R0.T @ R1) - 1) / 2, -1, 1))
     assert angle < 0.02
 
 
-def test_speed_is_capped_at_the_configured_tool_speed():
-    m, p = model_and_presets()
-    loop = Loop(p.configuration("folded", "folded"))
+def test_speed_is_capped_at_the_configured_tool_speed(robot):
+    loop, arm, _ = _first_arm_loop(robot)
+    m = loop.model
     loop.run(3)
     loop.run(40, z=1.0, y=1.0)
-    a = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    a = m.tool_position_in_arm_base(arm, loop.sup.q_setpoint)
     loop.run(1, z=1.0, y=1.0)
-    b = m.tool_position_in_arm_base("long_arm", loop.sup.q_setpoint)
+    b = m.tool_position_in_arm_base(arm, loop.sup.q_setpoint)
     speed = np.linalg.norm(b - a) / loop.dt
-    assert speed <= np.sqrt(2) * 0.25 * 1.02
+    assert speed <= np.sqrt(2) * loop.tel.cfg.max_tool_speed_m_s * 1.02
 
 
 def _near_singular(p, m, elbow_rad: float) -> np.ndarray:
