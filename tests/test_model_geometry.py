@@ -104,9 +104,12 @@ def test_point_jacobian_matches_finite_differences(model, presets):
         np.testing.assert_allclose((p1 - point) / eps, J[:, k], atol=1e-4)
 
 
+@pytest.mark.timeout(660)
 def test_srdf_regenerates_to_the_committed_file():
+    # 20,000 samples: about a minute alone, over two beside a loaded parallel run (a clean-clone run hit 120 s);
+    # the bound only ends a hung tool
     out = subprocess.run([sys.executable, "tools/make_srdf.py", "--check", "--samples", "20000"],
-                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
+                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
 
 
