@@ -45,9 +45,10 @@ def start_configuration(p: Presets, m: RobotModel) -> np.ndarray:
     return p.full_configuration({a: p.start(a) for a in m.arms})
 
 
-def preset_combinations(m: RobotModel, p: Presets) -> list[np.ndarray]:
-    """Every combination of the arms' presets (each arm's in the files' order), as full configurations."""
+def preset_combinations(m: RobotModel, p: Presets, by_name: bool = False) -> list[np.ndarray]:
+    """Every combination of the arms' presets, as full configurations: each arm's in the files' order, or
+    sorted by name (``by_name``)."""
     combos: list[dict[str, str]] = [{}]
     for a in m.arms:
-        combos = [{**c, a: n} for c in combos for n in p.in_order(a)]
+        combos = [{**c, a: n} for c in combos for n in (p.names(a) if by_name else p.in_order(a))]
     return [p.full_configuration(c) for c in combos]

@@ -13,9 +13,11 @@ import pytest
 
 from onboard.model.collision_check import CompiledMeasure
 from onboard.model.native.build import load_kernel
+from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
 from onboard.safety.config import SafetyConfig
 from onboard.safety.self_collision import SelfCollision
+from tests.robots import preset_combinations
 
 pytestmark = pytest.mark.skipif(load_kernel() is None, reason="no C++ compiler: the kernel is not built")
 
@@ -28,20 +30,19 @@ def model(robot) -> RobotModel:
 
 
 @pytest.fixture(scope="module")
+def presets(robot) -> Presets:
+    return robot[1]
+
+
+@pytest.fixture(scope="module")
 def measure(model) -> CompiledMeasure:
     return CompiledMeasure(model)
 
 
-def _configurations(model: RobotModel, n: int) -> list[np.ndarray]:
+def _configurations(model: RobotModel, presets: Presets, n: int) -> list[np.ndarray]:
     """Half uniform in the joint limits, half around the presets (arms folded and near each other)."""
-    from tests.robots import load_robot
-
     rng = np.random.default_rng(20261218)
-    presets = next(p for m, p in map(load_robot, ("dualarm", "baxter")) if m is model)
-    combos: list[dict[str, str]] = [{}]
-    for a in model.arms:
-        combos = [{**c, a: n} for c in combos for n in presets.names(a)]
-    base = [presets.full_configuration(c) for c in combos]
+    base = preset_combinations(model, presets, by_name=True)
     out = [model.random_q(rng) for _ in range(n // 2)]
     out += [np.clip(base[k % len(base)] + rng.normal(0.0, 0.3, model.nq), model.lower, model.upper)
             for k in range(n - n // 2)]
@@ -70,11 +71,12 @@ def _tolerances(model: RobotModel) -> tuple[float, float, float]:
     return (2e-6, 5e-4, 3e-2) if convex else (1e-9, 1e-7, 1e-9)
 
 
-def test_compiled_measure_finds_the_same_pairs_distances_points_and_gradients_as_the_python_path(model, measure):
+def test_compiled_measure_finds_the_same_pairs_distances_points_and_gradients_as_the_python_path(model, presets,
+                                                                                                 measure):
     sc = SelfCollision(model, SafetyConfig(), 0.005)
     tol_d, tol_pt, tol_gr = _tolerances(model)
     compared = with_gradient = 0
-    for q in _configurations(model, 1000):
+    for q in _configurations(model, presets, 1000):
         near, closest = measure.measure(q, HORIZON_M)
         got = {e.pair_index: e for e in near}
         want = _python_near(model, q, HORIZON_M)
@@ -107,14 +109,14 @@ def test_compiled_measure_finds_the_same_pairs_distances_points_and_gradients_as
     assert compared > 5000 and with_gradient > 5000, (compared, with_gradient)
 
 
-def test_compiled_gradient_is_the_derivative_of_the_exact_distance(model, measure):
+def test_compiled_gradient_is_the_derivative_of_the_exact_distance(model, presets, measure):
     """Central differences (h = 1e-5 rad) of coal's distance of the pair (GJK at tolerance 1e-12), moved by one
     joint at a time."""
     gd = pin.GeometryData(model.geom)
     for req in gd.distanceRequests:
         req.gjk_tolerance = 1e-12
     checked = 0
-    for q in _configurations(model, 60):
+    for q in _configurations(model, presets, 60):
         near, _ = measure.measure(q, HORIZON_M)
         for e in near[:4]:
             if e.gradient is None or e.distance_m < 1e-3:

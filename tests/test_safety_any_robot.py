@@ -33,6 +33,21 @@ def _baxter():
     return cfg, m, Presets(m, cfg.model.path(cfg.model.presets))
 
 
+def published_oracle_arguments(m: RobotModel) -> dict:
+    """:class:`GeometryOracle`'s arguments for Baxter as published (:class:`_Published`)."""
+    import xml.etree.ElementTree as ET
+
+    desc = m.description
+    published = ET.parse(m.urdf_path.parents[1] / "srdf" / "baxter_manipulation.srdf").getroot()
+    ours = ET.parse(REPO_ROOT / "models/baxter/baxter.srdf").getroot()
+    given = [(dc.get("link1"), dc.get("link2")) for dc in published.iter("disable_collisions")
+             if dc.get("reason") in ("Adjacent", "Default", "User")]
+    given += [(dc.get("link1"), dc.get("link2")) for dc in ours.iter("disable_collisions")
+              if dc.get("reason") == "Gripper"]
+    return {"urdf_path": m.urdf_path, "arm_base_links": {a.name: a.base_frame for a in desc.arms},
+            "tool_frames": {a.name: a.tool_frame for a in desc.arms}, "excluded_link_pairs": given}
+
+
 class _Published:
     """The independent oracle (``onboard/record/oracle.py``) on the published URDF and its meshes: every pair
     not rigidly attached or adjacent in the tree is measured, except those the published SRDF
@@ -42,19 +57,9 @@ class _Published:
     arms at q."""
 
     def __init__(self, m: RobotModel) -> None:
-        import xml.etree.ElementTree as ET
-
         from onboard.record.oracle import GeometryOracle
 
-        desc = m.description
-        published = ET.parse(m.urdf_path.parents[1] / "srdf" / "baxter_manipulation.srdf").getroot()
-        ours = ET.parse(REPO_ROOT / "models/baxter/baxter.srdf").getroot()
-        given = [(dc.get("link1"), dc.get("link2")) for dc in published.iter("disable_collisions")
-                 if dc.get("reason") in ("Adjacent", "Default", "User")]
-        given += [(dc.get("link1"), dc.get("link2")) for dc in ours.iter("disable_collisions")
-                  if dc.get("reason") == "Gripper"]
-        self.oracle = GeometryOracle(urdf_path=m.urdf_path, arm_base_links={a.name: a.base_frame for a in desc.arms},
-                                     tool_frames={a.name: a.tool_frame for a in desc.arms}, excluded_link_pairs=given)
+        self.oracle = GeometryOracle(**published_oracle_arguments(m))
 
     def min_distance(self, q: np.ndarray) -> tuple[float, tuple[str, str]]:
         best = min(self.oracle.arm_distances(q).values(), key=lambda r: r.distance_m)

@@ -67,6 +67,7 @@ from onboard.teleop.config import TeleopConfig
 from onboard.teleop.controller import TeleopController
 from onboard.teleop.operator_input import OperatorInput
 from tests.oracle import Oracle
+from tests.robots import preset_combinations
 
 DT_S = 0.005
 SYSID = 255
@@ -157,15 +158,12 @@ def _world(robot: str = "dualarm") -> World:
     if robot == "dualarm":
         m = RobotModel()
         return World(m, Presets(m), Oracle(m.joint_names), BASE_CFG, {a: f"{a}_tool" for a in m.arms})
-    from tests.test_safety_any_robot import _baxter, _Published
+    from tests.test_safety_any_robot import _baxter, published_oracle_arguments
 
     cfg, m, p = _baxter()
-    published = _Published(m).oracle
-    desc = m.description
-    o = Oracle(m.joint_names, urdf_path=m.urdf_path, arm_base_links=published.arm_base,
-               tool_frames=published.tool_frames, excluded_link_pairs=sorted(tuple(x) for x in published._given))
-    return World(m, p, o, dataclasses.replace(cfg.safety, **WATCHDOGS), {a.name: a.tool_frame for a in desc.arms},
-                 push_ticks=400)
+    o = Oracle(m.joint_names, **published_oracle_arguments(m))
+    return World(m, p, o, dataclasses.replace(cfg.safety, **WATCHDOGS),
+                 {a.name: a.tool_frame for a in m.description.arms}, push_ticks=400)
 
 
 def _accel_limits(o: Oracle, cfg: SafetyConfig) -> dict[str, float]:
@@ -199,10 +197,7 @@ def _start_pool(robot: str = "dualarm") -> tuple[Start, ...]:
     w = _world(robot)
     m, p, o, cfg, arms = w.m, w.p, w.o, w.cfg, w.arms
     rng = np.random.default_rng(1116)
-    combos: list[dict[str, str]] = [{}]
-    for a in arms:
-        combos = [{**c, a: n} for c in combos for n in w.presets(a)]
-    bases = [p.full_configuration(c) for c in combos]
+    bases = preset_combinations(m, p)
     pool = [Start("preset", arm, q) for q in bases for arm in arms]
     want = {(k, a): 4 for k in ("wall", "pair", "ground") for a in arms}
     lo = m.lower + 0.05
