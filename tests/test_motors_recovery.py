@@ -240,3 +240,31 @@ def test_a_homing_error_reported_by_the_drive_fails_the_homing_at_once_naming_it
         assert any("NOT_REFERENCED" in f and "homing error (statusword bit 13) for method 1" in f for f in faults), \
             faults
         assert not fb.enabled and not fb.referenced[rig.index("front_flipper")]
+
+
+def test_a_homing_outcome_is_latched_by_the_cycle_so_no_feedback_is_enabled_with_the_fault():
+    """The homing worker leaves its outcome on the drive image and the next cycle latches it: a worker that
+    latched NOT_REFERENCED itself, between the cycle's enable check and its copy of the fault list, gave one
+    feedback that was enabled with the fault in it (a clean-clone CI run on a loaded host failed the test
+    above so). Every latch is recorded with the thread that made it: all are the cycle's, the homing error
+    among them, and no feedback is enabled with a fault."""
+    base = MotorsConfig()
+    nodes = dict(base.nodes)
+    nodes["front_flipper"] = dataclasses.replace(nodes["front_flipper"], referencing="homing", homing_method=1)
+    with SimRig(dataclasses.replace(base, nodes=nodes)) as rig:
+        rig.master.bring_up(allow_unreferenced=True)
+        latch = rig.master._latch
+        by_thread: list[tuple[str, str]] = []
+
+        def recording_latch(reason, node, detail, now, bus=None):
+            by_thread.append((threading.current_thread().name, detail))
+            latch(reason, node, detail, now, bus)
+
+        rig.master._latch = recording_latch  # type: ignore[method-assign]
+        assert rig.master.home() is True
+        seen: list = []
+        fb = rig.run(2.0, until=lambda f: seen.append(f) or any("homing error" in str(x) for x in f.faults))
+        assert any("homing error" in d for _, d in by_thread), by_thread
+        assert {t for t, _ in by_thread} == {threading.current_thread().name}, by_thread
+        assert not fb.enabled
+        assert not any(f.enabled and f.faults for f in seen), "a feedback was enabled with a fault latched"

@@ -2,7 +2,9 @@
 set at bring-up; ``start_homing`` switches the drive to mode 6 over SDO in a worker, the cycle sends the rising
 edge of controlword bit 4 once the drive is enabled and watches statusword bit 12 (homing attained) and bit 13
 (homing error: the worker stops waiting at once); the worker then restores the mode of operation and checks
-0x2010 (referenced)."""
+0x2010 (referenced), and leaves its outcome on the drive image (``homing = "done"``, ``homing_outcome``): the
+cycle, not the worker, latches the fault or marks the joint referenced (``finish_homing``), so a cycle's feedback
+never mixes a fault list and an enable state read on either side of a worker's write."""
 
 from __future__ import annotations
 
@@ -80,9 +82,20 @@ def home_one(m: DriveMaster, node: DriveImage, timeout_s: float) -> None:
             why = "the drive reports no reference (0x2010 = 0) after homing"
     except SdoFailed as e:
         why = str(e)
-    if why:
-        m._latch(FaultReason.NOT_REFERENCED, node, f"{why}; check the homing method and the fixture",
-                    m._clock())
-    elif node.report is not None:
-        node.report.referenced = True
-    node.homing = None
+    node.homing_outcome = why
+    node.homing = "done"
+
+
+def finish_homing(m: DriveMaster, now: float) -> None:
+    """In the cycle's thread: each finished homing worker's outcome is applied, a failure latches
+    NOT_REFERENCED naming why, a success marks the joint referenced; the drive image is then free again."""
+    for node in m._nodes:
+        if node.homing != "done":
+            continue
+        if node.homing_outcome:
+            m._latch(FaultReason.NOT_REFERENCED, node,
+                     f"{node.homing_outcome}; check the homing method and the fixture", now)
+        elif node.report is not None:
+            node.report.referenced = True
+        node.homing_outcome = ""
+        node.homing = None

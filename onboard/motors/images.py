@@ -59,8 +59,10 @@ class DriveImage:
         self.needs_start = False
         self.start_when_configured = False  # fault_reset() came while the reconfiguration still ran
         # homing on request: None, "mode" (0x6060 = 6 being set), "start" (send bit 4 once enabled),
-        # "running", "attained", then back to None once the mode is restored and 0x2010 reads 1
+        # "running", "attained" or "error", "done" (the worker has ended: ``homing_outcome`` is why it failed,
+        # empty on success), then back to None once the cycle has applied the outcome (homing.finish_homing)
         self.homing: str | None = None
+        self.homing_outcome = ""
         self.homing_thread: threading.Thread | None = None
         self.homing_cycle = 0
 

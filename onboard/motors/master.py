@@ -50,7 +50,7 @@ from onboard.motors.errors import (
 )
 from onboard.motors.faults import Fault, FaultReason, MotorWarning
 from onboard.motors.feedback import Feedback, FrameCounters
-from onboard.motors.homing import start_homing
+from onboard.motors.homing import finish_homing, start_homing
 from onboard.motors.images import BusImage, DriveImage
 from onboard.motors.monitoring import Monitor
 from onboard.motors.sdo_client import DriveSdo, SdoFailed
@@ -319,6 +319,7 @@ class DriveMaster:
         now = self._clock()
         for b in self._buses.values():
             self._monitor.drain(b, now)
+        finish_homing(self, now)
         if self._armed:
             self._monitor.check(now)
         self._take_targets(self._cmd_pos, position_targets, csv=False)
@@ -654,10 +655,11 @@ class DriveMaster:
     # ------------------------------------------------------------------ feedback
 
     def _make_feedback(self, now: float) -> Feedback:
+        faults = tuple(self._faults)   # read once: enabled and the list reported agree
         enabled = (
             self._armed
             and self._want_enabled
-            and not self._faults
+            and not faults
             and all(n.state is _S.OPERATION_ENABLED and n.recovering_since_s is None for n in self._nodes)
         )
         return Feedback(
@@ -672,9 +674,9 @@ class DriveMaster:
             states=tuple(n.state for n in self._nodes),
             nmt_states=tuple(n.nmt for n in self._nodes),
             enabled=enabled,
-            faults=tuple(self._faults),
+            faults=faults,
             brakes=self._brakes.copy(),
             warnings=tuple(self._warnings),
-            quick_stop_commanded=any(f.reason is FaultReason.QUICK_STOP_COMMANDED for f in self._faults),
+            quick_stop_commanded=any(f.reason is FaultReason.QUICK_STOP_COMMANDED for f in faults),
             referenced=tuple(n.referenced for n in self._nodes),
         )
