@@ -1,6 +1,9 @@
 """The configuration switch in the control loop: planning never blocks the caller, progress and result are
 observable, and execution goes through the safety supervisor (deadman release pauses, resume completes)."""
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -168,5 +171,94 @@ def test_walls_moved_in_by_a_reconfiguration_reach_the_planner_and_cancel_the_ru
         st = wait_until_not_planning(sw)
         assert st.state == "failed" and isinstance(st.error, GoalOutsideWallsError), st.reason
         assert "long_arm_tool" in st.reason
+    finally:
+        sw.shutdown()
+
+
+def _wait(cond, timeout_s=5.0):
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.005)
+
+
+def test_a_superseded_plan_worker_and_the_next_never_use_the_planner_model_at_once(model, presets):
+    """The plan workers share the planner's model (Pinocchio and kernel data are not thread-safe). A request
+    cancels the running one, whose worker can still be in its dense re-check: the next worker waits for it
+    before planning. Here the first worker lingers inside ``plan`` until released; the second request's worker
+    does not enter ``plan`` meanwhile, then plans its own goal; at most one worker was ever inside."""
+    s = SafetyConfig()
+    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
+                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    guard = threading.Lock()
+    inside, peak, entered = [0], [0], []
+    release = threading.Event()
+    real = sw.planner.plan
+
+    def plan(*args, **kwargs):
+        with guard:
+            inside[0] += 1
+            peak[0] = max(peak[0], inside[0])
+            entered.append(args[1])
+        try:
+            if len(entered) == 1:
+                release.wait(5.0)   # the superseded worker's tail (a dense re-check) as long as the test wants
+            return real(*args, **kwargs)
+        finally:
+            with guard:
+                inside[0] -= 1
+
+    sw.planner.plan = plan
+    try:
+        start = presets.configuration("folded", "folded")
+        first = SwitchRequest(long_arm="extended")
+        second = SwitchRequest(long_arm="extended", short_arm="extended")
+        sw.request(start, first)
+        _wait(lambda: len(entered) == 1)
+        sw.request(start, second)
+        time.sleep(0.3)            # without the lock the second worker is inside within milliseconds
+        assert entered == [first], "the next worker planned while the superseded one was still inside"
+        release.set()
+        st = wait_until_not_planning(sw)
+        assert entered == [first, second] and peak[0] == 1
+        assert st.state == "executing" and st.request_id == 2, st.reason
+        np.testing.assert_allclose(st.path.goal, presets.configuration("extended", "extended"), atol=1e-9)
+    finally:
+        release.set()
+        sw.shutdown()
+
+
+def test_a_reconfiguration_builds_the_new_planner_off_the_callers_thread_and_before_the_next_plan(
+        model, presets, monkeypatch):
+    """``reconfigure`` is called in the service's tick: the new planner (validity check, compiled kernel: 6-25
+    ms) is built in a thread, not in the caller's; the walls are still refused at once; a request made right
+    after plans inside the new walls (its worker builds a pending configuration first)."""
+    from dataclasses import replace
+
+    import onboard.planning.switch as switch_module
+    from onboard.planning.errors import GoalOutsideWallsError
+
+    built_in: list[str] = []
+    real = switch_module.SwitchPlanner
+
+    def recording(*args, **kwargs):
+        built_in.append(threading.current_thread().name)
+        return real(*args, **kwargs)
+
+    s = SafetyConfig()
+    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
+                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    monkeypatch.setattr(switch_module, "SwitchPlanner", recording)
+    try:
+        with pytest.raises(KeyError, match="long_arm_no_such_frame"):
+            sw.reconfigure(replace(s, wall_extra_frames=("long_arm_no_such_frame",)))
+        assert built_in == [] and sw.status().state == "idle"
+        inner = replace(s, long_arm_wall_upper_m=(0.8, *s.long_arm_wall_upper_m[1:]))
+        assert sw.reconfigure(inner)
+        sw.request(presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended"))
+        st = wait_until_not_planning(sw)
+        assert st.state == "failed" and isinstance(st.error, GoalOutsideWallsError), st.reason
+        assert built_in and threading.current_thread().name not in built_in, built_in
+        assert sw.wait_roadmap(5.0) is False and sw.planner.safety == inner   # no roadmap asked (0 nodes)
     finally:
         sw.shutdown()

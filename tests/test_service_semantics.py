@@ -251,8 +251,11 @@ def test_every_parameter_set_over_mavlink_is_applied_or_refused_and_the_service_
                         got = getattr(getattr(run.svc.cfg, section), key)
                         return abs((got if i is None else got[i]) - v) < 1e-5 * max(1.0, abs(v))
                     run.wait_for(applied, 2.0, f"{name} = {v} applied")
-                    # every layer on it: the planner keeps to the supervisor's walls and clearances
-                    assert run.svc.switch.planner.safety == run.svc.supervisor.cfg == run.svc.cfg.safety, name
+                    # every layer on it: the planner keeps to the supervisor's walls and clearances (rebuilt
+                    # in its own thread after a wall or clearance change, before any later request plans)
+                    assert run.svc.supervisor.cfg == run.svc.cfg.safety, name
+                    run.wait_for(lambda: run.svc.switch.planner.safety == run.svc.cfg.safety, 5.0,
+                                 f"{name} = {v} reached the planner")
             _param_set(op, name, cur, ptype)      # back, so the run's log is judged by the walls it had
     time.sleep(0.3)
     assert run.thread.is_alive()

@@ -51,6 +51,7 @@ from onboard.planning.request import SwitchRequest
 from onboard.planning.validity import StateValidity
 from onboard.safety.config import SafetyConfig
 from onboard.safety.motion_request import MotionRequest
+from onboard.safety.walls import Walls
 
 IDLE, PLANNING, EXECUTING, PAUSED, DONE, FAILED = "idle", "planning", "executing", "paused", "done", "failed"
 
@@ -109,6 +110,14 @@ class ConfigurationSwitch:
         self._plan_started = 0.0
         self._plan_budget = self.config.budget_s
         self._roadmap_stop = threading.Event()   # ends this planner's roadmap build (a reconfiguration)
+        # the planner's model (Pinocchio and kernel data) is used by one thread at a time: a plan worker, or the
+        # rebuild after a reconfiguration; a superseded worker still in its dense re-check holds it until it ends
+        self._plan_lock = threading.Lock()
+        self._wanted: tuple[int, SafetyConfig | None] = (0, safety)   # generation, configuration asked for
+        self._built = 0                                                # the generation self.planner keeps to
+        self._roadmap_gen = 0                                          # the generation the roadmap is built for
+        self._rebuild_thread: threading.Thread | None = None
+        self.rebuild_error: str | None = None   # why the last reconfiguration could not be built (then refused)
         _LIVE.add(self)
         if build_roadmap:
             self._start_roadmap()
@@ -141,33 +150,76 @@ class ConfigurationSwitch:
         paths keep to it from now on: a running switch is cancelled (its path was planned inside the old walls;
         the operator asks again), and the roadmap of the old walled free space is dropped and built again for
         the new one (until it is ready, switches plan with RRT-Connect alone). Any other change (a watchdog
-        time, a speed scale) is only recorded. Raises what :class:`SwitchPlanner` raises for a configuration it
-        cannot use, with the old planner kept. True if the planner was rebuilt."""
-        old = self.planner
-        if old.safety is not None and self._planning_view(safety) == self._planning_view(old.safety):
-            old.safety = safety
-            return False
-        planner = SwitchPlanner(old.model, old.presets, self.config, safety.threshold_m, safety.ground_threshold_m,
-                                safety)
+        time, a speed scale) is only recorded. Raises what :class:`Walls` raises for walls it cannot use
+        (checked here, on the loop's model, in well under a millisecond), with the old planner kept. True if the
+        planner is rebuilt.
+
+        The rebuild (its validity check and compiled kernel: 6-25 ms measured) runs in a thread, not in the
+        caller's tick, and under the lock of the planner's model: after a superseded plan worker has let go of it
+        and before any request made after this call plans (each worker builds a pending configuration first)."""
+        with self._lock:
+            _, wanted = self._wanted
+            if wanted is not None and self._planning_view(safety) == self._planning_view(wanted):
+                self._wanted = (self._wanted[0], safety)
+                if self._built == self._wanted[0]:
+                    self.planner.safety = safety
+                return False
+        Walls(self.model, safety, 0.005)   # the walls the planner would build: refused here, not in the thread
         self.cancel("the walls or clearances changed (PARAM_SET) during the switch: request it again")
+        with self._lock:
+            self._wanted = (self._wanted[0] + 1, safety)
         self._roadmap_stop.set()
-        self._roadmap_stop = threading.Event()
-        self.planner = planner
-        self._start_roadmap()
+        t = threading.Thread(target=self._rebuild_worker, name="switch-rebuild", daemon=True)
+        self._rebuild_thread = t
+        t.start()
         return True
 
+    def _rebuild_worker(self) -> None:
+        with self._plan_lock:
+            if self._stop.is_set():
+                return
+            if self._current_planner() is not None and self._roadmap_gen != self._built:
+                self._roadmap_gen = self._built
+                self._start_roadmap()
+
+    def _current_planner(self) -> SwitchPlanner | None:
+        """Under ``_plan_lock``: the planner for the configuration last asked for, built now if it is not yet
+        (None, with ``rebuild_error``, if it cannot be: the old walls are kept for nothing)."""
+        with self._lock:
+            gen, safety = self._wanted
+        if gen == self._built:
+            return self.planner
+        old = self.planner
+        assert safety is not None
+        try:
+            planner = SwitchPlanner(old.model, old.presets, self.config, safety.threshold_m,
+                                    safety.ground_threshold_m, safety)
+        except Exception as e:   # checked by reconfigure(); anything else is named to the operator
+            self.rebuild_error = f"the planner could not take the new walls or clearances: {type(e).__name__}: {e}"
+            return None
+        self.rebuild_error = None
+        with self._lock:
+            self.planner, self._built = planner, gen
+            self._roadmap_stop = threading.Event()   # the new planner's roadmap build
+        return planner
+
     def wait_roadmap(self, timeout_s: float) -> bool:
-        """For tests and tools: wait until the roadmap thread has finished; True if it did."""
+        """For tests and tools: wait until a pending rebuild and the roadmap thread have finished; True if the
+        roadmap of the current configuration is ready."""
+        deadline = time.monotonic() + timeout_s
+        r = self._rebuild_thread
+        if r is not None:
+            r.join(timeout_s)
         t = self._roadmap_thread
         if t is not None:
-            t.join(timeout_s)
-        return self.planner.roadmap is not None
+            t.join(max(0.0, deadline - time.monotonic()))
+        return self._built == self._wanted[0] and self.planner.roadmap is not None
 
     def shutdown(self, timeout_s: float = 2.0) -> None:
         """Cancel planning, stop the roadmap build and wait for both threads (also run at exit)."""
         self._stop.set()
         self.cancel("service shutdown")
-        for t in (self._thread, self._roadmap_thread):
+        for t in (self._thread, self._rebuild_thread, self._roadmap_thread):
             if t is not None and t.is_alive() and t is not threading.current_thread():
                 t.join(timeout_s)
 
@@ -199,10 +251,26 @@ class ConfigurationSwitch:
         t.start()
 
     def _plan_worker(self, q_start: np.ndarray, request: SwitchRequest, rid: int, cancel: threading.Event) -> None:
+        with self._plan_lock:   # after a superseded worker and a pending rebuild (their model is this one)
+            if cancel.is_set():
+                return
+            with self._lock:
+                if rid == self._request_id:
+                    self._plan_started = time.monotonic()   # the budget runs from here
+            self._plan(q_start, request, rid, cancel)
+
+    def _plan(self, q_start: np.ndarray, request: SwitchRequest, rid: int, cancel: threading.Event) -> None:
         path, error = None, None
+        planner = self._current_planner()
+        if planner is None:
+            with self._lock:
+                if rid == self._request_id and not cancel.is_set():
+                    reason = f"{self.rebuild_error}; set the parameters again"
+                    self._state, self._reason, self._error = FAILED, reason, PlanningError(reason)
+            return
         for attempt in range(1 + self.config.retries):
             try:
-                path = self.planner.plan(q_start, request, should_stop=cancel.is_set)
+                path = planner.plan(q_start, request, should_stop=cancel.is_set)
                 error = None
                 break
             except GoalNotConnectedError as e:  # definite: another part of the free space
@@ -300,7 +368,7 @@ class ConfigurationSwitch:
             else:
                 progress = 1.0 if self._state == DONE else 0.0
             return SwitchStatus(self._state, self._reason, progress, self._error, self._path, self._request_id,
-                                self.planner.roadmap is not None)
+                                self._built == self._wanted[0] and self.planner.roadmap is not None)
 
     def wait_planned(self, timeout_s: float) -> bool:
         """For tests and tools: wait until the planning thread has finished; True if it did."""
