@@ -148,22 +148,33 @@ class World:
         return {f"{arm}_wall_lower_m": tuple(lo), f"{arm}_wall_upper_m": tuple(hi)}
 
 
-ROBOTS = ("dualarm", "baxter")
+ROBOTS = ("dualarm", "baxter", "quadarm")
 
 
-@functools.lru_cache(maxsize=2)
+@functools.lru_cache(maxsize=3)
 def _world(robot: str = "dualarm") -> World:
-    """Ours, or Baxter as published (``tests/test_safety_any_robot.py``): judged by the oracle on the published
-    URDF and meshes, excluding only the makers' own disabled pairs and the fingers of one gripper."""
+    """Ours, Baxter as published (``tests/test_safety_any_robot.py``): judged by the oracle on the published
+    URDF and meshes, excluding only the makers' own disabled pairs and the fingers of one gripper; or another
+    robot of ``models/`` (the four-arm test robot): judged on its URDF, excluding nothing but what the oracle
+    itself leaves out (links rigidly attached or adjacent in the tree)."""
     if robot == "dualarm":
         m = RobotModel()
         return World(m, Presets(m), Oracle(m.joint_names), BASE_CFG, {a: f"{a}_tool" for a in m.arms})
-    from tests.test_safety_any_robot import _baxter, published_oracle_arguments
+    if robot == "baxter":
+        from tests.test_safety_any_robot import _baxter, published_oracle_arguments
 
-    cfg, m, p = _baxter()
-    o = Oracle(m.joint_names, **published_oracle_arguments(m))
-    return World(m, p, o, dataclasses.replace(cfg.safety, **WATCHDOGS),
-                 {a.name: a.tool_frame for a in m.description.arms}, push_ticks=400)
+        cfg, m, p = _baxter()
+        o = Oracle(m.joint_names, **published_oracle_arguments(m))
+        return World(m, p, o, dataclasses.replace(cfg.safety, **WATCHDOGS),
+                     {a.name: a.tool_frame for a in m.description.arms}, push_ticks=400)
+    from tests.robots import load_robot, robot_safety
+
+    m, p = load_robot(robot)
+    arms = m.description.arms
+    o = Oracle(m.joint_names, urdf_path=m.urdf_path, arm_base_links={a.name: a.base_frame for a in arms},
+               tool_frames={a.name: a.tool_frame for a in arms})
+    return World(m, p, o, dataclasses.replace(robot_safety(m), **WATCHDOGS), {a.name: a.tool_frame for a in arms},
+                 push_ticks=400)
 
 
 def _accel_limits(o: Oracle, cfg: SafetyConfig) -> dict[str, float]:
@@ -188,7 +199,7 @@ class Start:
     q: np.ndarray
 
 
-@functools.lru_cache(maxsize=1)
+@functools.lru_cache(maxsize=3)
 def _start_pool(robot: str = "dualarm") -> tuple[Start, ...]:
     """Seeded: the preset combinations (each arm's, in the files' order), and configurations 2-15 mm (the
     product's distance) outside the collision threshold of a pair or of the ground, or 3-15 mm (oracle) inside a
@@ -834,3 +845,16 @@ def test_invariants_hold_and_every_state_is_reached_on_another_robot_campaign_3(
     walls and presets from its configuration, judged by the oracle on the published URDF and meshes (621
     pairs, about 15 ms a tick: ``PROPERTY_EXAMPLES_BAXTER`` sequences, 40 by default)."""
     _report(_campaign(2026, BAXTER_EXAMPLES, "baxter"), 3, BAXTER_EXAMPLES)
+
+
+QUADARM_EXAMPLES = int(os.environ.get("PROPERTY_EXAMPLES_QUADARM", "50"))
+
+
+def test_invariants_hold_and_every_state_is_reached_with_four_arms_campaign_4():
+    """The same sequences' kinds on the four-arm test robot (``models/quadarm``, issue 15 item 2): four arms
+    selected in turn, each next to two neighbours it can collide with, judged by the oracle on its URDF
+    (``PROPERTY_EXAMPLES_QUADARM`` sequences, 50 by default, about 25 s). Its aimed pushes reach a contact less
+    often than on ours: most start poses' closest pair is an upper arm and the pedestal, which the tool's stick
+    does not close, so a sequence reaches HALT_FOR_COLLISION rarely (2 ticks here; seeds 2, 3 and 8 of 50
+    sequences reach none, and the campaign then fails on what it did not reach). No violation in any of them."""
+    _report(_campaign(13, QUADARM_EXAMPLES, "quadarm"), 4, QUADARM_EXAMPLES)
