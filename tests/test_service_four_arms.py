@@ -1,0 +1,96 @@
+"""The whole system with four arms (issue 15 item 2): the four-arm test robot (``models/quadarm``) in the real
+service (``--sim`` wiring: the twin behind 16 emulated CiA 402 drives on two virtual CAN buses), a pymavlink
+operator on UDP loopback, the MCAP log checked by ``onboard log check`` with the independent oracle. The vehicle
+names its four arms; the operator's arm button reaches the fourth, whose state comes in the status messages'
+extension fields; the stick moves that arm alone (read on the twin's joints); a planned switch of every arm
+(DUALARM_ARM_ALL) ends at each arm's second preset. The twin runs in lockstep with the loop, as Baxter's does
+(``tests/test_service_any_robot.py``)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from groundstation.hud_state import HudState
+from onboard.config import REPO_ROOT
+from onboard.record.tools import main as log_main
+from tests.service_harness import Operator, ServiceRun
+
+pytestmark = [pytest.mark.timeout(300), pytest.mark.serial]
+
+ARMS = ("front_arm", "left_arm", "rear_arm", "right_arm")
+
+
+def test_the_operator_selects_the_fourth_arm_moves_it_alone_then_switches_every_arm_and_the_log_checks_clean(
+        tmp_path):
+    run = ServiceRun(tmp_path, config=REPO_ROOT / "models" / "quadarm" / "robot.toml",
+                     overrides={"loop": {"sim_lockstep": True}})
+    op = Operator(run.port).connect()
+    try:
+        svc, twin = run.svc, run.svc.sim_robot
+        hud = HudState()
+
+        def fold(*types: str) -> None:
+            for t in types:
+                for m in op.messages(t)[-8:]:
+                    hud.update(m, 0.0)
+        start = twin.joint_positions()
+        q_stowed = svc.presets.full_configuration({a: "stowed" for a in svc.model.arms})
+        for j in svc.master.joint_names:
+            assert abs(start[j] - q_stowed[svc.model.q_index(j)]) < 0.02, (j, start[j])
+        assert op.arm() == 0
+        run.wait_for(lambda: svc.armed, 3.0, "armed")
+        assert op.command(512, 53204.0)[-1].result == 0   # MAV_CMD_REQUEST_MESSAGE DUALARM_ROBOT_INFO
+
+        def every_item() -> bool:
+            for m in op.messages("DUALARM_ROBOT_INFO"):
+                hud.update(m, 0.0)
+            return len(hud.info_arms) + len(hud.info_joints) + len(hud.info_presets) >= 4 + 16 + 8
+        run.wait_for(every_item, 3.0, "every DUALARM_ROBOT_INFO item")
+        assert hud.arm_names == ARMS and len(hud.joint_names) == 16
+        assert all(hud.preset_names(i) == ("stowed", "work") for i in range(4))
+        # the arm button three times: front -> left -> rear -> right (the HUD's selected arm, from the link)
+        for want in (1, 2, 3):
+            op.press("RB")
+            time.sleep(0.1)   # released for a few MANUAL_CONTROL packets (50 Hz): the next press is a new edge
+            run.wait_for(lambda want=want: svc.teleop.arm == ARMS[want], 3.0, f"{ARMS[want]} selected")
+        run.wait_for(lambda: (fold("DUALARM_TOOL_STATE"), hud.selected_arm)[1] == 3, 3.0, "the HUD's arm 3")
+        fold("DUALARM_SAFETY_STATUS")
+        assert len(hud.min_distance_all_m) == 4 and all(math.isfinite(d) for d in hud.min_distance_all_m), \
+            hud.min_distance_all_m
+        z_before = hud.tools_m[3][2]
+        assert math.isfinite(z_before), hud.tools_m
+        # the stick up (Cartesian) with the deadman: the fourth arm's tool rises, no other arm moves
+        op.hold("LB")
+        op.stick(z=1.0)
+        ticks = svc.stats.ticks
+        run.wait_for(lambda: svc.stats.ticks > ticks + 300, 10.0, "1.5 s of stick")
+        op.neutral()
+        op.release("LB")
+        ticks = svc.stats.ticks
+        run.wait_for(lambda: svc.stats.ticks > ticks + 100, 5.0, "0.5 s to settle")
+        now = twin.joint_positions()
+        moved = {j: abs(now[j] - start[j]) for j in svc.master.joint_names}
+        assert max(v for j, v in moved.items() if j.startswith("right_arm_")) > 0.05, moved
+        assert all(v < 0.01 for j, v in moved.items() if not j.startswith("right_arm_")), moved
+        run.wait_for(lambda: (fold("DUALARM_TOOL_STATE"), hud.tools_m[3][2])[1] > z_before + 0.02, 3.0,
+                     "the fourth tool's height in DUALARM_TOOL_STATE (tool4_m) to rise")
+        # DUALARM_CMD_PRESET_SWITCH, every arm (255) to preset 1 ("work")
+        op.hold("LB")
+        op.conn.mav.command_long_send(1, 1, 31010, 0, 255, 1, 0, 0, 0, 0, 0)
+        run.wait_for(lambda: svc.switch.status().state == "done", 60.0, "the switch of every arm to work")
+        op.release("LB")
+        ticks = svc.stats.ticks
+        run.wait_for(lambda: svc.stats.ticks > ticks + 200, 5.0, "1 s held at work")
+        q_work = svc.presets.full_configuration({a: "work" for a in svc.model.arms})
+        now = twin.joint_positions()
+        for a in svc.model.description.arms:
+            for j in a.joints:
+                assert abs(now[j] - q_work[svc.model.q_index(j)]) < 0.01, (j, now[j])
+        assert "PROTECTIVE_STOP" not in run.codes() and svc.armed
+    finally:
+        op.close()
+        assert run.stop() == 0
+    assert log_main(["check", str(run.log_path)]) == 0, "onboard log check found violations"
