@@ -154,3 +154,28 @@ def test_a_planned_switch_of_every_arm_moves_in_the_union_of_the_four_arms_joint
                             zip(path.waypoints[:-1], path.waypoints[1:], strict=True)] + [path.waypoints[-1:]])
     worst = min(o.closest_pair(o.full_q(q))[0] for q in dense)
     assert worst >= cfg_d0, f"the path passes {worst * 1000:.1f} mm from a collision (oracle)"
+
+
+def test_the_cartesian_stick_moves_a_three_joint_arms_tool_on_a_straight_line():
+    """An arm of three joints cannot hold its tool's orientation while the tool moves: the teleop's task is the
+    tool's position alone there (``cartesian_ik.py``). The stick forward moves the tool 0.2 m forward, level and
+    straight (until the stretching arm's joints reach their velocity limits, beyond this test); weighing an
+    orientation hold against it bent the path (here by 47 mm)."""
+    m, p = load_robot("quadarm")
+    q0 = p.full_configuration({a: "stowed" for a in m.arms})
+    loop = Loop(q0, robot=(m, p))
+    arm = m.description.arm("front_arm")
+
+    def tool() -> np.ndarray:
+        m.forward(loop.sup.q_setpoint)
+        base = m.data.oMf[m.frame_ids[arm.base_frame]]
+        return base.inverse().act(m.data.oMf[m.frame_ids[arm.tool_frame]].translation)
+    start, path = tool(), []
+    for _ in range(90):
+        out = loop.step(loop.inp(x=1.0))
+        assert not out.status.codes, out.status.codes   # nothing limited the request
+        path.append(tool())
+    path = np.array(path)
+    assert path[-1, 0] - start[0] > 0.1, "the tool hardly moved forward"
+    off_line = np.max(np.abs(path[:, 1:] - start[1:]))
+    assert off_line < 0.002, f"the tool left its straight line by {off_line * 1000:.1f} mm"

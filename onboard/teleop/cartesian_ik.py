@@ -12,6 +12,11 @@ the condition number kappa of ``W J``, lambda rises linearly from ``damping_min`
 the decelerate and halt thresholds; and a step that *increases* kappa there is scaled by
 ``(kappa_halt - kappa) / (kappa_halt - kappa_dec)`` (0 at the halt threshold); a step that decreases kappa is
 never scaled, so the operator can always back out of a singularity.
+
+An arm of fewer than six joints cannot hold the tool's orientation while its tool moves: weighed against the
+stick, the orientation hold bent the path (a three-joint arm asked to move level dropped 14 cm over 0.6 m). For
+such an arm the task is the tool's position alone (``w_o = 0``; the yaw stick and the orientation hold have no
+effect): the tool moves on the stick's straight line and its orientation follows from the joints.
 """
 
 from __future__ import annotations
@@ -28,8 +33,8 @@ from onboard.teleop.config import TeleopConfig
 
 @dataclass(frozen=True)
 class IkStep:
-    dq_arm: np.ndarray          # increment of the arm's 6 joints this tick (rad)
-    dq_per_twist: np.ndarray    # 6 x 6: dq_arm = dq_per_twist @ twist (includes dt)
+    dq_arm: np.ndarray          # increment of the arm's n joints this tick (rad)
+    dq_per_twist: np.ndarray    # n x 6: dq_arm = dq_per_twist @ twist (includes dt)
     twist: np.ndarray           # [v (m/s); w (rad/s)] actually used, arm base frame
     condition_number: float
     speed_scale: float          # 1 = no singularity slow-down
@@ -45,6 +50,7 @@ class CartesianIk:
         wo = cfg.orientation_weight_m_rad
         self.w2 = np.array([1.0, 1.0, 1.0, wo * wo, wo * wo, wo * wo])
         self.w = np.sqrt(self.w2)
+        self.w2_position = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])   # an arm of fewer than six joints
         self._eyes: dict[int, np.ndarray] = {}
 
     def _eye(self, n: int) -> np.ndarray:
@@ -69,8 +75,13 @@ class CartesianIk:
         out[3:] = Rb.T @ Ja[3:]
         return out, Rb.T @ Rt
 
+    def weights(self, n_joints: int) -> np.ndarray:
+        """The squared task weights for an arm of ``n_joints``: position and orientation from six joints,
+        position alone below (module docstring)."""
+        return self.w2 if n_joints >= 6 else self.w2_position
+
     def condition(self, J: np.ndarray) -> float:
-        s = np.linalg.svd(self.w[:, None] * J, compute_uv=False)
+        s = np.linalg.svd(np.sqrt(self.weights(J.shape[1]))[:, None] * J, compute_uv=False)
         return float(s[0] / s[-1]) if s[-1] > 1e-12 else float("inf")
 
     def step(self, arm: str, q: np.ndarray, twist: np.ndarray, dt_s: float,
@@ -83,7 +94,10 @@ class CartesianIk:
         k_dec, k_halt = cfg.singularity_decelerate_condition, cfg.singularity_halt_condition
         ramp = min(max((kappa - k_dec) / (k_halt - k_dec), 0.0), 1.0) if math.isfinite(kappa) else 1.0
         lam = cfg.damping_min + (cfg.damping_max - cfg.damping_min) * ramp
-        JtW = J.T * self.w2
+        w2 = self.weights(J.shape[1])
+        if w2 is self.w2_position:
+            twist = np.concatenate([twist[:3], np.zeros(3)])
+        JtW = J.T * w2
         eye = self._eye(J.shape[1])
         M = np.linalg.solve(JtW @ J + lam * lam * eye, JtW) * dt_s
         dq = M @ twist
@@ -97,10 +111,11 @@ class CartesianIk:
                 codes = ("HALT_FOR_SINGULARITY",) if scale <= 0.0 else ("DECELERATE_FOR_SINGULARITY",)
                 # Liveness: holding the orientation can be what drives toward the singularity whatever the
                 # stick says. Then the translation alone, with the orientation free, is tried; it is taken
-                # when it leads away from the singularity, so the operator can always back out.
+                # when it leads away from the singularity, so the operator can always back out. An arm that
+                # already moves its tool's position alone tries the other way: the orientation weighed in
+                # (e.g. a stretched three-joint arm, whose position step bends its elbow straighter).
                 if np.any(twist[:3]):
-                    W_free = self.w2.copy()
-                    W_free[3:] = 0.0
+                    W_free = self.w2 if w2 is self.w2_position else self.w2_position
                     JtWf = J.T * W_free
                     Mf = np.linalg.solve(JtWf @ J + lam * lam * eye, JtWf) * dt_s
                     tw_f = np.concatenate([twist[:3], np.zeros(3)])
