@@ -117,8 +117,11 @@ class Hud:
                       FG if on else DIM, self.small)
 
     def _walls_and_distance(self, s: HudState, x0: int, y0: int) -> None:
+        if len(s.arm_names) > 2:
+            self._walls_and_distance_compact(s, x0, y0)
+            return
         self.text("virtual walls (lit = touching)", (x0, y0), DIM)
-        for arm, arm_name in enumerate(s.arm_names[:2]):   # the dialect's wall fields: the first two arms
+        for arm, arm_name in enumerate(s.arm_names[:2]):
             y = y0 + 24 + arm * 70
             self.text(arm_name.replace("_", " "), (x0, y + 4))
             touched = s.wall_names(arm)
@@ -129,19 +132,49 @@ class Hud:
                 self.text(w, (wx + 14, wy + 5), BG if on else DIM, self.small)
         y = y0 + 180
         self.text("min distance vs threshold", (x0, y), DIM)
-        scale = max(0.2, 3 * s.threshold_m) if math.isfinite(s.threshold_m) else 0.2
+        scale = self._distance_scale(s)
         for arm, arm_name in enumerate(s.arm_names[:2]):
             d = s.min_distance_m[arm]
             yy = y + 26 + arm * 52
             state = s.collision_state[arm]
-            color = GREEN if state == 0 else (AMBER if state == 1 else RED)
-            dtxt = f"{100 * d:.1f} cm" if math.isfinite(d) else "-"
-            self.text(f"{arm_name.replace('_', ' ')}: {dtxt}  ({COLLISION_NAMES[state] if state < 3 else state})",
-                      (x0, yy))
-            self.bar(x0, yy + 20, 330, 14, d / scale if math.isfinite(d) else math.nan, color,
-                     s.threshold_m / scale if math.isfinite(s.threshold_m) else None)
+            self.text(f"{arm_name.replace('_', ' ')}: {self._distance_text(d, state)}", (x0, yy))
+            self._distance_bar(s, x0, yy + 20, 330, d, state, scale)
         thr = f"{100 * s.threshold_m:.1f} cm" if math.isfinite(s.threshold_m) else "-"
         self.text(f"threshold {thr}   closest: {s.min_pair or '-'}", (x0, y + 132), DIM, self.small)
+
+    def _walls_and_distance_compact(self, s: HudState, x0: int, y0: int) -> None:
+        """Three or four arms (the third and fourth from the status messages' extension fields): per arm its
+        name and distance, a row of its six walls, its distance bar; above the messages panel."""
+        self.text("walls (lit = touching), min distance", (x0, y0), DIM)
+        scale = self._distance_scale(s)
+        for arm, arm_name in enumerate(s.arm_names[:4]):
+            y = y0 + 24 + arm * 66
+            d = s.min_distance_all_m[arm] if arm < len(s.min_distance_all_m) else math.nan
+            state = s.collision_state_all[arm] if arm < len(s.collision_state_all) else 0
+            self.text(f"{arm_name.replace('_', ' ')}: {self._distance_text(d, state)}", (x0, y), FG, self.small)
+            touched = s.wall_names(arm)
+            for j, w in enumerate(WALL_NAMES):
+                wx = x0 + j * 56
+                on = w in touched
+                self.box((wx, y + 18, 52, 20), AMBER if on else (45, 48, 58))
+                self.text(w, (wx + 4, y + 21), BG if on else DIM, self.small)
+            self._distance_bar(s, x0, y + 44, 330, d, state, scale)
+        thr = f"{100 * s.threshold_m:.1f} cm" if math.isfinite(s.threshold_m) else "-"
+        self.text(f"threshold {thr}   closest: {s.min_pair or '-'}", (x0, y0 + 24 + 4 * 66), DIM, self.small)
+
+    @staticmethod
+    def _distance_scale(s: HudState) -> float:
+        return max(0.2, 3 * s.threshold_m) if math.isfinite(s.threshold_m) else 0.2
+
+    @staticmethod
+    def _distance_text(d: float, state: int) -> str:
+        dtxt = f"{100 * d:.1f} cm" if math.isfinite(d) else "-"
+        return f"{dtxt}  ({COLLISION_NAMES[state] if state < 3 else state})"
+
+    def _distance_bar(self, s: HudState, x: int, y: int, w: int, d: float, state: int, scale: float) -> None:
+        color = GREEN if state == 0 else (AMBER if state == 1 else RED)
+        self.bar(x, y, w, 14, d / scale if math.isfinite(d) else math.nan, color,
+                 s.threshold_m / scale if math.isfinite(s.threshold_m) else None)
 
     def _planner_can(self, s: HudState, x0: int, y0: int) -> None:
         y = y0 + 10
@@ -158,7 +191,8 @@ class Hud:
             names = ", ".join(s.unreferenced)
             self.text(f"NOT REFERENCED: {names}  (home: {HOME_KEY})", (x0, y + 40), RED, self.small)
         y += 60
-        for k, (arm_name, tool) in enumerate(zip(s.arm_names[:2], (s.long_tool_m, s.short_tool_m), strict=False)):
+        tools = s.tools_m if len(s.tools_m) > 2 else (s.long_tool_m, s.short_tool_m)
+        for k, (arm_name, tool) in enumerate(zip(s.arm_names[:4], tools, strict=False)):
             if all(math.isfinite(v) for v in tool):
                 self.text(f"{arm_name.replace('_', ' ')} tool ({tool[0]:+.2f}, {tool[1]:+.2f}, {tool[2]:+.2f}) m",
                           (x0, y + 18 * k), DIM, self.small)

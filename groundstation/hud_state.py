@@ -72,6 +72,7 @@ class HudState:
     tools_m: tuple[tuple[float, float, float], ...] = ()   # every arm's tool (the first two also below)
     walls_all: tuple[int, ...] = ()                         # every arm's wall bits (the first two: walls)
     min_distance_all_m: tuple[float, ...] = ()
+    collision_state_all: tuple[int, ...] = ()              # every arm's (the first two: collision_state)
     long_tool_m: tuple[float, float, float] = (math.nan,) * 3
     short_tool_m: tuple[float, float, float] = (math.nan,) * 3
     statustext: deque = field(default_factory=lambda: deque(maxlen=8))
@@ -123,7 +124,9 @@ class HudState:
         return [name for bit, name in SAFETY_CODE_BITS if self.active_codes & bit]
 
     def wall_names(self, arm: int) -> list[str]:
-        return [w for i, w in enumerate(WALL_NAMES) if self.walls[arm] >> i & 1]
+        """The walls arm ``arm`` (its index in the vehicle's list, 0 to 3) touches."""
+        bits = self.walls_all[arm] if arm < len(self.walls_all) else (self.walls[arm] if arm < 2 else 0)
+        return [w for i, w in enumerate(WALL_NAMES) if bits >> i & 1]
 
     @property
     def mode_name(self) -> str:
@@ -168,6 +171,8 @@ class HudState:
             self.walls_all = (*self.walls, *tuple(getattr(msg, "wall_contacts34", None) or (0, 0)))[:n]
             self.min_distance_all_m = (*self.min_distance_m,
                                        *tuple(getattr(msg, "min_distance34_m", None) or (math.nan,) * 2))[:n]
+            self.collision_state_all = (*self.collision_state,
+                                        *tuple(getattr(msg, "collision_state34", None) or (0, 0)))[:n]
         elif t == "DUALARM_SYSTEM_STATUS":
             self.planner_state = int(msg.planner_state)
             self.planner_progress = float(msg.planner_progress)

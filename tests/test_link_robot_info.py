@@ -189,7 +189,7 @@ def test_the_ground_station_sets_a_parameter_by_name_and_records_what_the_vehicl
     assert param_action("arm") is None
 
 
-def test_a_third_and_fourth_arm_are_reported_in_the_extension_fields(ep, gcs):
+def test_a_third_and_fourth_arm_are_reported_in_the_extension_fields(ep, gcs, tmp_path):
     """Four arms (1-4 are supported): the first two in the messages' original fields, the third and fourth
     in their MAVLink 2 extensions; the HUD state holds all four (a two-arm vehicle's extensions stay NaN)."""
     from onboard.link.telemetry import ArmTelemetry
@@ -210,6 +210,17 @@ def test_a_third_and_fourth_arm_are_reported_in_the_extension_fields(ep, gcs):
     assert tool.selected_arm == 3 and [t[0] for t in hud.tools_m] == [0.0, 1.0, 2.0, 3.0]
     assert hud.min_distance_all_m == (0.25, 0.5, 0.125, 0.75)
     assert hud.walls_all[2:] == (2, 16 | 32) and tuple(safety.collision_state34) == (1, 0)
+    assert hud.collision_state_all == (0, 0, 1, 0)
+    assert hud.wall_names(2) == ["x_max"] and hud.wall_names(3) == ["z_min", "z_max"]
+    # the HUD draws all four: per arm a row of its walls (lit: touching) and its distance
+    import pygame
+
+    from groundstation.hud import AMBER, render_png
+
+    img = pygame.image.load(str(render_png(hud, tmp_path / "hud_four_arms.png", now_s=0.0)))
+    lit = {(arm, w) for arm in range(4) for w in range(6)
+           if img.get_at((740 + 56 * w + 2, 80 + 24 + 66 * arm + 18 + 2))[:3] == AMBER}
+    assert lit == {(2, 1), (3, 4), (3, 5)}, lit
     ep.set_robot_info(BAXTER)
     ep.send_telemetry(TelemetrySnapshot(joint_names=JOINTS))
     gcs.wait("DUALARM_TOOL_STATE", pred=lambda m: all(math.isnan(v) for v in m.tool3_m))   # two arms: NaN

@@ -237,9 +237,9 @@ def check(cfg) -> Report:
     else:
         problems.append(Problem("drives", f"no [motors.nodes] entry names a joint of {urdf.name}"))
     # what the layers above the model drive today
-    if len(arms) > 2:   # reported (the status messages' extension fields), shown by the HUD for two only
+    if len(arms) > 2:   # reported in the status messages' extension fields; the HUD draws every arm
         summary.append(f"link: {', '.join(arms[2:])} reported in the status messages' extension fields; the "
-                       "HUD's panels show the first two arms")
+                       "HUD draws every arm's walls and distance")
     return Report(summary, list(dict.fromkeys(problems)))   # each once (a preset is met with every other's)
 
 
