@@ -388,6 +388,9 @@ def run_demo(out_dir: Path, gui: bool = False, quiet: bool = False, config: Path
     # thread for 155 ms (its physics lost the time: a following error stopped the arm mid-switch), and a 0.6 s
     # stall of the whole loop expired every drive's heartbeat consumer (a drive fault for the rest of the run)
     overrides.write_text("[loop]\nsim_tolerant_timeouts = true\noverrun_report_s = 1.0\nsim_lockstep = true\n")
+    # the steps are computed from the configuration: a parameter file an earlier demo left (its walls moved
+    # over MAVLink, another --config's boxes) would override it, so each demo starts without one
+    (out_dir / "params.json").unlink(missing_ok=True)
     robot_cfg = [] if config is None else ["--config", str(config)]
     onboard_cmd = [py, "-m", "onboard.cli", "run", "--sim", *robot_cfg, "--config", str(overrides),
                    "--mavlink", f"udpin:127.0.0.1:{port}",

@@ -71,6 +71,24 @@ def test_accepted_changes_persist_atomically_and_reload(tmp_path):
     assert s2.get("SC_THRESH") == 0.1
 
 
+def test_the_file_keeps_what_an_operator_set_not_the_defaults_so_a_later_configuration_takes_effect(tmp_path):
+    """The file holds the values an operator set (this run's and the file's own), never the defaults: a file of
+    every value froze the configuration of its first PARAM_SET (a wall box edited in the robot's TOML stayed
+    where it had been). A default changed afterwards takes effect; a value the operator set is kept and
+    reported as overriding the configuration."""
+    path = tmp_path / "params.json"
+    s = walls_store(path)
+    assert s.set("SC_THRESH", 0.1).accepted
+    assert json.loads(path.read_text()) == {"SC_THRESH": 0.1}
+    s2 = ParamStore(path)                       # a later configuration: other defaults
+    s2.register("SC_THRESH", 0.05, minimum=0.0, maximum=1.0)
+    s2.register("WALL_L_XMAX", 1.5, minimum=-10.0, maximum=10.0)
+    assert s2.get("SC_THRESH") == 0.1 and s2.get("WALL_L_XMAX") == 1.5
+    assert s2.persisted_overrides() == {"SC_THRESH": (0.1, 0.05)}
+    assert s2.set("WALL_L_XMAX", 1.2).accepted
+    assert json.loads(path.read_text()) == {"SC_THRESH": 0.1, "WALL_L_XMAX": 1.2}
+
+
 def test_invalid_persisted_values_fall_back_to_defaults(tmp_path):
     path = tmp_path / "params.json"
     path.write_text(json.dumps({"SC_THRESH": 7.0, "SC_D0": 0.3, "WALL_L_XMIN": 1.0, "WALL_L_XMAX": 0.0}))

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from onboard.link.params import ParamStore
 from onboard.service.config import load_config
 from onboard.service.service_params import PARAMS, apply_changes, configuration_problem, register_service_params
@@ -81,3 +83,24 @@ def test_another_robots_wall_boxes_are_parameters_by_arm_number_and_reach_its_su
     assert new.safety.wall_box("right_arm") == cfg.safety.wall_box("right_arm")
     sup = Supervisor(RobotModel.from_config(cfg), new.safety, 0.005)
     assert sup.walls.upper["left_arm"][0] == 0.5
+
+
+@pytest.mark.serial
+@pytest.mark.timeout(120)
+def test_a_persisted_value_that_overrides_the_configuration_is_named_at_start_and_in_force(tmp_path):
+    """The real service started with a parameter file an operator left (the wall the demo moved): the value is
+    in force in the supervisor, and the start-up event names it with the configuration's value, as a WARNING
+    (it was an INFO "persisted parameters applied", naming nothing: an engineer who edited the wall box in the
+    robot's TOML could not tell why it had no effect)."""
+    from onboard.record.reader import read_log
+    from tests.service_harness import ServiceRun
+
+    (tmp_path / "params.json").write_text(json.dumps({"WALL_L_XMAX": 1.2}))
+    run = ServiceRun(tmp_path)
+    try:
+        assert run.svc.supervisor.cfg.long_arm_wall_upper_m[0] == pytest.approx(1.2)
+    finally:
+        assert run.stop() == 0
+    warnings = [m["message"] for _, m in read_log(run.log_path).topic("/events") if m["level"] == 3]
+    assert any("override the configuration" in w and "WALL_L_XMAX = 1.2 (configuration 1.5)" in w
+               for w in warnings), warnings

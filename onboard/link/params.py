@@ -117,6 +117,7 @@ class ParamStore:
         self._changes: dict[str, Value] = {}
         self._checks: list[_Check] = []
         self._persisted: dict[str, object] = {}
+        self._set_here: set[str] = set()   # accepted by set() in this run: persisted with the file's own
         self.last_load_error = ""
         if self.path is not None:
             self.path = Path(self.path)
@@ -228,6 +229,7 @@ class ParamStore:
                         return ParamSetResult(False, self._values[name], reason)
             self._values[name] = new
             self._changes[name] = new
+            self._set_here.add(name)
             self.counters.accepted += 1
             self._persist()
             return ParamSetResult(True, new)
@@ -264,11 +266,22 @@ class ParamStore:
             return {}
         return data
 
+    def persisted_overrides(self) -> dict[str, tuple[Value, Value]]:
+        """Registered parameters whose value comes from the file and differs from the registered default (the
+        configuration's): name -> (value in force, default)."""
+        with self._lock:
+            return {n: (self._values[n], spec.default) for n, spec in self._specs.items()
+                    if n in self._persisted and self._values[n] != spec.default}
+
     def _persist(self) -> None:
+        """The file keeps what an operator set (in this run, or in an earlier one: the file's own entries),
+        never the defaults: a value the configuration changes later takes effect unless an operator set it
+        (a file of every value froze the configuration of its first PARAM_SET: a wall box edited in the
+        robot's TOML stayed where it had been)."""
         if self.path is None:
             return
         data = dict(self._persisted)
-        data.update(self._values)
+        data.update({n: self._values[n] for n in self._set_here})
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=self.path.name, suffix=".tmp")

@@ -745,7 +745,9 @@ class OnboardService:
             self.cfg = new
             self.supervisor.reconfigure(new.safety)
             self.teleop.reconfigure(new.teleop)
-            self.event("INFO", "persisted parameters applied at start-up")
+            over = {n: v for n, v in self.params.persisted_overrides().items() if n in table}
+            self.event("WARNING", f"parameters from {self.param_file} override the configuration: "
+                       + ", ".join(f"{n} = {v:g} (configuration {d:g})" for n, (v, d) in sorted(over.items())))
             self.reporter.config(self.cfg.to_log_dict(), source=f"models/default.toml + {self.param_file}")
 
     def _apply_param_changes(self) -> None:
