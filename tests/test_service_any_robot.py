@@ -125,3 +125,8 @@ def test_the_stick_moves_one_arm_of_baxter_then_a_planned_switch_both_on_the_twi
         op.close()
         assert run.stop() == 0
     assert log_main(["check", str(run.log_path)]) == 0, "onboard log check found violations"
+    # the log names Baxter's arm at each wall contact (it named one of ours: "short_arm" for left_gripper)
+    from onboard.record.reader import read_log
+
+    contacts = [w for _, m in read_log(run.log_path).topic("/supervisor/status") for w in m["wall_contacts"]]
+    assert contacts and {(w["arm"], w["frame"]) for w in contacts} == {("left_arm", "left_gripper")}, contacts[:3]

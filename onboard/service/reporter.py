@@ -75,8 +75,8 @@ class Reporter:
         """/supervisor/status, /setpoints (with the group the source commanded), /joint_states, /tf at 20 Hz,
         and an event whenever the set of active codes changes."""
         m = self.model
-        self.record("/supervisor/status", SR.status_message(stamp_ns, tick, status, mode=mode, arm=arm,
-                                                            armed=armed, source=source))
+        self.record("/supervisor/status", SR.status_message(stamp_ns, tick, status, m.arm_of_frame, mode=mode,
+                                                            arm=arm, armed=armed, source=source))
         tracks = tuple(m.description.tracks)
         sp = T.setpoints(stamp_ns, tick, dt_s, m.joint_names, q_setpoint, tracks, track_setpoint[:len(tracks)],
                          source=source)

@@ -41,11 +41,13 @@ def closest(st: SupervisorStatus) -> tuple[float, tuple[str, str] | None, int]:
     return best, pair, state
 
 
-def status_message(stamp_ns: int, tick: int, st: SupervisorStatus, **extra: Any) -> dict[str, Any]:
+def status_message(stamp_ns: int, tick: int, st: SupervisorStatus, arm_of=None, **extra: Any) -> dict[str, Any]:
+    """The /supervisor/status record; ``arm_of``: frame -> arm, as :func:`wall_contacts` (another robot's
+    model's ``arm_of_frame``: without it each wall contact named one of our arms)."""
     best, pair, state = closest(st)
-    contacts = [dict(T.wall_contact(a, axis, side), frame=f) for a, f, axis, side in wall_contacts(st)
+    contacts = [dict(T.wall_contact(a, axis, side), frame=f) for a, f, axis, side in wall_contacts(st, arm_of)
                 if axis != "r"]
-    radial = [f for _, f, axis, _ in wall_contacts(st) if axis == "r"]
+    radial = [f for _, f, axis, _ in wall_contacts(st, arm_of) if axis == "r"]
     arms = {a: {"min_distance_m": d.distance_m, "pair": list(d.pair), "collision_state": d.collision_state,
                 "ground_distance_m": d.ground_distance_m, "ground_link": d.ground_link}
             for a, d in st.arms.items()}
