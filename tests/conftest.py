@@ -11,6 +11,8 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pytest  # noqa: E402
 
+from tests.robots import ROBOTS  # noqa: E402
+
 
 @pytest.fixture(scope="session")
 def model():
@@ -48,9 +50,10 @@ def gcs(ep):
     g.close()
 
 
-@pytest.fixture(scope="session", params=("dualarm", "baxter"))
+@pytest.fixture(scope="session", params=ROBOTS)
 def robot(request):
-    """(model, presets) of each robot the suite runs on (``tests/robots.py``): ours and Baxter as published."""
+    """(model, presets) of each robot the suite runs on (``tests/robots.py``): ours, Baxter as published and the
+    four-arm test robot."""
     from tests.robots import load_robot
 
     return load_robot(request.param)

@@ -1,6 +1,7 @@
 """The robots the suite runs on (issue 15): ours (``models/dualarm.urdf``) and Baxter as published in
 ``example-robot-data`` with its hand-written ``models/baxter/robot.toml``. A test module takes the ``robot``
-fixture (``tests/conftest.py``, parametrised over :data:`ROBOTS`) to run on both."""
+fixture (``tests/conftest.py``, parametrised over :data:`ROBOTS`) to run on each; the four-arm test robot
+(``models/quadarm``) is the third."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from onboard.model.presets import Presets
 from onboard.model.robot_model import RobotModel
 from onboard.safety.config import SafetyConfig
 
-ROBOTS = ("dualarm", "baxter")
+ROBOTS = ("dualarm", "baxter", "quadarm")
 
 
 _SAFETY: dict[int, SafetyConfig] = {}

@@ -111,7 +111,9 @@ def test_compiled_check_never_calls_valid_what_the_exact_distances_call_invalid(
 def test_python_fallback_never_calls_valid_what_the_exact_distances_call_invalid(model, configurations, walls,
                                                                                  with_walls):
     w = walls if with_walls else None
-    valid_exact, valid_check = agree_with_exact(model, w, PythonClearanceCheck(model, w), configurations[::3])
+    # every configuration, as the compiled check's test (a third of them held 59 valid states on the four-arm
+    # robot, too few for the 0.9 ratio: 52; all of them 163 of 178, as the compiled check; about 6 s on Baxter)
+    valid_exact, valid_check = agree_with_exact(model, w, PythonClearanceCheck(model, w), configurations)
     assert valid_check > 0.9 * valid_exact
 
 

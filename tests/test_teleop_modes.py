@@ -29,7 +29,9 @@ def _first_arm_loop(robot) -> tuple[Loop, str, str]:
 
 
 def test_cartesian_stick_moves_the_tool_on_a_straight_line_holding_orientation(robot):
-    """On each robot the suite runs on (``robot``): its first arm from its start preset, stick up."""
+    """On each robot the suite runs on (``robot``): its first arm from its start preset, stick up. An arm of
+    six joints or more holds its tool's orientation; one of fewer moves its position alone (the four-arm
+    robot's three: its orientation follows from the joints, ``cartesian_ik.py``)."""
     loop, arm, tool = _first_arm_loop(robot)
     m = loop.model
     loop.run(3)
@@ -41,7 +43,8 @@ def test_cartesian_stick_moves_the_tool_on_a_straight_line_holding_orientation(r
     assert d[2] > 0.08 and np.linalg.norm(d[:2]) < 0.01 * d[2] + 1e-3
     R1 = m.frame_pose(tool, loop.sup.q_setpoint).rotation
     angle = np.arccos(np.clip((np.trace(R0.T @ R1) - 1) / 2, -1, 1))
-    assert angle < 0.02
+    if len(m.arm_q_indices[arm]) >= 6:
+        assert angle < 0.02
 
 
 def test_speed_is_capped_at_the_configured_tool_speed(robot):
