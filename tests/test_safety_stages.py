@@ -1,4 +1,6 @@
-"""Stages 1-3 and 6 of the supervisor, config validation and the status record."""
+"""Stages 1-3 and 6 of the supervisor, config validation and the status record; the operator stages, the
+request check, the status record and the joint gate on each robot the suite runs on (``robot``: ours, Baxter,
+the four-arm robot), each from its start preset with its own safety configuration."""
 
 import json
 
@@ -9,11 +11,18 @@ from onboard.config import ConfigError, load_section
 from onboard.safety.config import SafetyConfig
 from onboard.safety.motion_request import MotionRequest
 from tests._loop_helpers import Loop, model_and_presets
+from tests.robots import preset_combinations, start_configuration
 
 
 def folded():
     m, p = model_and_presets()
     return p.configuration("folded", "folded")
+
+
+def started(robot) -> Loop:
+    """The closed loop on ``robot`` from its start preset (ours: both arms folded)."""
+    m, p = robot
+    return Loop(start_configuration(p, m), robot=robot)
 
 
 def test_config_refuses_inverted_wall_and_d0_not_below_threshold():
@@ -24,20 +33,18 @@ def test_config_refuses_inverted_wall_and_d0_not_below_threshold():
     assert load_section(SafetyConfig, {"threshold_m": 0.06}, "safety").threshold_m == 0.06
 
 
-def test_presets_are_inside_the_default_walls():
-    m, p = model_and_presets()
+def test_presets_are_inside_the_default_walls(robot):
+    m, p = robot
+    for q in preset_combinations(m, p):
+        loop = Loop(q, robot=robot)
+        m.forward(q)
+        assert np.all(loop.sup.walls.excess(loop.sup.walls.positions()) < 0), q
     cfg = SafetyConfig()
-    for la in ("folded", "extended"):
-        for sa in ("folded", "extended"):
-            q = p.configuration(la, sa)
-            loop = Loop(q)
-            m.forward(q)
-            assert np.all(loop.sup.walls.excess(loop.sup.walls.positions()) < 0), (la, sa)
     assert cfg.threshold_m == 0.05 and cfg.d0_m < cfg.threshold_m
 
 
-def test_stale_input_holds_and_needs_neutral_sticks_to_resume():
-    loop = Loop(folded())
+def test_stale_input_holds_and_needs_neutral_sticks_to_resume(robot):
+    loop = started(robot)
     loop.run(3)
     out = loop.run(30, x=1.0)
     assert "WAIT_FOR_NEUTRAL" not in out.status.codes
@@ -70,8 +77,8 @@ def test_link_lost_stops_tracks_then_requests_disarm():
     assert np.all(outs[-1].track_velocity_rad_s == 0) and outs[-1].status.request_disarm
 
 
-def test_deadman_release_holds_the_arm():
-    loop = Loop(folded())
+def test_deadman_release_holds_the_arm(robot):
+    loop = started(robot)
     loop.run(2)
     loop.run(20, x=1.0)
     outs = [loop.step(loop.inp(deadman=False, x=1.0)) for _ in range(30)]
@@ -79,8 +86,8 @@ def test_deadman_release_holds_the_arm():
     assert np.array_equal(outs[-1].q_setpoint, outs[-2].q_setpoint)
 
 
-def test_estop_latches_until_reset_with_neutral_sticks():
-    loop = Loop(folded())
+def test_estop_latches_until_reset_with_neutral_sticks(robot):
+    loop = started(robot)
     loop.run(2)
     loop.step(loop.inp(pressed=frozenset({"estop"})))
     out = loop.run(20, x=1.0)
@@ -98,9 +105,8 @@ def test_estop_latches_until_reset_with_neutral_sticks():
     assert not np.allclose(out.q_setpoint, q)
 
 
-def test_non_finite_or_malformed_request_holds_with_fault_and_is_counted():
-    m, _ = model_and_presets()
-    loop = Loop(folded())
+def test_non_finite_or_malformed_request_holds_with_fault_and_is_counted(robot):
+    loop = started(robot)
     loop.run(3)
     q = loop.sup.q_setpoint
     bad = q.copy()
@@ -114,23 +120,23 @@ def test_non_finite_or_malformed_request_holds_with_fault_and_is_counted():
     assert out.status.rejected_inputs == 4
 
 
-def test_status_is_a_json_dict_with_the_numbers():
-    loop = Loop(folded())
+def test_status_is_a_json_dict_with_the_numbers(robot):
+    loop = started(robot)
     out = loop.run(3)
     d = out.status.to_dict()
     json.dumps(d)
-    assert set(d["arms"]) == {"long_arm", "short_arm"}
-    la = d["arms"]["long_arm"]
-    assert la["distance_m"] > 0.04 and la["collision_state"] in (0, 1, 2)
+    assert set(d["arms"]) == set(loop.model.arms)
+    for a in loop.model.arms:
+        assert d["arms"][a]["distance_m"] > 0.04 and d["arms"][a]["collision_state"] in (0, 1, 2)
 
 
-def test_joint_gate_output_is_within_position_velocity_and_acceleration_limits():
-    m, _ = model_and_presets()
-    loop = Loop(folded())
+def test_joint_gate_output_is_within_position_velocity_and_acceleration_limits(robot):
+    m, p = robot
+    loop = started(robot)
     gate = loop.sup.gate
     rng = np.random.default_rng(3)
-    q, dq_last = folded(), np.zeros(m.nq)
-    q[[m.q_index("long_arm_gripper"), m.q_index("short_arm_gripper")]] = 0.02   # inside the gate's band
+    q, dq_last = start_configuration(p, m), np.zeros(m.nq)
+    q = np.minimum(np.maximum(q, gate.lo), gate.hi)   # a gripper open at its limit: inside the gate's band
     for _ in range(300):
         dq = gate.limit(q, dq_last, rng.normal(0, 0.5, m.nq), None)
         assert np.all(np.abs(dq) <= gate.v_step + 1e-12)
