@@ -22,8 +22,8 @@ CFG = dataclasses.replace(SafetyConfig(), joint_margin_rad=0.03, velocity_scale=
                           flipper_accel_limit_rad_s2=3.0, gripper_accel_limit_m_s2=0.9)
 
 
-def _gate(cfg=CFG):
-    m, _ = model_and_presets()
+def _gate(cfg=CFG, robot=None):
+    m = model_and_presets()[0] if robot is None else robot[0]
     return JointGate(m, cfg, DT), m
 
 
@@ -31,16 +31,32 @@ def _codes(st: SupervisorStatus) -> set[str]:
     return {str(c) for c in st.codes}
 
 
-def test_the_gate_limits_come_from_the_urdf_and_the_configuration():
-    g, m = _gate()
-    grippers = {m.q_index(n) for n in GRIPPER_JOINTS.values()}
-    flippers = {m.q_index(n) for n in FLIPPER_JOINTS}
+def test_the_gate_limits_come_from_the_urdf_and_the_configuration(robot):
+    """On each robot the suite runs on: which joints are prismatic and which mimic another read from the URDF
+    itself, the grippers and flippers from the robot's description (ours: the names the code was written for)."""
+    import xml.etree.ElementTree as ET
+
+    g, m = _gate(robot=robot)
+    # the robot's own joints (a <transmission>'s <joint> elements are not: Baxter has one per joint)
+    urdf = {j.get("name"): j for j in ET.parse(m.urdf_path).getroot().findall("joint")}
+    prismatic = {m.q_index(n) for n in m.joint_names if urdf[n].get("type") == "prismatic"}
+    mimic = {m.q_index(n): m.q_index(urdf[n].find("mimic").get("joint")) for n in m.joint_names
+             if urdf[n].find("mimic") is not None}
+    desc = m.description
+    grippers = {m.q_index(a.gripper_joint) for a in desc.arms if a.gripper_joint}
+    flippers = {m.q_index(n) for n in desc.flippers}
+    if m.urdf_path == model_and_presets()[0].urdf_path:
+        assert grippers == {m.q_index(n) for n in GRIPPER_JOINTS.values()} == prismatic
+        assert flippers == {m.q_index(n) for n in FLIPPER_JOINTS} and not mimic
+
+    def accel(i: int) -> float:
+        return (CFG.gripper_accel_limit_m_s2 if i in grippers else CFG.flipper_accel_limit_rad_s2 if i in flippers
+                else accel(mimic[i]) if i in mimic else CFG.arm_accel_limit_rad_s2)
     for i in range(m.nq):
-        margin = 1e-3 if i in grippers else CFG.joint_margin_rad          # prismatic: 1 mm
+        margin = 1e-3 if i in prismatic else CFG.joint_margin_rad          # prismatic: 1 mm
         assert g.lo[i] == pytest.approx(m.lower[i] + margin, abs=1e-15)
         assert g.hi[i] == pytest.approx(m.upper[i] - margin, abs=1e-15)
-        a = (CFG.gripper_accel_limit_m_s2 if i in grippers else CFG.flipper_accel_limit_rad_s2 if i in flippers
-             else CFG.arm_accel_limit_rad_s2)
+        a = accel(i)
         assert g.accel[i] == a
         assert g.a_step[i] == pytest.approx(a * DT * DT, rel=1e-15)
         assert g.v_step[i] == pytest.approx(m.velocity_limit[i] * CFG.velocity_scale * DT, rel=1e-15)
@@ -96,8 +112,8 @@ def _states(g, m, rng, n):
 
 
 @pytest.mark.parametrize("scale", [None, 2.0, 6.0])
-def test_limit_is_the_docstring_joint_by_joint_with_its_codes(scale):
-    g, m = _gate()
+def test_limit_is_the_docstring_joint_by_joint_with_its_codes(scale, robot):
+    g, m = _gate(robot=robot)
     rng = np.random.default_rng(11 if scale is None else int(scale * 10))
     seen = set()
     for q, dq_last, dq in _states(g, m, rng, 300):
@@ -108,13 +124,17 @@ def test_limit_is_the_docstring_joint_by_joint_with_its_codes(scale):
         assert np.allclose(got, want, rtol=0, atol=1e-15)
         assert _codes(st) == codes
         seen |= codes
-        seen.add("infeasible" if infeasible else "feasible")
+        # per joint: both branches of the box (the box exists; it does not and position and velocity win)
+        if infeasible:
+            seen.add("infeasible")
+        if len(infeasible) < m.nq:
+            seen.add("feasible")
         assert np.array_equal(g.limit(q, dq_last, dq, None, *(() if scale is None else (scale,))), got)
     assert {"JOINT_BOUND", "VELOCITY_LIMITED", "ACCELERATION_LIMITED", "infeasible", "feasible"} <= seen
 
 
-def test_box_is_the_step_box_of_limit():
-    g, m = _gate()
+def test_box_is_the_step_box_of_limit(robot):
+    g, m = _gate(robot=robot)
     rng = np.random.default_rng(12)
     for q, dq_last, _ in _states(g, m, rng, 300):
         lo, hi = g.box(q, dq_last)
