@@ -1,5 +1,6 @@
 """Measured-state protection (onboard/safety/measured.py): the drives' measured configuration is guarded every
-tick, not only the setpoints; each condition latches PROTECTIVE_STOP and stops the arms."""
+tick, not only the setpoints; each condition latches PROTECTIVE_STOP and stops the arms. The following-error
+tests run on each robot the suite runs on (``robot``), from its start preset with its safety configuration."""
 
 from __future__ import annotations
 
@@ -8,29 +9,36 @@ import numpy as np
 from onboard.safety.config import SafetyConfig
 from onboard.safety.measured import SETTLE_TICKS, displacement_weights, following_error_bounds, lever_arms
 from tests._loop_helpers import Loop, model_and_presets
+from tests.robots import start_configuration
 
 
-def folded_loop(**cfg) -> Loop:
-    m, p = model_and_presets()
-    loop = Loop(p.configuration("folded", "folded"), dt_s=0.005, safety=SafetyConfig(**cfg) if cfg else None)
+def folded_loop(robot=None, **cfg) -> Loop:
+    """Ours folded, or ``robot`` from its start preset; the measured state settled on the setpoints."""
+    if robot is None:
+        m, p = model_and_presets()
+        loop = Loop(p.configuration("folded", "folded"), dt_s=0.005, safety=SafetyConfig(**cfg) if cfg else None)
+    else:
+        loop = Loop(start_configuration(robot[1], robot[0]), dt_s=0.005, robot=robot)
     for _ in range(SETTLE_TICKS + 2):
         loop.step(loop.inp(), q_measured=loop.sup.q_setpoint)
     return loop
 
 
-def test_the_following_error_window_uses_the_whole_tolerance_for_one_joint_alone():
-    m, _ = model_and_presets()
+def test_the_following_error_window_uses_the_whole_tolerance_for_one_joint_alone(robot):
+    m = robot[0]
     cfg = SafetyConfig()
     L = lever_arms(m)
-    idx = m.arm_q_indices["long_arm"]
-    assert np.all(np.diff(L[idx]) <= 1e-9), "lever arms shrink along the chain (turret first)"
-    assert 1.0 < L[idx[0]] < 3.0
+    for arm in m.arms:
+        idx = m.arm_q_indices[arm]
+        assert np.all(np.diff(L[idx]) <= 1e-9), f"{arm}: lever arms shrink along the chain (its base first)"
+    if m.urdf_path == model_and_presets()[0].urdf_path:
+        assert 1.0 < L[m.arm_q_indices["long_arm"][0]] < 3.0
     e = following_error_bounds(m, cfg)
     assert np.allclose(e * displacement_weights(m), cfg.measured_distance_tolerance_m)
 
 
-def test_a_measurement_that_lags_along_the_path_is_not_a_following_error():
-    loop = folded_loop()
+def test_a_measurement_that_lags_along_the_path_is_not_a_following_error(robot):
+    loop = folded_loop(robot)
     history = []
     for _ in range(60):                                   # moving; the "drive" reports 3 ticks late
         out = loop.step(loop.inp(x=1.0), q_measured=history[-3] if len(history) >= 3 else loop.sup.q_setpoint)
@@ -38,12 +46,12 @@ def test_a_measurement_that_lags_along_the_path_is_not_a_following_error():
         assert "FOLLOWING_ERROR" not in out.status.codes and "PROTECTIVE_STOP" not in out.status.codes
 
 
-def test_a_reading_the_drives_have_not_refreshed_is_judged_by_its_age_not_taken_for_a_divergence():
+def test_a_reading_the_drives_have_not_refreshed_is_judged_by_its_age_not_taken_for_a_divergence(robot):
     """Drives that lag 15 ticks and whose TPDOs arrive every 11th tick only (a loaded bus or host): the held
     reading is up to 25 ticks behind the newest setpoint, beyond the LAG_TICKS window; told its age, the
     supervisor moves the window back and sees a drive following; not told, it stops the arms."""
     def run(with_age: bool) -> set[str]:
-        loop = folded_loop()
+        loop = folded_loop(robot)
         history = [loop.sup.q_setpoint] * 40
         seen: set[str] = set()
         for t in range(120):
@@ -59,11 +67,11 @@ def test_a_reading_the_drives_have_not_refreshed_is_judged_by_its_age_not_taken_
     assert {"FOLLOWING_ERROR", "PROTECTIVE_STOP"} <= run(with_age=False)
 
 
-def test_a_joint_off_its_setpoints_by_more_than_the_tolerance_is_a_protective_stop():
-    m, _ = model_and_presets()
-    loop = folded_loop()
+def test_a_joint_off_its_setpoints_by_more_than_the_tolerance_is_a_protective_stop(robot):
+    m = robot[0]
+    loop = folded_loop(robot)
     e = following_error_bounds(m, loop.sup.cfg)
-    i = int(m.arm_q_indices["long_arm"][1])
+    i = int(m.arm_q_indices[m.arms[0]][1])
     q = loop.sup.q_setpoint
     q[i] += 0.5 * e[i]                                    # half the budget: fine
     assert "FOLLOWING_ERROR" not in loop.step(loop.inp(), q_measured=q).status.codes
