@@ -132,13 +132,14 @@ def test_joint_mode_matches_eq1_at_the_papers_period_and_in_time_at_other_rates(
     assert np.allclose(qf, ref, atol=0.01)
 
 
-def test_joint_mode_reaches_each_preset_from_random_states():
-    m, p = model_and_presets()
+def test_joint_mode_reaches_each_preset_from_random_states(robot):
+    m, p = robot
     cfg = TeleopConfig()
     rng = np.random.default_rng(7)
-    idx = m.arm_q_indices["long_arm"]
-    for name in ("folded", "extended"):
-        target = p.get("long_arm", name)
+    arm = m.arms[0]
+    idx = m.arm_q_indices[arm]
+    for name in p.in_order(arm)[:2]:
+        target = p.get(arm, name)
         for _ in range(10):
             q = rng.uniform(m.lower[idx], m.upper[idx])
             for _ in range(4000):
@@ -169,13 +170,18 @@ def test_joint_mode_through_the_supervisor_reaches_each_preset_from_nearby_safe_
             assert np.allclose(loop.sup.q_setpoint[idx], p.get("long_arm", name), atol=0.01)
 
 
-def test_joint_mode_moves_only_while_the_preset_button_is_held():
-    m, p = model_and_presets()
-    idx = m.arm_q_indices["long_arm"]
-    loop = Loop(p.configuration("folded", "folded"))
+def test_joint_mode_moves_only_while_the_preset_button_is_held(robot):
+    """The second preset's button (``preset_extended``: the arm's second preset on another robot) held in joint
+    mode moves the selected arm toward it, and only while held."""
+    m, p = robot
+    arm = m.arms[0]
+    idx = m.arm_q_indices[arm]
+    loop = Loop(start_configuration(p, m), robot=robot)
     loop.step(loop.inp(pressed=frozenset({"mode_joint"})))
     loop.run(2)
     q0 = loop.sup.q_setpoint
+    second = p.for_button(arm, "extended")
+    assert second is not None and np.max(np.abs(p.get(arm, second) - q0[idx])) > 0.1
     hold = frozenset({"preset_extended"})
     out = loop.run(40, held=hold)
     assert out.status.source == "joint" and not np.allclose(out.q_setpoint[idx], q0[idx])
@@ -183,7 +189,7 @@ def test_joint_mode_moves_only_while_the_preset_button_is_held():
     assert np.array_equal(out.q_setpoint[others], q0[others])       # nothing but the selected arm
     outs = [loop.step(loop.inp()) for _ in range(200)]               # released: it stops (ramps down)
     assert np.array_equal(outs[-1].q_setpoint, outs[-2].q_setpoint)
-    assert not np.allclose(outs[-1].q_setpoint[idx], p.get("long_arm", "extended"), atol=0.05)
+    assert not np.allclose(outs[-1].q_setpoint[idx], p.get(arm, second), atol=0.05)
 
 
 def test_a_blocked_joint_move_stops_with_a_named_collision_status():
@@ -216,20 +222,20 @@ def test_base_mode_respects_speed_and_acceleration_limits():
     assert np.allclose(w, 0.5 / cfg.sprocket_radius_m)
 
 
-def test_mode_or_arm_switch_waits_until_the_arm_is_at_rest():
+def test_mode_or_arm_switch_waits_until_the_arm_is_at_rest(robot):
     s = ModeState()
     s.request(mode="joint", arm="short_arm")
     assert not s.update(at_rest=False) and s.mode == "cartesian"
     assert s.update(at_rest=True) and (s.mode, s.arm) == ("joint", "short_arm")
-    m, p = model_and_presets()
-    loop = Loop(p.configuration("folded", "folded"))
+    m, p = robot
+    loop = Loop(start_configuration(p, m), robot=robot)
     loop.run(2)
     loop.run(30, x=1.0)
     out = loop.step(loop.inp(pressed=frozenset({"select_other_arm"}), x=1.0))
-    assert loop.tel.arm == "long_arm" and "MODE_SWITCH_PENDING" in out.status.codes
+    assert loop.tel.arm == m.arms[0] and "MODE_SWITCH_PENDING" in out.status.codes
     for _ in range(50):
         loop.step(loop.inp(x=1.0))
-    assert loop.tel.arm == "short_arm"
+    assert loop.tel.arm == m.arms[1]
 
 
 def test_the_gripper_buttons_close_and_open_the_jaw():
