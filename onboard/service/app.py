@@ -68,6 +68,12 @@ from onboard.teleop.operator_input import OperatorInput
 SEV_WARNING, SEV_CRITICAL, SEV_INFO = MAV_SEVERITY_WARNING, MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO
 MODE_BY_NUMBER = {0: "cartesian", 1: "joint", 2: "base"}
 SIM_TOLERANT_SYNC_FACTOR = 16.0   # [loop] sim_tolerant_timeouts: the twin's SYNC-period check (drive.py)
+# [loop] sim_tolerant_timeouts, the service with its twin only (the rig's tests keep the configured ones): the
+# bring-up's configuration of 16-19 drives over SDO, answered by a twin thread that shares the loaded host's
+# CPU, took over its 3 s (a clean-clone run beside other test processes: every drive still busy), and one SDO
+# answer over 1 s
+SIM_TOLERANT_BRING_UP_S = 20.0
+SIM_TOLERANT_SDO_S = 3.0
 BACKUP_PERIODS = 4   # the in-process twin's own thread runs only when the loop has not driven it for this many periods
 
 
@@ -169,7 +175,11 @@ class OnboardService:
         t0 = time.monotonic()
         if self.sim and self.cfg.loop.sim_tolerant_timeouts:   # the twin and the master both use them
             from sim.rig import tolerant_motors
-            self.cfg = dataclasses.replace(self.cfg, motors=tolerant_motors(self.cfg.motors))
+            motors = tolerant_motors(self.cfg.motors)
+            motors = dataclasses.replace(
+                motors, bring_up_timeout_s=max(motors.bring_up_timeout_s, SIM_TOLERANT_BRING_UP_S),
+                sdo_timeout_s=max(motors.sdo_timeout_s, SIM_TOLERANT_SDO_S))
+            self.cfg = dataclasses.replace(self.cfg, motors=motors)
         cfg = self.cfg
         # the generated MAVLink dialect first: compiling it (no bytecode cache with PYTHONDONTWRITEBYTECODE) holds
         # the GIL for about 0.5 s, which would starve the in-process twin's heartbeats once it runs
