@@ -179,3 +179,19 @@ def test_the_cartesian_stick_moves_a_three_joint_arms_tool_on_a_straight_line():
     assert path[-1, 0] - start[0] > 0.1, "the tool hardly moved forward"
     off_line = np.max(np.abs(path[:, 1:] - start[1:]))
     assert off_line < 0.002, f"the tool left its straight line by {off_line * 1000:.1f} mm"
+
+
+def test_the_roadmap_of_another_robot_is_built_in_a_child_process_not_in_the_services():
+    """``build_roadmap(in_process=True)`` builds in a child process so that the build does not contend with the
+    control loop for the GIL. The child loaded our default SRDF whatever the robot, found another key and exited
+    3, and the parent built in-process (Baxter's loop ran 128 ticks in 30 s meanwhile): now the child loads the
+    robot's own SRDF and description and returns the roadmap."""
+    import dataclasses
+
+    m, p = load_robot("quadarm")
+    cfg = robot_safety(m)
+    planner = SwitchPlanner(m, p, PlannerConfig(roadmap_nodes=40, retries=0), cfg.threshold_m,
+                            cfg.ground_threshold_m, cfg)
+    planner.roadmap_settings = dataclasses.replace(planner.roadmap_settings, nodes=40)
+    rm = planner._build_in_child(planner.roadmap_key(), lambda: False)
+    assert rm is not None, "the child did not build this robot's roadmap"

@@ -154,6 +154,7 @@ class RobotModel:
         self.description = description
         self.arms: tuple[str, ...] = description.arm_names
         self.urdf_path = urdf_path
+        self.srdf_path = Path(srdf_path) if srdf_path is not None else None
         self.urdf_text = urdf_path.read_text()
         full = pin.buildModelFromUrdf(str(urdf_path))
         # meshes: a relative file name is the URDF's folder's; package://NAME/... is looked up in the URDF's

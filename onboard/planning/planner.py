@@ -212,7 +212,9 @@ class SwitchPlanner:
         import tempfile
         from pathlib import Path
 
-        job = {"urdf": str(self.model.urdf_path), "config": self.config, "threshold_m": self.validity.threshold_m,
+        m = self.model
+        job = {"urdf": str(m.urdf_path), "srdf": str(m.srdf_path) if m.srdf_path is not None else None,
+               "description": m.description, "config": self.config, "threshold_m": self.validity.threshold_m,
                "ground_threshold_m": self.validity.ground_threshold_m, "safety": self.safety,
                "template": self.template(), "seeds": self.roadmap_seeds(), "settings": self.roadmap_settings,
                "key": key}

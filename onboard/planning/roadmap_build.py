@@ -2,11 +2,13 @@
 
     python -m onboard.planning.roadmap_build JOB.pickle OUT.npz
 
-The job (written by the parent) holds the URDF path, the planner and safety configuration, the thresholds,
-the template, the seed nodes, the settings and the parent's roadmap key. The child loads the model (with the
-default SRDF), checks that its own key is the parent's (else exit 3: not the same roadmap), builds at a lower
-CPU priority and writes the roadmap. The point is the GIL: a build in the service's own process would
-contend with the control loop for it at every state.
+The job (written by the parent) holds the URDF and SRDF paths and the robot's description, the planner and
+safety configuration, the thresholds, the template, the seed nodes, the settings and the parent's roadmap key.
+The child loads the same model, checks that its own key is the parent's (else exit 3: not the same roadmap),
+builds at a lower CPU priority and writes the roadmap. The point is the GIL: a build in the service's own
+process contends with the control loop for it at every state (a child that loaded the default SRDF for another
+robot exited 3, every time, and the parent built the roadmap in-process: Baxter's loop then ran 128 ticks in 30 s
+while it built).
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ def main(argv: list[str]) -> int:
     from onboard.model.robot_model import RobotModel
     from onboard.planning.planner import SwitchPlanner
 
-    model = RobotModel(Path(job["urdf"]))
+    srdf = job.get("srdf")
+    model = RobotModel(Path(job["urdf"]), Path(srdf) if srdf else None, description=job.get("description"))
     pl = SwitchPlanner(model, None, job["config"], job["threshold_m"], job["ground_threshold_m"], job["safety"])
     pl.roadmap_settings = job["settings"]
     pl._template, pl._seeds = job["template"], job["seeds"]
