@@ -302,7 +302,9 @@ FOLLOWING = [(), (0x6065,), (0x6066,)]
 def test_following_error_window_and_time_are_the_joints(monkeypatch, removed):
     """A jammed joint ramped at 0.5 rad/s: the drive latches a following error 0x6066 after the error left the
     0x6065 window (given in rad, here 0.05 rad through ``following_error_window_rad``). Vendor defaults: GS-402
-    window off (0xFFFFFFFF), time 1000 ms."""
+    window off (0xFFFFFFFF), time 1000 ms. The rig runs in lockstep with the twin: the 50-100 ms bound is the
+    drive's time, which a real-time run on a loaded host stretched (142 and 172 ms in two clean-clone runs of the
+    serial part, passing alone)."""
     without(monkeypatch, removed)
     joint = "long_arm_elbow"
     with SimRig(following_error_window_rad={joint: 0.05}) as rig:
@@ -312,7 +314,7 @@ def test_following_error_window_and_time_are_the_joints(monkeypatch, removed):
         q0 = fb.positions.copy()
         rig.sim.inject_following_error(joint)
         fb = rig.run(1.5, lambda t, f: (q0 + np.eye(len(q0))[i] * 0.5 * t, None),
-                     until=lambda f: any(x.reason is FaultReason.FOLLOWING_ERROR for x in f.faults))
+                     until=lambda f: any(x.reason is FaultReason.FOLLOWING_ERROR for x in f.faults), lockstep=True)
         latched = [f for f in fb.faults if f.reason is FaultReason.FOLLOWING_ERROR]
         events = rig.sim.drives[joint].events
         t_window = next((t for t, e in events if e.startswith("following error")), None)
