@@ -404,7 +404,10 @@ def test_pdos_are_synchronous(monkeypatch, removed):
     without(monkeypatch, removed)
     with SimRig() as rig:
         rig.master.bring_up()
-        fb = rig.run(0.4)
+        if removed == ((0x1800, 2),):   # the PDO timeout counts cycles (60 on the tolerant rig): a slowed
+            fb = rig.run(3.0, until=lambda f: any(x.reason is FaultReason.PDO_TIMEOUT for x in f.faults))
+        else:                           # host runs fewer of them in 0.4 s (failed so once, passing in CI)
+            fb = rig.run(0.4)
         d = rig.sim.drives["long_arm_elbow"]
         ttypes = (d.od.get(0x1800, 2), d.od.get(0x1400, 2))
         if not removed:
