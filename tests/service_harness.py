@@ -241,3 +241,13 @@ class ServiceRun:
             raise self.error
         assert not self.thread.is_alive(), "service loop did not stop"
         return self.exit_code if self.exit_code is not None else -1
+
+
+def assert_arms_at_preset(run: ServiceRun, preset: str, tol_rad: float = 0.01) -> None:
+    """Every arm joint of the twin (read on its pybullet joints) within ``tol_rad`` of ``preset``."""
+    svc = run.svc
+    q = svc.presets.full_configuration({a: preset for a in svc.model.arms})
+    now = svc.sim_robot.joint_positions()
+    for a in svc.model.description.arms:
+        for j in a.joints:
+            assert abs(now[j] - q[svc.model.q_index(j)]) < tol_rad, (j, now[j])

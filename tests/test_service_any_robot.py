@@ -21,7 +21,7 @@ from groundstation.hud_state import HudState
 from onboard.config import REPO_ROOT
 from onboard.model.robot_model import RobotModel
 from onboard.record.tools import main as log_main
-from tests.service_harness import Operator, ServiceRun
+from tests.service_harness import Operator, ServiceRun, assert_arms_at_preset
 
 pytestmark = [pytest.mark.timeout(300), pytest.mark.serial]
 
@@ -115,11 +115,7 @@ def test_the_stick_moves_one_arm_of_baxter_then_a_planned_switch_both_on_the_twi
         run.wait_for(lambda: svc.stats.ticks > ticks + 200, 5.0, "1 s held at neutral")
         # lockstep: the twin's time moved by one period per tick, whatever the wall clock did
         assert twin.clock() - t_twin == pytest.approx((svc.stats.ticks - ticks) * svc.dt_s, abs=2 * svc.dt_s)
-        q_neutral = svc.presets.full_configuration({a: "neutral" for a in svc.model.arms})
-        now = twin.joint_positions()
-        for a in svc.model.description.arms:
-            for j in a.joints:
-                assert abs(now[j] - q_neutral[svc.model.q_index(j)]) < 0.01, (j, now[j])
+        assert_arms_at_preset(run, "neutral")
         assert "PROTECTIVE_STOP" not in run.codes() and svc.armed
     finally:
         op.close()

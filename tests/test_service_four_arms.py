@@ -16,7 +16,7 @@ import pytest
 from groundstation.hud_state import HudState
 from onboard.config import REPO_ROOT
 from onboard.record.tools import main as log_main
-from tests.service_harness import Operator, ServiceRun
+from tests.service_harness import Operator, ServiceRun, assert_arms_at_preset
 
 pytestmark = [pytest.mark.timeout(300), pytest.mark.serial]
 
@@ -84,11 +84,7 @@ def test_the_operator_selects_the_fourth_arm_moves_it_alone_then_switches_every_
         op.release("LB")
         ticks = svc.stats.ticks
         run.wait_for(lambda: svc.stats.ticks > ticks + 200, 5.0, "1 s held at work")
-        q_work = svc.presets.full_configuration({a: "work" for a in svc.model.arms})
-        now = twin.joint_positions()
-        for a in svc.model.description.arms:
-            for j in a.joints:
-                assert abs(now[j] - q_work[svc.model.q_index(j)]) < 0.01, (j, now[j])
+        assert_arms_at_preset(run, "work")
         assert "PROTECTIVE_STOP" not in run.codes() and svc.armed
     finally:
         op.close()
