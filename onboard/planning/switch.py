@@ -117,7 +117,7 @@ class ConfigurationSwitch:
         self._built = 0                                                # the generation self.planner keeps to
         self._roadmap_gen = 0                                          # the generation the roadmap is built for
         self._rebuild_thread: threading.Thread | None = None
-        self.rebuild_error: str | None = None   # why the last reconfiguration could not be built (then refused)
+        self.rebuild_error: str | None = None   # why the last reconfiguration's planner could not be built
         _LIVE.add(self)
         if build_roadmap:
             self._start_roadmap()
@@ -184,7 +184,8 @@ class ConfigurationSwitch:
 
     def _current_planner(self) -> SwitchPlanner | None:
         """Under ``_plan_lock``: the planner for the configuration last asked for, built now if it is not yet
-        (None, with ``rebuild_error``, if it cannot be: the old walls are kept for nothing)."""
+        (None, with ``rebuild_error``, if it cannot be: requests then fail naming it; the old walls' planner
+        is never used for the new walls)."""
         with self._lock:
             gen, safety = self._wanted
         if gen == self._built:
