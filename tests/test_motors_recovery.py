@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from collections.abc import Callable
 
 import can
 import pytest
@@ -16,6 +17,7 @@ import pytest
 from onboard.motors.config import MotorsConfig
 from onboard.motors.errors import TxQueueTooShort
 from onboard.motors.faults import FaultReason
+from onboard.motors.feedback import Feedback
 from onboard.motors.master import DriveMaster
 from onboard.motors.timing import check_txqueuelen
 from sim.cia402 import State as DriveState
@@ -79,6 +81,49 @@ def test_a_rebooted_drive_is_reconfigured_at_once_and_enabled_only_on_a_fault_re
         fb = rig.run(3.0, until=lambda f: f.enabled)
         assert fb.enabled and not fb.faults, ([str(f) for f in fb.faults], d.nmt, d.state, list(d.events)[-8:])
         assert d.nmt is DriveNmt.OPERATIONAL and d.state is DriveState.OPERATION_ENABLED
+
+
+def test_a_tpdo_read_in_the_same_drain_as_the_boot_up_is_not_the_rebooted_drives_state():
+    """The drive answers a SYNC with its TPDO (OPERATION ENABLED) and reboots before the master reads it: the
+    master's next drain holds that TPDO, then the boot-up. The TPDO describes the drive before its reboot; taken
+    as its state, the image kept OPERATION ENABLED through the reconfiguration, so the fault reset's NMT start
+    ended the recovery at once and the drive's first real TPDO (SWITCH ON DISABLED) latched DRIVE_LEFT_ENABLED:
+    the robot never enabled (a clean-clone CI failure of the test above). Lockstep places the reboot exactly
+    between the TPDO and the master's drain; without ``node.tpdo_count = 0`` at the boot-up (monitoring.py)
+    the last asserts fail."""
+    joint = "short_arm_wrist2"
+    with SimRig() as rig:
+        rig.master.bring_up()
+        rig.run(0.2)
+        d = rig.sim.drives[joint]
+        node = rig.master._nodes[rig.index(joint)]
+        rig.sim.begin_lockstep()
+        period, dt = rig.period_s, rig.sim.dt_s
+
+        def cycles(n: int, until: Callable[[Feedback], bool]) -> Feedback:
+            for _ in range(n):
+                fb = rig.master.cycle()
+                rig.sim.step_period(period)
+                if until(fb):
+                    return fb
+                time.sleep(period)  # the reconfiguration's SDO worker runs in real time
+            return fb
+
+        try:
+            assert d.state is DriveState.OPERATION_ENABLED
+            rig.master.cycle()              # RPDO + SYNC out
+            rig.sim.step_period(dt)         # the drive answers the SYNC with its TPDO ...
+            rig.sim.power_cycle(joint)      # ... and reboots before the master has read it
+            rig.sim.step_period(period - dt)
+            fb = cycles(1000, lambda f: node.reconfig is not None and not node.reconfig.is_alive())
+            assert [x.reason for x in fb.faults] == [FaultReason.DRIVE_REBOOTED]
+            assert d.od.get(0x6085) != 0 and d.state is DriveState.SWITCH_ON_DISABLED  # configured, not started
+            rig.master.fault_reset()
+            fb = cycles(1000, lambda f: f.enabled or bool(f.faults))
+        finally:
+            rig.sim.end_lockstep()
+        assert fb.enabled and not fb.faults, [str(f) for f in fb.faults]
+        assert d.state is DriveState.OPERATION_ENABLED
 
 
 def test_emcy_warnings_are_reported_errors_latched_for_their_drive():

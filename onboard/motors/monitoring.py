@@ -132,6 +132,9 @@ class Monitor:
                             "re-enabled on a fault reset; check its supply",
                             now,
                         )
+                        # a TPDO read earlier in this drain was sent before the reboot: its statusword
+                        # (OPERATION ENABLED) must not become the rebooted drive's state in check()
+                        node.tpdo_count = 0
                         node.state = _S.UNKNOWN
                         m.reconfigure_in_background(node)
                     node.booted = True
