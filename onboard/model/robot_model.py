@@ -491,6 +491,11 @@ class RobotModel:
     def random_q(self, rng: np.random.Generator) -> np.ndarray:
         return self.apply_mimic(rng.uniform(self.lower, self.upper))
 
+    @property
+    def mimic_indices(self) -> list[tuple[int, int, float, float]]:
+        """(joint, the joint it follows, multiplier, offset) as q indices, for every URDF ``<mimic>`` joint."""
+        return self._mimic
+
     def apply_mimic(self, q: np.ndarray) -> np.ndarray:
         """``q`` with every URDF ``<mimic>`` joint set from the joint it follows (multiplier x q + offset,
         clipped to its own limits): the second finger of a gripper. In place; returned."""

@@ -121,10 +121,12 @@ class Supervisor:
     # ------------------------------------------------------------------ state
     def seed(self, q_measured: np.ndarray) -> None:
         """Start from measured joint positions (RobotModel order), at rest. Motion needs neutral sticks and a
-        fresh deadman press afterwards (a re-seed follows a reset, which never restarts)."""
+        fresh deadman press afterwards (a re-seed follows a reset, which never restarts). A URDF ``<mimic>``
+        joint starts where its lead puts it (:meth:`_follow_leads`)."""
         q = np.array(q_measured, dtype=float)
         if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
             raise ValueError(f"seed: expected {self.model.nq} finite joint positions, got {q!r}")
+        self.model.apply_mimic(q)
         self.q = q
         self.dq_last = np.zeros(self.model.nq)
         self.track = np.zeros(2)
@@ -196,6 +198,23 @@ class Supervisor:
         if why:
             self.operator.report_fault(PROTECTIVE_STOP, why)
             st.detail = st.detail or why
+
+    def _follow_leads(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``dq`` with every URDF ``<mimic>`` joint's step set so that it ends where its lead puts it
+        (multiplier x lead + offset, within its limits): the joint has no drive of its own (a gripper's second
+        finger), so the configuration the final check judges is the one the robot will be in, whatever the
+        request, the projection or the gate did to it alone. A follower whose lead does not move and which is
+        not moved keeps its setpoint bit for bit."""
+        mimic = self.model.mimic_indices
+        if not mimic:
+            return dq
+        out = dq.copy()
+        for i, lead, mult, off in mimic:
+            if dq[lead] == 0.0 and dq[i] == 0.0:
+                continue
+            target = min(max(mult * (q[lead] + dq[lead]) + off, self.model.lower[i]), self.model.upper[i])
+            out[i] = target - q[i]
+        return out
 
     # ------------------------------------------------------------------ the tick
     def tick(self, request: MotionRequest, inp: OperatorInput | None, now_s: float,
@@ -279,16 +298,18 @@ class Supervisor:
         if not np.all(np.isfinite(dq)):
             st.add(FAULT)
             dq = self.gate.limit(q, self.dq_last, np.zeros(m.nq), None)
+        dq = self._follow_leads(q, dq)
         # final exact check, with braking and hold as fall-backs
         ok_c, meas, excess = self._check(q + dq)
         st.quick_stop = False
         if not ok_c:
             st.add(FINAL_CHECK_HOLD)
-            dq = self.gate.limit(q, self.dq_last, np.zeros(m.nq), None)
+            dq = self._follow_leads(q, self.gate.limit(q, self.dq_last, np.zeros(m.nq), None))
             ok_c, meas, excess = self._check(q + dq)
             if not ok_c:  # the profile brake is not enough: brake at the quick-stop deceleration
                 st.quick_stop = True
-                dq = self.gate.limit(q, self.dq_last, np.zeros(m.nq), None, cfg.quick_stop_accel_scale)
+                dq = self._follow_leads(
+                    q, self.gate.limit(q, self.dq_last, np.zeros(m.nq), None, cfg.quick_stop_accel_scale))
                 ok_c, meas, excess = self._check(q + dq)
                 if not ok_c:  # nothing short of stopping now keeps the invariant: stop (reported, logged)
                     dq = np.zeros(m.nq)
