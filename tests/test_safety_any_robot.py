@@ -236,11 +236,11 @@ def test_the_gripper_button_moves_both_fingers_of_a_mimic_gripper():
     for n in range(200):
         t += DT
         seq += 1
-        held = frozenset({"deadman", "gripper_open"}) if n > 0 else frozenset()
+        held = frozenset({"deadman", "gripper_close"}) if n > 0 else frozenset()   # from open (its upper limit)
         inp = OperatorInput(stamp_s=t, held=held, seq=seq)
         out = sup.tick(tel.step(inp, sup.q_setpoint), inp, t, 0.1)
     q = out.q_setpoint
-    assert abs(q[lead] - q0[lead]) > 0.005, "the driven finger moved"
+    assert q0[lead] - q[lead] > 0.005, "the driven finger moved (closing: Baxter's finger value shrinks)"
     assert q[follow] == pytest.approx(-q[lead], abs=1e-9), (q[lead], q[follow], q0[lead], q0[follow])
 
 

@@ -238,30 +238,49 @@ def test_mode_or_arm_switch_waits_until_the_arm_is_at_rest(robot):
     assert loop.tel.arm == m.arms[1]
 
 
-def test_the_gripper_buttons_close_and_open_the_jaw():
-    """``gripper_close`` moves the moving jaw toward the fixed one, ``gripper_open`` away (the URDF's prismatic
-    joint closes as its value grows; models/presets.toml: 0 = fully open). Found inverted in round 3."""
-    from onboard.model import Presets, RobotModel
-    from onboard.teleop.config import TeleopConfig
+def _jaw_opening(m, gripper: str):
+    """The gripper's opening by the URDF's geometry alone, independent of the teleop's and presets' notion of
+    open: the distance between the link the gripper joint moves and the other jaw (the child of the joint that
+    mimics it: Baxter's second finger) or, with one moving jaw, the link it moves on (ours: finger to hand)."""
+    import xml.etree.ElementTree as ET
+
+    joints = {j.get("name"): j for j in ET.parse(m.urdf_path).getroot().findall("joint")}
+    moving = joints[gripper].find("child").get("link")
+    followers = [j for j, (lead, _, _) in m.mimic.items() if lead == gripper]
+    other = joints[followers[0]].find("child").get("link") if followers else joints[gripper].find("parent").get(
+        "link")
+
+    def opening(q: np.ndarray) -> float:
+        m.forward(m.apply_mimic(q.copy()))
+        a, b = m.data.oMf[m.frame_ids[moving]], m.data.oMf[m.frame_ids[other]]
+        return float(np.linalg.norm((b.inverse() * a).translation))
+    return opening
+
+
+def test_the_gripper_buttons_close_and_open_the_jaw(robot):
+    """On every arm with a gripper: ``gripper_close`` narrows the jaw and ``gripper_open`` widens it, judged by
+    the URDF's geometry (:func:`_jaw_opening`). Ours closes as the joint's value grows (models/presets.toml: 0 =
+    fully open; found inverted in round 3); Baxter's fingers open as theirs grows (baxter/presets.toml: open =
+    the upper limit), so a fixed sign closed ours and opened Baxter's (found here, 2026-12-21)."""
     from onboard.teleop.controller import TeleopController
     from onboard.teleop.operator_input import OperatorInput
 
-    m = RobotModel()
-    p = Presets(m)
-    q = p.configuration("folded", "folded")
-    g = m.q_index("short_arm_gripper")
-    q[g] = 0.03                                        # half way
-    tel = TeleopController(m, p, TeleopConfig(initial_arm="short_arm"), 0.005)
-
-    def gap(qq) -> float:   # moving jaw (finger link) to the hand's fixed-jaw side, in the hand frame
-        m.forward(qq)
-        hand = m.data.oMf[m.frame_ids["short_arm_hand_link"]]
-        finger = m.data.oMf[m.frame_ids["short_arm_finger_link"]]
-        return float((hand.inverse() * finger).translation[1])
-
-    for button, closer in (("gripper_close", True), ("gripper_open", False)):
-        req = None
-        for k in range(5):
-            req = tel.step(OperatorInput(stamp_s=0.005 * k, seq=k + 1, held=frozenset({"deadman", button})), q)
-        assert g in req.group
-        assert (gap(req.q_desired) < gap(q)) == closer, f"{button} moved the jaw the wrong way"
+    m, p = robot
+    arms = [a for a in m.description.arms if a.gripper_joint]
+    assert arms or m.urdf_path != model_and_presets()[0].urdf_path
+    if not arms:
+        pytest.skip("no arm of this robot has a gripper")
+    for a in arms:
+        g = m.q_index(a.gripper_joint)
+        opening = _jaw_opening(m, a.gripper_joint)
+        q = start_configuration(p, m)
+        q[g] = 0.5 * (m.lower[g] + m.upper[g])          # half way
+        m.apply_mimic(q)
+        tel = TeleopController(m, p, TeleopConfig(initial_arm=a.name), 0.005)
+        for button, closer in (("gripper_close", True), ("gripper_open", False)):
+            req = None
+            for k in range(5):
+                req = tel.step(OperatorInput(stamp_s=0.005 * k, seq=k + 1, held=frozenset({"deadman", button})), q)
+            assert g in req.group
+            assert req.q_desired[g] != q[g]
+            assert (opening(req.q_desired) < opening(q)) == closer, f"{a.name}: {button} moved the jaw the wrong way"

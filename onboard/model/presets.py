@@ -53,7 +53,10 @@ class Presets:
                     j = bad[0]
                     raise ConfigError(f"{where}: {joints[j]} = {v[j]} outside [{lo[j]:.3f}, {hi[j]:.3f}]")
                 self.by_arm[arm][name] = v
-        self.gripper_open_m = float(data.get("gripper", {}).get("open", 0.04))
+        # the gripper joints' open value ([gripper] open); None: each joint's lower limit (the jaw closes as the
+        # value grows, as on ours)
+        open_m = data.get("gripper", {}).get("open")
+        self.gripper_open_m: float | None = None if open_m is None else float(open_m)
 
     def names(self, arm: str) -> list[str]:
         return sorted(self.by_arm[arm])
@@ -108,5 +111,11 @@ class Presets:
         for a in self.model.description.arms if open_grippers else ():
             if a.gripper_joint is not None:
                 i = self.model.q_index(a.gripper_joint)
-                q[i] = min(max(self.gripper_open_m, self.model.lower[i]), self.model.upper[i])
+                q[i] = self.gripper_open(i)
         return self.model.apply_mimic(q)
+
+    def gripper_open(self, i: int) -> float:
+        """The open value of the gripper joint at q index ``i``: ``[gripper] open`` within its limits, or its
+        lower limit when the file gives none."""
+        lo, hi = self.model.lower[i], self.model.upper[i]
+        return lo if self.gripper_open_m is None else min(max(self.gripper_open_m, lo), hi)

@@ -54,6 +54,12 @@ class TeleopController:
         # front / rear flipper buttons move the description's first / second flipper (none: ignored)
         self._flipper_idx = [model.q_index(j) for j in desc.flippers[:2]]
         self._gripper = {a.name: (model.q_index(a.gripper_joint) if a.gripper_joint else None) for a in desc.arms}
+        # which way the jaw closes: away from the presets' open value, toward the far end of the joint's range
+        # (ours: 0 = fully open, the value grows as it closes; Baxter's fingers: open at their upper limit)
+        self._close_sign = {
+            a: 1.0 if presets.gripper_open(g) <= 0.5 * (model.lower[g] + model.upper[g]) else -1.0
+            for a, g in self._gripper.items() if g is not None
+        }
         self._arm_idx = np.concatenate([model.arm_q_indices[a] for a in model.arms])
         # per-tick twist slew step: linear tool_accel, angular 4 x tool_accel (times dt)
         self._twist_step = np.array([cfg.tool_accel_m_s2] * 3 + [4.0 * cfg.tool_accel_m_s2] * 3) * dt_s
@@ -143,10 +149,9 @@ class TeleopController:
         for idx, (up, down) in zip(self._flipper_idx, flipper_buttons, strict=False):
             q_des[idx] += rate * ((up in held) - (down in held))
         g = self._gripper[arm]
-        # the gripper joint's value grows as the jaw closes (models/presets.toml: 0 = fully open)
         grip = ("gripper_close" in held) - ("gripper_open" in held) if g is not None else 0
         if grip:
-            q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * grip
+            q_des[g] += self.cfg.gripper_speed_m_s * self.dt_s * grip * self._close_sign[arm]
         group = list(self.model.arm_q_indices[arm]) if mode in ("cartesian", "joint") else []
         if grip:
             group.append(g)
