@@ -7,7 +7,8 @@ status and a protective stop (latched until an explicit fault reset; the service
   (ground: ``ground_d0 - tol``);
 - ``MEASURED_OUTSIDE_WALL``: a walled point's measured position outside its wall by more than
   ``measured_wall_tolerance_m``;
-- ``FOLLOWING_ERROR``: the measured joints farther from the setpoints they were given over the last
+- ``FOLLOWING_ERROR``: the measured joints (each arm with its gripper, every other driven joint alone, named so
+  in the reason) farther from the setpoints they were given over the last
   ``LAG_TICKS`` ticks than the tolerance allows. A joint counts only its error *beyond* the range of those
   setpoints (the drive interpolates one period behind, the feedback is one CAN cycle old and a loaded loop runs
   late, so a measurement anywhere between recent setpoints is "following": a lag along the path is not a
@@ -95,11 +96,15 @@ class MeasuredGuard:
         self.model, self.cfg = model, cfg
         self.bounds = following_error_bounds(model, cfg)
         self.weights = displacement_weights(model)
-        # the joints whose errors add up on one body: each arm with its gripper; each flipper alone
-        self._chains = [np.concatenate([model.arm_q_indices[a], [model.q_index(j) for j in
-                                                                 (model.gripper_joints.get(a),) if j]])
-                        for a in model.arms]
-        self._chains += [np.array([model.q_index(f)]) for f in model.flipper_joints]
+        # the joints whose errors add up on one body, each chain with the name its reason gives: each arm with
+        # its gripper; every other joint alone (a flipper, Baxter's head), except a <mimic> joint, which is
+        # where its lead puts it (no drive of its own)
+        self._chains: list[tuple[str, np.ndarray]] = [
+            (a, np.array([*model.arm_q_indices[a], *(model.q_index(j) for j in (model.gripper_joints.get(a),) if j)],
+                         dtype=int))
+            for a in model.arms]
+        in_chain = {int(i) for _, idx in self._chains for i in idx} | {i for i, *_ in model.mimic_indices}
+        self._chains += [(model.joint_names[i], np.array([i])) for i in range(model.nq) if i not in in_chain]
         # the last HISTORY setpoints, a ring: row (self._next - 1 - k) % HISTORY is the one k ticks ago
         self._ring = np.zeros((HISTORY, model.nq))
         self._next = 0
@@ -183,12 +188,12 @@ class MeasuredGuard:
             lo, hi = self._setpoint_range(age_ticks)
             err = np.maximum(np.maximum(lo - q_measured, q_measured - hi), 0.0)
             disp = err * self.weights
-            for idx in self._chains:
+            for name, idx in self._chains:
                 total = float(np.sum(disp[idx]))
                 if total > self.cfg.measured_distance_tolerance_m:
                     status.add(FOLLOWING_ERROR)
                     j = int(idx[np.argmax(disp[idx])])
-                    why.append(f"following error moves {self.model.joint_names[j].rsplit('_', 1)[0]} by up to "
+                    why.append(f"following error moves {name} by up to "
                                f"{total * 1e3:.1f} mm (most: {self.model.joint_names[j]} {err[j]:.4f})")
                     break
         return "; ".join(why)
