@@ -45,3 +45,22 @@ def test_feedback_of_another_length_leaves_the_ages_alone():
     svc._age_measured(SimpleNamespace(fresh=np.array([False, False])))
     svc._age_measured(SimpleNamespace(fresh=np.array([True])))
     assert svc.measured_age_ticks.tolist() == [1, 1]
+
+
+def test_a_mimic_joint_is_measured_where_its_lead_is_measured():
+    """Baxter's second finger has no drive: the measured configuration the supervisor judges puts it where the
+    lead finger's reading puts it, not at its setpoint (``OnboardService._measured_q``)."""
+    from tests.robots import load_robot
+
+    m, _ = load_robot("baxter")
+    followers = {i for i, *_ in m.mimic_indices}
+    driven = [i for i in range(m.nq) if i not in followers]
+    svc = _service(driven, nq=m.nq)
+    svc.model = m
+    rng = np.random.default_rng(5)
+    positions = np.array([rng.uniform(m.lower[i], m.upper[i]) for i in driven])
+    base = np.zeros(m.nq)
+    q = svc._measured_q(SimpleNamespace(positions=positions, referenced=[True] * len(driven)), base)
+    assert q[driven].tolist() == positions.tolist()
+    for i, lead, k, off in m.mimic_indices:
+        assert q[i] == min(max(k * q[lead] + off, m.lower[i]), m.upper[i]) and q[lead] != 0.0

@@ -325,13 +325,14 @@ class OnboardService:
 
     def _measured_q(self, fb, base: np.ndarray) -> np.ndarray:
         """The drives' positions in model order; a joint without a position reference reads ``base`` (its
-        reading is counts from wherever it powered up, not a joint angle)."""
+        reading is counts from wherever it powered up, not a joint angle). A URDF ``<mimic>`` joint (no drive) is
+        where its lead's reading puts it."""
         q = np.array(base, dtype=float)
         use = self._csp.copy()
         if len(fb.referenced) == len(use):
             use &= np.asarray(fb.referenced, dtype=bool)
         q[self._master_idx[use]] = fb.positions[use]
-        return q
+        return self.model.apply_mimic(q)
 
     def _age_measured(self, fb) -> None:
         """Per joint (model order), how many ticks old its reading is: 0 when its drive's TPDO arrived for this
