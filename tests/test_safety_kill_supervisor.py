@@ -480,6 +480,22 @@ def test_tracks_within_their_limit_are_not_reported_and_the_sources_numbers_are_
     assert out.status.condition_number == 12.5
 
 
+def test_a_robot_without_tracks_drives_none_and_reports_no_track_limit(robot):
+    """A track request on a robot whose description has no tracks (Baxter, the four-arm robot: the d-pad of the
+    base functions still makes one) drives nothing and is not reported as VELOCITY_LIMITED (it was ramped and
+    reported, and only the service threw the result away)."""
+    m = robot[0]
+    if m.description.tracks:
+        pytest.skip("this robot has tracks (ours: their ramp is the tests above)")
+    loop = _armed(robot)
+    for _ in range(20):
+        loop.t += DT
+        req = MotionRequest("base", loop.sup.q_setpoint, track_velocity_rad_s=np.array([50.0, -50.0]))
+        out = loop.sup.tick(req, loop.inp(), loop.t, 0.1)
+        assert np.array_equal(out.track_velocity_rad_s, np.zeros(2))
+        assert "VELOCITY_LIMITED" not in [str(c) for c in out.status.codes]
+
+
 def _twist_request(sup, m, arm, tw, outside=None):
     """A Cartesian request: q_desired = q + M tw with M the damped pseudo-inverse of the tool's linear Jacobian
     (arm base frame) times dt, on the arm's joints (``outside``: M's rows of every other joint, which a source's

@@ -245,9 +245,9 @@ class Supervisor:
         if move:
             group[list(request.group)] = True
             dq_req = np.where(group, np.asarray(request.q_desired, dtype=float) - q, 0.0)
-            lim = cfg.track_velocity_limit_rad_s
+            lim = cfg.track_velocity_limit_rad_s if m.description.tracks else 0.0   # no tracks: nothing to drive
             track_target = np.minimum(np.maximum(np.asarray(request.track_velocity_rad_s, dtype=float), -lim), lim)
-            if np.any(track_target != request.track_velocity_rad_s):
+            if m.description.tracks and np.any(track_target != request.track_velocity_rad_s):
                 st.add(VELOCITY_LIMITED)
             st.condition_number = float(request.condition_number)
             for c in request.codes:
