@@ -1,6 +1,8 @@
 """Teleop: Cartesian DLS straight lines and singularity statuses, joint mode eq. 1 (time scaling, reaching
 presets), base mode limits, mode switching only at rest."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -114,6 +116,70 @@ def test_at_an_exact_singularity_the_damped_step_is_named():
     st = ik.step("long_arm", q, np.array([0.0, 0.0, 0.25, 0, 0, 0]), 0.01)
     assert not np.isfinite(st.condition_number)
     assert set(st.codes) & {"DECELERATE_FOR_SINGULARITY", "HALT_FOR_SINGULARITY"}
+
+
+def _toward_stretched(m, p, arm: str, ik: CartesianIk, cfg: TeleopConfig) -> list[tuple[np.ndarray, float]]:
+    """Configurations of ``arm`` on the straight joint-space line from its start preset to all zeros (stretched:
+    a singularity of each arm of the suite), with their condition numbers, where kappa is finite and above the
+    decelerate threshold."""
+    q0 = start_configuration(p, m)
+    idx = m.arm_q_indices[arm]
+    out = []
+    for t in np.linspace(0.0, 1.0, 101):
+        q = q0.copy()
+        q[idx] = (1.0 - t) * q0[idx]
+        k = ik.condition(ik.arm_jacobian(arm, q)[0])
+        if math.isfinite(k) and k > cfg.singularity_decelerate_condition:
+            out.append((q, k))
+    return out
+
+
+def test_near_a_singularity_on_every_arm_only_a_step_away_from_it_moves_unscaled(robot):
+    """On every arm of every robot, at configurations near its stretched singularity (decelerate and halt zones
+    of the condition number), for a tool velocity of 0.25 m/s along each axis of the arm base, both ways: a step
+    reported with no code never raises kappa; above the halt threshold a step either does not move (named
+    HALT_FOR_SINGULARITY) or leads away from the singularity; a scaled step is named; there is always a way
+    out (some direction moves and lowers kappa); and no step jumps (the damped least squares bound
+    |dq| <= |t| dt / (2 lambda) at that kappa's damping). kappa of the next configuration is measured here, on
+    the model, after the step the IK returned."""
+    m, p = robot
+    cfg = TeleopConfig()
+    ik = CartesianIk(m, cfg)
+    k_dec, k_halt = cfg.singularity_decelerate_condition, cfg.singularity_halt_condition
+    zones = {"decelerate": 0, "halt": 0}
+    for arm in m.arms:
+        idx = m.arm_q_indices[arm]
+        near = _toward_stretched(m, p, arm, ik, cfg)
+        assert any(k < k_halt for _, k in near) and any(k >= k_halt for _, k in near), (arm, [k for _, k in near])
+        for q, kappa in near:
+            zones["halt" if kappa >= k_halt else "decelerate"] += 1
+            ways_out = 0
+            for axis in range(3):
+                for sign in (1.0, -1.0):
+                    tw = np.zeros(6)
+                    tw[axis] = 0.25 * sign
+                    st = ik.step(arm, q, tw, 0.01)
+                    assert st.condition_number == pytest.approx(kappa, rel=1e-9)
+                    # damped least squares: |dq| <= |W t| dt / (2 lambda), here |t| = 0.25 m/s, W <= 1, lambda
+                    # rising from damping_min to damping_max between the thresholds (module docstring)
+                    ramp = min((kappa - k_dec) / (k_halt - k_dec), 1.0)
+                    lam = cfg.damping_min + (cfg.damping_max - cfg.damping_min) * ramp
+                    assert np.linalg.norm(st.dq_arm) <= 0.25 * 0.01 / (2.0 * lam) + 1e-12, (arm, kappa)
+                    q_next = q.copy()
+                    q_next[idx] += st.dq_arm
+                    k_next = ik.condition(ik.arm_jacobian(arm, q_next)[0])
+                    if st.codes == ():
+                        assert st.speed_scale == 1.0 and k_next <= kappa, (arm, kappa, k_next, tw)
+                    elif st.speed_scale < 1.0:
+                        assert st.codes == ("HALT_FOR_SINGULARITY",) if st.speed_scale == 0.0 else \
+                            st.codes == ("DECELERATE_FOR_SINGULARITY",)
+                    if kappa >= k_halt and np.any(st.dq_arm):
+                        assert k_next <= kappa, (arm, kappa, k_next, tw, st.codes)
+                    if kappa >= k_halt and not np.any(st.dq_arm):
+                        assert st.codes == ("HALT_FOR_SINGULARITY",)
+                    ways_out += bool(np.any(st.dq_arm)) and k_next < kappa
+            assert ways_out, (arm, kappa)
+    assert zones["decelerate"] and zones["halt"], zones
 
 
 def test_joint_mode_matches_eq1_at_the_papers_period_and_in_time_at_other_rates():
