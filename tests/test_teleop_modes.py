@@ -13,7 +13,7 @@ from onboard.teleop.input_filter import shape_axis
 from onboard.teleop.joint_mode import at_target, joint_mode_step
 from onboard.teleop.mode_state import ModeState
 from tests._loop_helpers import Loop, model_and_presets
-from tests.robots import start_configuration
+from tests.robots import robot_safety, start_configuration
 
 
 def test_deadband_is_continuous_and_rejects_nan():
@@ -215,25 +215,38 @@ def test_joint_mode_reaches_each_preset_from_random_states(robot):
             assert at_target(q, target, cfg)
 
 
-def test_joint_mode_through_the_supervisor_reaches_each_preset_from_nearby_safe_states():
-    m, p = model_and_presets()
+def test_joint_mode_through_the_supervisor_reaches_each_preset_from_nearby_safe_states(robot):
+    """The first arm, from safe states near each of its two button presets (``preset_folded`` / ``preset_extended``:
+    the arm's first and second preset on another robot), reaches the preset with its button held, through the
+    supervisor. At least two of the four states are tried."""
+    m, p = robot
+    s = robot_safety(m)
+    arm = m.arms[0]
     rng = np.random.default_rng(11)
-    idx = m.arm_q_indices["long_arm"]
-    for name in ("folded", "extended"):
+    idx = m.arm_q_indices[arm]
+    tried = 0       # (the test before this one skipped every state on ours: its margins, 60 / 40 mm, were more
+    #                 than the folded short arm's 55.8 mm, so it never ran the loop)
+    for button in ("folded", "extended"):
+        name = p.for_button(arm, button)
+        assert name is not None
         for _ in range(2):
-            q0 = p.configuration(name, "folded")
-            q0[idx] += rng.uniform(-0.15, 0.15, 6)
-            if m.in_collision(q0, 0.06, 0.04):
+            q0 = p.full_configuration({**{a: p.start(a) for a in m.arms}, arm: name})
+            q0[idx] += rng.uniform(-0.15, 0.15, len(idx))
+            if np.any(q0[idx] < m.lower[idx]) or np.any(q0[idx] > m.upper[idx]):
                 continue
-            loop = Loop(q0)
+            if m.in_collision(q0, s.threshold_m, s.ground_threshold_m):   # not in the limited zone
+                continue
+            tried += 1
+            loop = Loop(q0, robot=robot)
             loop.step(loop.inp(pressed=frozenset({"mode_joint"})))
             loop.run(2)
             assert loop.tel.mode == "joint"
-            hold = frozenset({f"preset_{name}"})
+            hold = frozenset({f"preset_{button}"})
             for _ in range(400):
                 if "JOINT_TARGET_REACHED" in loop.step(loop.inp(held=hold)).status.codes:
                     break
-            assert np.allclose(loop.sup.q_setpoint[idx], p.get("long_arm", name), atol=0.01)
+            assert np.allclose(loop.sup.q_setpoint[idx], p.get(arm, name), atol=0.01), (arm, name)
+    assert tried >= 2
 
 
 def test_joint_mode_moves_only_while_the_preset_button_is_held(robot):
