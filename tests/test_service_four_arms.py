@@ -90,3 +90,88 @@ def test_the_operator_selects_the_fourth_arm_moves_it_alone_then_switches_every_
         op.close()
         assert run.stop() == 0
     assert log_main(["check", str(run.log_path)]) == 0, "onboard log check found violations"
+
+
+def _cw(frame: dict) -> int | None:
+    """The first two bytes of a logged frame (an RPDO1's controlword, a TPDO1's statusword), little endian."""
+    data = bytes.fromhex(frame.get("data_hex", ""))
+    return None if len(data) < 2 else int.from_bytes(data[:2], "little")
+
+
+def test_on_four_arms_a_rearm_with_a_stick_pushed_is_refused_and_the_estop_is_a_quick_stop_at_every_drive(
+        tmp_path):
+    """The safety semantics of ``tests/test_service_semantics.py`` on another robot, judged on the twin and the
+    bus: arming with a stick pushed is refused and names the neutral sticks; armed with the deadman held through
+    it nothing moves until a fresh press; the e-stop (GUIDE) ends with every drive of both buses out of OPERATION
+    ENABLED, braked, through the CiA 402 quick stop (the controlword on each bus, QUICK STOP ACTIVE then SWITCH ON
+    DISABLED with the brake bit in the drives' statuswords), not reported as a drive fault; the e-stop reset
+    alone brings the robot back after a fresh deadman press."""
+    from onboard.record.reader import read_log
+
+    run = ServiceRun(tmp_path, config=REPO_ROOT / "models" / "quadarm" / "robot.toml",
+                     overrides={"loop": {"sim_lockstep": True}})
+    op = Operator(run.port).connect()
+    try:
+        svc, twin = run.svc, run.svc.sim_robot
+        joints = list(svc.master.joint_names)
+
+        def wait_ticks(n: int, what: str) -> None:
+            ticks = svc.stats.ticks
+            run.wait_for(lambda: svc.stats.ticks > ticks + n, 5.0 + n * 0.05, what)
+
+        def moved(before: dict[str, float], tol: float) -> dict[str, float]:
+            now = twin.joint_positions()
+            return {j: now[j] - before[j] for j in joints if abs(now[j] - before[j]) > tol}
+
+        op.hold("LB")
+        op.stick(x=1.0)
+        wait_ticks(20, "the stick pushed")
+        assert op.arm() != 0, "arming with a stick pushed was accepted"
+        run.wait_for(lambda: any("neutral" in t for t in op.statustexts()[-5:]), 3.0, "the refusal named")
+        assert not svc.armed
+        op.neutral()
+        wait_ticks(20, "sticks neutral")
+        assert op.arm() == 0                                  # neutral, the deadman still held
+        run.wait_for(lambda: svc.armed, 3.0, "armed")
+        before = twin.joint_positions()
+        op.stick(x=1.0)
+        wait_ticks(200, "1 s of stick with the deadman held through arming")
+        assert not moved(before, 2e-4), "an arm moved after arming with the deadman held through it"
+        op.neutral()
+        op.release("LB")
+        wait_ticks(20, "deadman released")
+        op.hold("LB")
+        op.stick(z=1.0)
+        wait_ticks(120, "0.6 s of stick after a fresh press")
+        assert moved(before, 0.01), f"a fresh deadman press did not move the arm: {run.codes()}"
+        op.press("GUIDE")                                     # e-stop while the arm moves
+        run.wait_for(lambda: "ESTOP_LATCHED" in run.codes(), 3.0, "e-stop latched")
+        op.neutral()
+        run.wait_for(lambda: all("OPERATION_ENABLED" not in str(twin.drive_state(j)) for j in joints), 5.0,
+                     "every drive out of OPERATION ENABLED")
+        run.wait_for(lambda: all(twin.brake_applied(j) for j in joints), 5.0, "every holding brake applied")
+        assert "DRIVE_FAULT" not in run.codes(), "the commanded quick stop is reported as a drive fault"
+        op.release("LB")
+        wait_ticks(20, "deadman released")
+        op.press("BACK")                                      # the e-stop reset alone (no fault reset)
+        run.wait_for(lambda: svc.master.feedback().enabled, 10.0, "drives enabled after the e-stop reset")
+        wait_ticks(40, "settled after the reset")
+        before = twin.joint_positions()
+        op.hold("LB")
+        op.stick(z=-1.0)
+        wait_ticks(160, "0.8 s of stick after the reset")
+        op.neutral()
+        assert moved(before, 0.01), f"no motion after the e-stop reset: {run.codes()}"
+    finally:
+        op.close()
+        assert run.stop() == 0
+    log = read_log(run.log_path)
+    for bus in svc.cfg.motors.buses:
+        tx = [m for _, m in log.topic(f"/can/{bus}/tx")]
+        assert any(0x200 <= m["arbitration_id"] < 0x280 and (_cw(m) or 0) & 0x06 == 0x02 for m in tx), \
+            f"no quick-stop controlword on bus {bus}"
+        sws = [_cw(m) for _, m in log.topic(f"/can/{bus}/rx") if 0x180 < m["arbitration_id"] < 0x200 and _cw(m)]
+        assert any(sw & 0x6F == 0x07 for sw in sws), f"no drive on bus {bus} reported QUICK STOP ACTIVE"
+        assert any(sw & 0x4F == 0x40 and sw & (1 << 14) for sw in sws), \
+            f"no drive on bus {bus} reported SWITCH ON DISABLED, braked"
+    assert log_main(["check", str(run.log_path)]) == 0, "onboard log check found violations"
