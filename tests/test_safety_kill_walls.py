@@ -414,6 +414,27 @@ def test_inside_the_buffer_a_requested_motion_gives_the_margin_back_and_only_the
         assert b == [pytest.approx(gap - WALL_BUFFER_M, abs=1e-15)] and b[0] < 0.0, arm
 
 
+def test_outside_a_wall_a_requested_motion_comes_back_by_the_buffer_per_tick_never_at_once(robot):
+    """A frame outside its wall (a setpoint re-seeded from a measurement up to its tolerance out): without a
+    request nothing is asked of it (bound 0: it may not go farther); a requested motion must bring it back in by
+    WALL_BUFFER_M per tick, not by its whole excess at once (3.2 mm in one 5 ms step would be a jump the joint
+    gate cuts, leaving the final check to hold the arm), whatever the excess."""
+    w, m, cfg = _walls(robot)
+    dq = np.zeros(m.nq)
+    for i, arm in enumerate(m.arms):
+        hi = _box(cfg, arm)[1]
+        for excess in (0.5 * WALL_BUFFER_M, 0.003, 0.02):
+            pos = np.array([INSIDE] * len(m.arms))
+            pos[i] = [hi[0] + excess, 0.0, 0.1]
+            assert all(_near_faces(cfg, a, p) == ([] if a != arm else ["x+"])
+                       for a, p in zip(m.arms, pos, strict=True)), (arm, excess)
+            group = _mask(m, arm)
+            rows, b, _ = _rows(w, m, pos, dq, group)                 # no request: it may not go farther
+            assert b == [0.0], (arm, excess)
+            rows, b, _ = _rows(w, m, pos, dq, group, restore=True)
+            assert b == [-WALL_BUFFER_M], (arm, excess)
+
+
 def test_constraints_report_the_pushed_faces_exactly_beyond_the_allowed_step(robot):
     w, m, cfg = _walls(robot)
     gap = 0.004
