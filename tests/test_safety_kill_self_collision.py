@@ -38,6 +38,29 @@ def _configs(n: int, seed: int) -> list[np.ndarray]:
     return out
 
 
+def _robot_configs(robot, n: int, seed: int) -> list[np.ndarray]:
+    """Seeded configurations of ``robot`` around its preset combinations (ours: :func:`_configs`, as before),
+    within the joint limits, mimic joints where their lead puts them."""
+    m, p = robot
+    if m.urdf_path == model_and_presets()[0].urdf_path:
+        return _configs(n, seed)
+    from tests.robots import preset_combinations
+
+    combos = preset_combinations(m, p)
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        q = combos[k % len(combos)] + rng.normal(0.0, 0.25, m.nq)
+        out.append(m.apply_mimic(np.minimum(np.maximum(q, m.lower), m.upper)))
+    return out
+
+
+def _safety_of(robot) -> SafetyConfig:
+    from tests.robots import robot_safety
+
+    return robot_safety(robot[0]) if robot[0].urdf_path != model_and_presets()[0].urdf_path else SafetyConfig()
+
+
 def _every_pair(m, q, arm, ground):
     m.min_distance(q, arm, ground=ground)
     pairs = m.group_ground_pairs[arm] if ground else m.robot_pairs[arm]
@@ -45,16 +68,25 @@ def _every_pair(m, q, arm, ground):
 
 
 @pytest.mark.parametrize("compiled", [None, False], ids=["default", "python"])
-def test_measure_is_every_pair_within_the_watch_distance_and_each_arms_closest(compiled):
-    m, p = model_and_presets()
-    q_close = p.configuration("folded", "folded")
-    q_close[m.q_index("short_arm_shoulder")], q_close[m.q_index("short_arm_elbow")] = 0.3, 2.35
-    for i, q in enumerate([q_close, *_configs(12, 21)]):
+def test_measure_is_every_pair_within_the_watch_distance_and_each_arms_closest(compiled, robot):
+    """On each robot (the compiled kernel and the Python path): the measure's near pairs and each arm's closest
+    robot and ground pair are the exhaustive evaluation of every pair of that arm (ours: also a configuration
+    with the short arm close to the chassis)."""
+    m, p = robot
+    qs = _robot_configs(robot, 12, 21)
+    if m.urdf_path == model_and_presets()[0].urdf_path:
+        q_close = p.configuration("folded", "folded")
+        q_close[m.q_index("short_arm_shoulder")], q_close[m.q_index("short_arm_elbow")] = 0.3, 2.35
+        qs = [q_close, *qs]
+    base = _safety_of(robot)
+    near_seen = 0
+    for i, q in enumerate(qs):
         watch = (0.1, 0.3, 0.02)[i % 3]
-        sc = SelfCollision(m, dataclasses.replace(SafetyConfig(), collision_watch_m=watch), DT, compiled=compiled)
+        sc = SelfCollision(m, dataclasses.replace(base, collision_watch_m=watch), DT, compiled=compiled)
         meas = sc.measure(q)
+        near_seen += len(meas.near)
         want: dict[int, float] = {}
-        for arm in ARMS:
+        for arm in m.arms:
             robot = _every_pair(m, q, arm, False)
             ground = _every_pair(m, q, arm, True)
             best_r, best_g = min(robot, key=lambda r: r.distance_m), min(ground, key=lambda r: r.distance_m)
@@ -68,20 +100,25 @@ def test_measure_is_every_pair_within_the_watch_distance_and_each_arms_closest(c
         assert set(meas.near) == set(want), (i, watch)
         for k, r in meas.near.items():
             assert r.pair_index == k and r.distance_m == pytest.approx(want[k], abs=1e-9)
-        assert meas.min_robot_m() == min(meas.robot[a].distance_m for a in ARMS)
-        assert meas.min_ground_m() == min(meas.ground[a].distance_m for a in ARMS)
+        assert meas.min_robot_m() == min(meas.robot[a].distance_m for a in m.arms)
+        assert meas.min_ground_m() == min(meas.ground[a].distance_m for a in m.arms)
+    assert near_seen > 0    # some configuration had pairs within its watch distance
 
 
 @pytest.mark.parametrize("compiled", [None, False], ids=["default", "python"])
-def test_a_ground_pair_exactly_at_the_watch_distance_is_not_watched(compiled):
-    m, p = model_and_presets()
-    q = p.configuration("folded", "folded")
-    g = SelfCollision(m, SafetyConfig(), DT, compiled=compiled).measure(q).ground["long_arm"]
-    sc = SelfCollision(m, dataclasses.replace(SafetyConfig(), collision_watch_m=g.distance_m), DT, compiled=compiled)
-    assert g.pair_index not in sc.measure(q).near
-    sc = SelfCollision(m, dataclasses.replace(SafetyConfig(), collision_watch_m=g.distance_m + 1e-9), DT,
-                       compiled=compiled)
-    assert g.pair_index in sc.measure(q).near
+def test_a_ground_pair_exactly_at_the_watch_distance_is_not_watched(compiled, robot):
+    from tests.robots import start_configuration
+
+    m, p = robot
+    base = _safety_of(robot)
+    q = start_configuration(p, m)
+    for arm in m.arms:
+        g = SelfCollision(m, base, DT, compiled=compiled).measure(q).ground[arm]
+        sc = SelfCollision(m, dataclasses.replace(base, collision_watch_m=g.distance_m), DT, compiled=compiled)
+        assert g.pair_index not in sc.measure(q).near, arm
+        sc = SelfCollision(m, dataclasses.replace(base, collision_watch_m=g.distance_m + 1e-9), DT,
+                           compiled=compiled)
+        assert g.pair_index in sc.measure(q).near, arm
 
 
 def _fake(k: int, d: float) -> DistanceResult:
@@ -440,11 +477,12 @@ def _kernel_or_skip(m):
         pytest.skip("the compiled kernel is not built here")
 
 
-def test_the_compiled_measure_carries_each_watched_pairs_gradient():
-    m, p = model_and_presets()
+def test_the_compiled_measure_carries_each_watched_pairs_gradient(robot):
+    m, p = robot
     _kernel_or_skip(m)
-    for q in _configs(4, 41):
-        sc = SelfCollision(m, dataclasses.replace(SafetyConfig(), collision_watch_m=0.15), DT, compiled=True)
+    base = _safety_of(robot)
+    for q in _robot_configs(robot, 4, 41):
+        sc = SelfCollision(m, dataclasses.replace(base, collision_watch_m=0.15), DT, compiled=True)
         meas = sc.measure(q)
         assert meas.gradients is not None and set(meas.gradients) == set(meas.near)
         pin.computeJointJacobians(m.model, m.data, q)
@@ -454,7 +492,7 @@ def test_the_compiled_measure_carries_each_watched_pairs_gradient():
                 assert meas.gradients[k] is None
             else:
                 assert np.allclose(meas.gradients[k], g_py, rtol=0, atol=1e-9)
-    assert SelfCollision(m, SafetyConfig(), DT, compiled=False).measure(q).gradients is None
+    assert SelfCollision(m, base, DT, compiled=False).measure(q).gradients is None
 
 
 def test_dualarm_pure_python_switches_the_kernel_off():
