@@ -262,3 +262,45 @@ def test_a_reconfiguration_builds_the_new_planner_off_the_callers_thread_and_bef
         assert sw.wait_roadmap(5.0) is False and sw.planner.safety == inner   # no roadmap asked (0 nodes)
     finally:
         sw.shutdown()
+
+
+def test_a_planner_that_could_not_be_built_fails_requests_naming_why_and_the_next_request_builds_it(
+        model, presets, monkeypatch):
+    """A reconfiguration whose planner cannot be built (anything ``Walls`` did not refuse at once): each
+    request fails naming why and what to do, the old walls' planner is never used, and the build is tried again
+    with every request, so one made once the cause is gone plans inside the new walls (a PARAM_SET of the
+    same walls is "unchanged" and would not retry it)."""
+    from dataclasses import replace
+
+    import onboard.planning.switch as switch_module
+
+    real = switch_module.SwitchPlanner
+    fail = {"on": True}
+
+    def flaky(*args, **kwargs):
+        if fail["on"]:
+            raise RuntimeError("kernel out of memory")
+        return real(*args, **kwargs)
+
+    s = SafetyConfig()
+    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
+                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    monkeypatch.setattr(switch_module, "SwitchPlanner", flaky)
+    try:
+        inner = replace(s, long_arm_wall_upper_m=(1.4, *s.long_arm_wall_upper_m[1:]))
+        old = sw.planner
+        assert sw.reconfigure(inner)
+        start = presets.configuration("folded", "folded")
+        for _ in range(2):
+            sw.request(start, SwitchRequest(long_arm="extended"))
+            st = wait_until_not_planning(sw)
+            assert st.state == "failed" and "kernel out of memory" in st.reason, st.reason
+            assert "request it again" in st.reason and sw.planner is old
+        assert not sw.reconfigure(replace(inner))                   # the same walls: nothing to rebuild
+        fail["on"] = False
+        sw.request(start, SwitchRequest(long_arm="extended"))
+        st = wait_until_not_planning(sw, 30.0)
+        assert st.state in ("executing", "done"), st.reason
+        assert sw.planner is not old and sw.planner.safety == inner and sw.rebuild_error is None
+    finally:
+        sw.shutdown()

@@ -266,7 +266,8 @@ class ConfigurationSwitch:
         if planner is None:
             with self._lock:
                 if rid == self._request_id and not cancel.is_set():
-                    reason = f"{self.rebuild_error}; set the parameters again"
+                    reason = (f"{self.rebuild_error}; request it again (each request retries the build) or "
+                              "set other walls or clearances")
                     self._state, self._reason, self._error = FAILED, reason, PlanningError(reason)
             return
         for attempt in range(1 + self.config.retries):
