@@ -83,6 +83,27 @@ def decode(controlword: int) -> Command:
     return Command.NONE
 
 
+_S = State
+# (state, command) -> (new state, transition number) of CiA 402-2 figure 12, built once (a dict built on every
+# call hashed 28 enum members per drive and SYNC: the twin's largest cost after physics)
+_TRANSITIONS: dict[tuple[State, Command], tuple[State, int]] = {
+    (_S.SWITCH_ON_DISABLED, Command.SHUTDOWN): (_S.READY_TO_SWITCH_ON, 2),
+    (_S.READY_TO_SWITCH_ON, Command.SWITCH_ON): (_S.SWITCHED_ON, 3),
+    (_S.READY_TO_SWITCH_ON, Command.ENABLE_OPERATION): (_S.OPERATION_ENABLED, 34),  # 3 then 4
+    (_S.SWITCHED_ON, Command.ENABLE_OPERATION): (_S.OPERATION_ENABLED, 4),
+    (_S.OPERATION_ENABLED, Command.SWITCH_ON): (_S.SWITCHED_ON, 5),
+    (_S.SWITCHED_ON, Command.SHUTDOWN): (_S.READY_TO_SWITCH_ON, 6),
+    (_S.READY_TO_SWITCH_ON, Command.DISABLE_VOLTAGE): (_S.SWITCH_ON_DISABLED, 7),
+    (_S.READY_TO_SWITCH_ON, Command.QUICK_STOP): (_S.SWITCH_ON_DISABLED, 7),
+    (_S.OPERATION_ENABLED, Command.SHUTDOWN): (_S.READY_TO_SWITCH_ON, 8),
+    (_S.OPERATION_ENABLED, Command.DISABLE_VOLTAGE): (_S.SWITCH_ON_DISABLED, 9),
+    (_S.SWITCHED_ON, Command.DISABLE_VOLTAGE): (_S.SWITCH_ON_DISABLED, 10),
+    (_S.SWITCHED_ON, Command.QUICK_STOP): (_S.SWITCH_ON_DISABLED, 10),
+    (_S.OPERATION_ENABLED, Command.QUICK_STOP): (_S.QUICK_STOP_ACTIVE, 11),
+    (_S.QUICK_STOP_ACTIVE, Command.DISABLE_VOLTAGE): (_S.SWITCH_ON_DISABLED, 12),
+}
+
+
 def next_state(state: State, controlword: int, previous: int, quick_stop_option: int) -> tuple[State, int | None]:
     """(new state, transition number or None) for a received controlword; the drive decides the power stage."""
     if state is State.FAULT:
@@ -93,23 +114,7 @@ def next_state(state: State, controlword: int, previous: int, quick_stop_option:
         return state, None
     cmd = decode(controlword)
     s = State
-    table: dict[tuple[State, Command], tuple[State, int]] = {
-        (s.SWITCH_ON_DISABLED, Command.SHUTDOWN): (s.READY_TO_SWITCH_ON, 2),
-        (s.READY_TO_SWITCH_ON, Command.SWITCH_ON): (s.SWITCHED_ON, 3),
-        (s.READY_TO_SWITCH_ON, Command.ENABLE_OPERATION): (s.OPERATION_ENABLED, 34),  # 3 then 4
-        (s.SWITCHED_ON, Command.ENABLE_OPERATION): (s.OPERATION_ENABLED, 4),
-        (s.OPERATION_ENABLED, Command.SWITCH_ON): (s.SWITCHED_ON, 5),
-        (s.SWITCHED_ON, Command.SHUTDOWN): (s.READY_TO_SWITCH_ON, 6),
-        (s.READY_TO_SWITCH_ON, Command.DISABLE_VOLTAGE): (s.SWITCH_ON_DISABLED, 7),
-        (s.READY_TO_SWITCH_ON, Command.QUICK_STOP): (s.SWITCH_ON_DISABLED, 7),
-        (s.OPERATION_ENABLED, Command.SHUTDOWN): (s.READY_TO_SWITCH_ON, 8),
-        (s.OPERATION_ENABLED, Command.DISABLE_VOLTAGE): (s.SWITCH_ON_DISABLED, 9),
-        (s.SWITCHED_ON, Command.DISABLE_VOLTAGE): (s.SWITCH_ON_DISABLED, 10),
-        (s.SWITCHED_ON, Command.QUICK_STOP): (s.SWITCH_ON_DISABLED, 10),
-        (s.OPERATION_ENABLED, Command.QUICK_STOP): (s.QUICK_STOP_ACTIVE, 11),
-        (s.QUICK_STOP_ACTIVE, Command.DISABLE_VOLTAGE): (s.SWITCH_ON_DISABLED, 12),
-    }
-    hit = table.get((state, cmd))
+    hit = _TRANSITIONS.get((state, cmd))
     if hit is not None:
         return hit
     if state is s.QUICK_STOP_ACTIVE and cmd is Command.ENABLE_OPERATION and 5 <= quick_stop_option <= 8:
