@@ -251,3 +251,9 @@ def assert_arms_at_preset(run: ServiceRun, preset: str, tol_rad: float = 0.01) -
     for a in svc.model.description.arms:
         for j in a.joints:
             assert abs(now[j] - q[svc.model.q_index(j)]) < tol_rad, (j, now[j])
+
+
+def first_word(frame: dict) -> int | None:
+    """The first two bytes of a logged CAN frame, little endian: an RPDO1's controlword, a TPDO1's statusword."""
+    data = bytes.fromhex(frame.get("data_hex", ""))
+    return None if len(data) < 2 else int.from_bytes(data[:2], "little")

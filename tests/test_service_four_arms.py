@@ -16,7 +16,7 @@ import pytest
 from groundstation.hud_state import HudState
 from onboard.config import REPO_ROOT
 from onboard.record.tools import main as log_main
-from tests.service_harness import Operator, ServiceRun, assert_arms_at_preset
+from tests.service_harness import Operator, ServiceRun, assert_arms_at_preset, first_word
 
 pytestmark = [pytest.mark.timeout(300), pytest.mark.serial]
 
@@ -92,11 +92,6 @@ def test_the_operator_selects_the_fourth_arm_moves_it_alone_then_switches_every_
     assert log_main(["check", str(run.log_path)]) == 0, "onboard log check found violations"
 
 
-def _cw(frame: dict) -> int | None:
-    """The first two bytes of a logged frame (an RPDO1's controlword, a TPDO1's statusword), little endian."""
-    data = bytes.fromhex(frame.get("data_hex", ""))
-    return None if len(data) < 2 else int.from_bytes(data[:2], "little")
-
 
 def test_on_four_arms_a_rearm_with_a_stick_pushed_is_refused_and_the_estop_is_a_quick_stop_at_every_drive(
         tmp_path):
@@ -168,9 +163,10 @@ def test_on_four_arms_a_rearm_with_a_stick_pushed_is_refused_and_the_estop_is_a_
     log = read_log(run.log_path)
     for bus in svc.cfg.motors.buses:
         tx = [m for _, m in log.topic(f"/can/{bus}/tx")]
-        assert any(0x200 <= m["arbitration_id"] < 0x280 and (_cw(m) or 0) & 0x06 == 0x02 for m in tx), \
+        assert any(0x200 <= m["arbitration_id"] < 0x280 and (first_word(m) or 0) & 0x06 == 0x02 for m in tx), \
             f"no quick-stop controlword on bus {bus}"
-        sws = [_cw(m) for _, m in log.topic(f"/can/{bus}/rx") if 0x180 < m["arbitration_id"] < 0x200 and _cw(m)]
+        sws = [first_word(m) for _, m in log.topic(f"/can/{bus}/rx")
+               if 0x180 < m["arbitration_id"] < 0x200 and first_word(m)]
         assert any(sw & 0x6F == 0x07 for sw in sws), f"no drive on bus {bus} reported QUICK STOP ACTIVE"
         assert any(sw & 0x4F == 0x40 and sw & (1 << 14) for sw in sws), \
             f"no drive on bus {bus} reported SWITCH ON DISABLED, braked"

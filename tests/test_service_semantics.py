@@ -20,7 +20,7 @@ from pymavlink import mavutil
 from onboard.record.reader import read_log
 from onboard.record.tools import main as log_main
 from onboard.service.service_params import PARAMS
-from tests.service_harness import Operator, ServiceRun, geometry_model
+from tests.service_harness import Operator, ServiceRun, first_word, geometry_model
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.serial]
 
@@ -173,19 +173,16 @@ def test_estop_is_a_quick_stop_at_the_drives_seen_on_the_bus(run):
     log = read_log(run.log_path)
     # controlword quick stop (CiA 402: bits 0..3 = x 0 1 x, i.e. bit 2 cleared with bit 1 set) in the RPDOs
     tx = [m for _, m in log.topic("/can/arm_long/tx")]
-    qs = [m for m in tx if 0x200 <= m["arbitration_id"] < 0x280 and _cw(m) is not None and (_cw(m) & 0x06) == 0x02]
+    qs = [m for m in tx
+          if 0x200 <= m["arbitration_id"] < 0x280 and first_word(m) is not None and (first_word(m) & 0x06) == 0x02]
     assert qs, "no quick-stop controlword on the bus"
     # the drives' statuswords (TPDO1): QUICK STOP ACTIVE (xxxx xxxx x00x 0111), then SWITCH ON DISABLED
     # (x1xx 0000) with bit 14, the brake
-    sws = [_cw(m) for _, m in log.topic("/can/arm_long/rx") if 0x180 < m["arbitration_id"] < 0x200 and _cw(m)]
+    sws = [first_word(m) for _, m in log.topic("/can/arm_long/rx")
+           if 0x180 < m["arbitration_id"] < 0x200 and first_word(m)]
     assert any(sw & 0x6F == 0x07 for sw in sws), "no drive reported QUICK STOP ACTIVE"
     assert any(sw & 0x4F == 0x40 and sw & (1 << 14) for sw in sws), "no drive reported SWITCH ON DISABLED, braked"
 
-
-def _cw(frame: dict) -> int | None:
-    """The controlword of an RPDO1 frame (its first two bytes, little endian), from the logged frame."""
-    data = bytes.fromhex(frame.get("data_hex", ""))
-    return None if len(data) < 2 else int.from_bytes(data[:2], "little")
 
 
 def _refusal_named(op: Operator, name: str, since: int, timeout_s: float = 3.0) -> bool:
