@@ -43,7 +43,9 @@ SAFETY_TESTS = ["tests/test_safety_stages.py", "tests/test_safety_operator_state
                 "tests/test_safety_kill_joint_gate.py", "tests/test_safety_kill_self_collision.py",
                 "tests/test_safety_kill_supervisor.py",
                 # both paths of the collision measure (compiled kernel, Python): the Python one is not the default
-                "tests/test_safety_measure_paths.py"]
+                "tests/test_safety_measure_paths.py",
+                # the supervisor's mimic step (Baxter's fingers; nothing on ours reaches it)
+                "tests/test_safety_mimic.py"]
 # module -> the fast tests run against its mutants (no real-time, no end-to-end, no property campaigns).
 # (deadman.py, estop.py, watchdog.py were replaced by operator_state.py and removed)
 TARGETS: dict[str, list[str]] = {
