@@ -97,6 +97,17 @@ def _step(cfg: SafetyConfig, dist: float) -> float:
     return min(d, (2.0 * cfg.wall_brake_accel_m_s2 * d) ** 0.5 * DT)
 
 
+def _tool_at_x_plus(cfg: SafetyConfig, m, i: int, x_from_face: float) -> np.ndarray:
+    """Every arm's tool at INSIDE but arm ``i``'s, which is ``x_from_face`` beyond its x+ face (negative: inside);
+    x+ is asserted to be the only face near any of them."""
+    arm = m.arms[i]
+    pos = np.array([INSIDE] * len(m.arms))
+    pos[i] = [_box(cfg, arm)[1][0] + x_from_face, 0.0, 0.1]
+    assert all(_near_faces(cfg, a, p) == ([] if a != arm else ["x+"])
+               for a, p in zip(m.arms, pos, strict=True)), (arm, x_from_face)
+    return pos
+
+
 def _mask(m, *arms: str) -> np.ndarray:
     g = np.zeros(m.nq, dtype=bool)
     for a in arms:
@@ -401,11 +412,7 @@ def test_inside_the_buffer_a_requested_motion_gives_the_margin_back_and_only_the
     gap = 0.5 * WALL_BUFFER_M
     dq = np.zeros(m.nq)
     for i, arm in enumerate(m.arms):
-        hi = _box(cfg, arm)[1]
-        pos = np.array([INSIDE] * len(m.arms))
-        pos[i] = [hi[0] - gap, 0.0, 0.1]
-        assert all(_near_faces(cfg, a, p) == ([] if a != arm else ["x+"])
-                   for a, p in zip(m.arms, pos, strict=True)), arm
+        pos = _tool_at_x_plus(cfg, m, i, -gap)
         group = _mask(m, arm)
         st = SupervisorStatus()
         rows, b = w.constraints(pos, dq, group, st)      # default: no restore
@@ -422,12 +429,8 @@ def test_outside_a_wall_a_requested_motion_comes_back_by_the_buffer_per_tick_nev
     w, m, cfg = _walls(robot)
     dq = np.zeros(m.nq)
     for i, arm in enumerate(m.arms):
-        hi = _box(cfg, arm)[1]
         for excess in (0.5 * WALL_BUFFER_M, 0.003, 0.02):
-            pos = np.array([INSIDE] * len(m.arms))
-            pos[i] = [hi[0] + excess, 0.0, 0.1]
-            assert all(_near_faces(cfg, a, p) == ([] if a != arm else ["x+"])
-                       for a, p in zip(m.arms, pos, strict=True)), (arm, excess)
+            pos = _tool_at_x_plus(cfg, m, i, excess)
             group = _mask(m, arm)
             rows, b, _ = _rows(w, m, pos, dq, group)                 # no request: it may not go farther
             assert b == [0.0], (arm, excess)
@@ -439,11 +442,7 @@ def test_constraints_report_the_pushed_faces_exactly_beyond_the_allowed_step(rob
     w, m, cfg = _walls(robot)
     gap = 0.004
     for i, arm in enumerate(m.arms):
-        hi = _box(cfg, arm)[1]
-        pos = np.array([INSIDE] * len(m.arms))
-        pos[i] = [hi[0] - gap, 0.0, 0.1]
-        assert all(_near_faces(cfg, a, p) == ([] if a != arm else ["x+"])
-                   for a, p in zip(m.arms, pos, strict=True)), arm
+        pos = _tool_at_x_plus(cfg, m, i, -gap)
         group = _mask(m, arm)
         rows, b, _ = _rows(w, m, pos, np.zeros(m.nq), group)
         assert len(rows) == 1, arm
