@@ -208,12 +208,11 @@ class Supervisor:
         mimic = self.model.mimic_indices
         if not mimic:
             return dq
+        target = self.model.apply_mimic(q + dq)
         out = dq.copy()
-        for i, lead, mult, off in mimic:
-            if dq[lead] == 0.0 and dq[i] == 0.0:
-                continue
-            target = min(max(mult * (q[lead] + dq[lead]) + off, self.model.lower[i]), self.model.upper[i])
-            out[i] = target - q[i]
+        for i, lead, _, _ in mimic:
+            if dq[lead] != 0.0 or dq[i] != 0.0:
+                out[i] = target[i] - q[i]
         return out
 
     # ------------------------------------------------------------------ the tick
