@@ -4,7 +4,9 @@ as margins (0.05 m robot, 0.03 m ground), walls included, by each implementation
 commit 361dfbc as the A/B baseline (its ``StateValidity.is_clear``, run from a ``git archive`` snapshot in a
 subprocess on the same configurations).
 
-Run: ``./run bench model`` (or ``python -m bench.bench_model``).
+Run: ``./run bench model`` (or ``python -m bench.bench_model``); another robot:
+``./run bench --config models/baxter/robot.toml model`` (its first arm's figures, every arm's for "all arms"; no
+A/B baseline: the old code knew only ours).
 """
 
 from __future__ import annotations
@@ -13,12 +15,14 @@ import itertools
 
 import numpy as np
 
+from bench.robots import BenchRobot, load
 from bench.stats import print_row, summary_us, time_calls
-from onboard.model import ARMS, RobotModel
 
 
-def main(n: int = 3000) -> dict:
-    model = RobotModel()
+def main(n: int = 3000, config: str | None = None) -> dict:
+    robot = load(config)
+    model = robot.model
+    arm0 = model.arms[0]
     rng = np.random.default_rng(0)
     qs = [model.random_q(rng) for _ in range(64)]
     it = iter(range(10**9))
@@ -28,24 +32,24 @@ def main(n: int = 3000) -> dict:
 
     res = {}
     res["fk_all_frames"] = summary_us(time_calls(lambda: model.forward(q()), n))
-    res["fk_min_distance_long_arm_vs_robot"] = summary_us(time_calls(lambda: model.min_distance(q(), "long_arm"), n))
-    res["fk_min_distance_long_arm_vs_ground"] = summary_us(
-        time_calls(lambda: model.min_distance(q(), "long_arm", ground=True), n))
+    res[f"fk_min_distance_{arm0}_vs_robot"] = summary_us(time_calls(lambda: model.min_distance(q(), arm0), n))
+    res[f"fk_min_distance_{arm0}_vs_ground"] = summary_us(
+        time_calls(lambda: model.min_distance(q(), arm0, ground=True), n))
 
     def both() -> None:
         qq = q()
-        for arm in ARMS:
+        for arm in model.arms:
             model.min_distance(qq, arm)
             model.min_distance(qq, arm, ground=True)
 
-    res["fk_min_distance_both_arms_all_pairs"] = summary_us(time_calls(both, n))
-    pairs = {a: len(model.group_pairs[a]) for a in ARMS}
-    print(f"model (pairs checked per arm: {pairs}; baseline = FK alone)")
+    res["fk_min_distance_both_arms_all_pairs"] = summary_us(time_calls(both, n))   # every arm
+    pairs = {a: len(model.group_pairs[a]) for a in model.arms}
+    print(f"model {robot.name} (pairs checked per arm: {pairs}; baseline = FK alone)")
     base = res["fk_all_frames"]["median_us"]
     for k, v in res.items():
         print_row(k, v, f"x{v['median_us'] / base:6.1f} FK")
     res["pairs_per_arm"] = pairs
-    res["validity"] = validity(model, n)
+    res["validity"] = validity(robot, n)
     return res
 
 
@@ -105,23 +109,22 @@ def _ompl_callback(fc, dim: int):
     return callback
 
 
-def validity(model: RobotModel, n: int) -> dict:
+def validity(rb: BenchRobot, n: int) -> dict:
     """Each validity implementation on the same seeded configurations inside the walls (valid ones: every
     pair is looked at, the worst case) and on uniform random ones (what a search mostly sees)."""
     import pinocchio as pin
 
-    from onboard.model import Presets
     from onboard.model.collision_check import CompiledClearanceCheck, PythonClearanceCheck, planner_pairs
     from onboard.model.native.build import load_kernel
     from onboard.planning.rrt_connect import ob
-    from onboard.safety.config import SafetyConfig
     from onboard.safety.walls import Walls
 
-    s = SafetyConfig()
+    model = rb.model
+
+    s = rb.safety
     thr, gthr = s.threshold_m, s.ground_threshold_m
     walls = Walls(model, s, 0.005)
-    presets = Presets(model)
-    base = presets.configuration("folded", "folded")
+    base = rb.start
     idx = model.planning_q_indices
     rng = np.random.default_rng(14)
     exact_ok = []
@@ -167,9 +170,9 @@ def validity(model: RobotModel, n: int) -> dict:
         compiled = CompiledClearanceCheck(model, walls).use(thr, gthr)
         impls["compiled kernel (collision_check.py), Python call"] = compiled.check
     res: dict = {}
-    print(f"validity, both arms, {len(robot) + len(ground)} pairs, margins {thr} / {gthr} m, walls "
+    print(f"validity, every arm, {len(robot) + len(ground)} pairs, margins {thr} / {gthr} m, walls "
           f"{[f for _, f in walls.frames]} (baseline = {BASELINE}'s StateValidity.is_clear, same states)")
-    base_us = {k: _baseline_us(v) for k, v in sets.items()}
+    base_us = {k: _baseline_us(v) if rb.ours else None for k, v in sets.items()}
     for name, qs in sets.items():
         b = base_us[name]
         if b is not None:

@@ -23,10 +23,12 @@ an independent exact dense re-check at 0.5 deg or do not start at the start and 
 
     python -m bench.bench_planner            # 500 + 300 queries, about 10 minutes on 2 cores
     python -m bench.bench_planner 40 40 10   # quick: thresholds, walls, planner comparison
+    ./run bench --config models/baxter/robot.toml planner   # another robot (every arm; no A/B baseline)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -39,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.model import Presets, RobotModel
+from bench.robots import BenchRobot, load
 from onboard.planning import PlannerConfig, PlanningError, SwitchPlanner, SwitchRequest
 from onboard.planning.dense_validation import validate_dense
 from onboard.planning.errors import GoalNotConnectedError
@@ -53,14 +55,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 # ---------------------------------------------------------------------- query sets
-def queries(model: RobotModel, presets: Presets, planner: SwitchPlanner, n: int) -> list[tuple]:
+def queries(robot: BenchRobot, planner: SwitchPlanner, n: int) -> list[tuple]:
+    model, presets = robot.model, robot.presets
     rng = np.random.default_rng(SEED)
-    names = [(a, b) for a in presets.names("long_arm") for b in presets.names("short_arm")]
-    base = presets.configuration("folded", "folded")
+    names = robot.preset_combinations()
+    base = robot.start
     out = []
     for k in range(n):
         if k % 2 == 0:  # preset <-> random, alternating direction
-            p = presets.configuration(*names[(k // 2) % len(names)])
+            p = presets.full_configuration(names[(k // 2) % len(names)])
             r = random_safe_configuration(model, planner.validity, rng, base)
             out.append(("preset-random", p, r) if (k // 2) % 2 == 0 else ("random-preset", r, p))
         else:
@@ -70,7 +73,7 @@ def queries(model: RobotModel, presets: Presets, planner: SwitchPlanner, n: int)
     return out
 
 
-def teleop_states(model: RobotModel, presets: Presets, safety, n_states: int, seed: int = SEED,
+def teleop_states(robot: BenchRobot, safety, n_states: int, seed: int = SEED,
                   dt_s: float = 0.01, snapshot_s: float = 1.0, session_s: float = 6.0) -> list[np.ndarray]:
     """Configurations an operator reaches: teleop sessions under the supervisor from every preset pair,
     a snapshot of the supervised setpoint every ``snapshot_s`` (at rest: deadman released first)."""
@@ -79,15 +82,17 @@ def teleop_states(model: RobotModel, presets: Presets, safety, n_states: int, se
     from onboard.teleop.controller import TeleopController
     from onboard.teleop.operator_input import OperatorInput
 
+    model, presets = robot.model, robot.presets
     rng = np.random.default_rng(seed)
-    pairs = [(a, b) for a in presets.names("long_arm") for b in presets.names("short_arm")]
+    pairs = robot.preset_combinations()
     out: list[np.ndarray] = []
     session = 0
     while len(out) < n_states:
-        start = presets.configuration(*pairs[session % len(pairs)])
+        start = presets.full_configuration(pairs[session % len(pairs)])
         session += 1
         sup = Supervisor(model, safety, dt_s)
-        tel = TeleopController(model, presets, TeleopConfig(), dt_s)
+        tel = TeleopController(model, presets, dataclasses.replace(TeleopConfig(), initial_arm=model.arms[0]),
+                               dt_s)
         sup.seed(start)
         t, seq = 0.0, 0
 
@@ -120,14 +125,15 @@ def teleop_states(model: RobotModel, presets: Presets, safety, n_states: int, se
     return out
 
 
-def walled_queries(presets: Presets, states: list[np.ndarray], seed: int = SEED) -> list[tuple[str, np.ndarray, dict]]:
-    """Each reached state to a preset pair (cycling) or, every other one, a seeded random reachable one."""
-    pairs = [(a, b) for a in presets.names("long_arm") for b in presets.names("short_arm")]
+def walled_queries(robot: BenchRobot, states: list[np.ndarray], seed: int = SEED
+                   ) -> list[tuple[str, np.ndarray, dict]]:
+    """Each reached state to a preset combination (cycling) or, every other one, a seeded random reachable
+    one."""
+    pairs = robot.preset_combinations()
     out = []
     for k, q in enumerate(states):
         if k % 2 == 0:
-            a, b = pairs[(k // 2) % len(pairs)]
-            out.append(("to-preset", q, {"long_arm": a, "short_arm": b}))
+            out.append(("to-preset", q, {"presets": pairs[(k // 2) % len(pairs)]}))
         else:
             out.append(("to-random-reachable", q, {"random_seed": seed + k}))
     return out
@@ -282,24 +288,25 @@ def baseline(starts: list[np.ndarray], goals: list[np.ndarray], walls: bool) -> 
 
 
 # ---------------------------------------------------------------------- main
-def main(n_queries: int = 500, n_walls: int = 300, n_compare: int = 100, ab: bool = True) -> dict:
-    from onboard.safety.config import SafetyConfig
-
-    model = RobotModel()
-    presets = Presets(model)
+def main(n_queries: int = 500, n_walls: int = 300, n_compare: int = 100, ab: bool = True,
+         config: str | None = None) -> dict:
+    robot = load(config)
+    model, presets = robot.model, robot.presets
+    ab = ab and robot.ours          # the old code knew only our robot
     config = PlannerConfig()
     res: dict = {}
 
     # 1. thresholds only
     planner = SwitchPlanner(model, presets, config)
-    qs = queries(model, presets, planner, max(n_queries, n_compare))
+    qs = queries(robot, planner, max(n_queries, n_compare))
     items = [(k, a, {"goal_q": b}) for k, a, b in qs]
     if n_queries:
         r1 = run_block(planner, items[:n_queries])
         b1 = baseline([a for _, a, _ in qs[:n_queries]], [b for _, _, b in qs[:n_queries]], walls=False) if ab \
             else None
-        print_block(f"planner, thresholds only: {n_queries} queries (seed {SEED}), budget {config.budget_s} s, "
-                    f"{config.algorithm}, validity: {type(planner.validity.check).__name__}", r1, b1)
+        print_block(f"planner on {robot.name}, thresholds only: {n_queries} queries (seed {SEED}), "
+                    f"budget {config.budget_s} s, {config.algorithm}, "
+                    f"validity: {type(planner.validity.check).__name__}", r1, b1)
         res["thresholds_only"] = {k: v for k, v in r1.items() if not k.startswith("_")}
         res["thresholds_only_baseline"] = {k: v for k, v in (b1 or {}).items() if k != "per_query_total_ms"}
 
@@ -319,7 +326,7 @@ def main(n_queries: int = 500, n_walls: int = 300, n_compare: int = 100, ab: boo
     if not n_walls:
         return res
     # 3. inside the walls, as the service plans
-    safety = SafetyConfig()
+    safety = robot.safety
     wp = SwitchPlanner(model, presets, config, safety.threshold_m, safety.ground_threshold_m, safety)
     t0 = time.perf_counter()
     rm = wp.build_roadmap()
@@ -328,10 +335,10 @@ def main(n_queries: int = 500, n_walls: int = 300, n_compare: int = 100, ab: boo
           f"components (largest {sorted(rm.component_sizes.values())[-2:]}), built in {rm.build_s:.1f} s "
           f"from {rm.samples} samples; this start-up took {load_s:.2f} s (cache: a load)")
     t0 = time.perf_counter()
-    states = teleop_states(model, presets, safety, n_walls)
+    states = teleop_states(robot, safety, n_walls)
     print(f"{len(states)} reachable starts from teleop sessions under the supervisor "
           f"({time.perf_counter() - t0:.0f} s)")
-    witems = walled_queries(presets, states)
+    witems = walled_queries(robot, states)
     r3 = run_block(wp, witems)
     ok3 = [(it[1], g) for it, g in zip(witems, r3["_goals"], strict=True) if g is not None]
     b3 = baseline([a for a, _ in ok3], [g for _, g in ok3], walls=True) if ab and ok3 else None
@@ -343,7 +350,7 @@ def main(n_queries: int = 500, n_walls: int = 300, n_compare: int = 100, ab: boo
 
     # 4. goals drawn without the reachability filter
     rng = np.random.default_rng(SEED + 1)
-    n4 = max(10, n_walls // 3)
+    n4 = min(len(states), max(10, n_walls // 3))
     goals4 = [random_safe_configuration(model, wp.validity, rng, states[k]) for k in range(n4)]
     items4 = [("to-random-unfiltered", states[k], {"goal_q": goals4[k]}) for k in range(n4)]
     r4 = run_block(wp, items4)

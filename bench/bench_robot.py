@@ -36,9 +36,10 @@ def _load(config: str | None):
     return cfg, m, Presets(m, cfg.model.path(cfg.model.presets))
 
 
-def _tick_scene(cfg, m, presets, n: int, wall_x: float | None) -> np.ndarray:
+def _tick_scene(cfg, m, presets, n: int, wall_x: float | None, dt: float = DT) -> np.ndarray:
     """Ticks of a Cartesian push of the first arm from its first preset; with ``wall_x`` its box's front face
-    is put that far ahead of the start, so the pushed tool is held at the wall (contact)."""
+    is put that far ahead of the start, so the pushed tool is held at the wall (contact, after 1 s of
+    pushing)."""
     arm = m.arms[0]
     names = {a: presets.names(a)[0] for a in m.arms}
     q0 = presets.full_configuration(names)
@@ -53,20 +54,20 @@ def _tick_scene(cfg, m, presets, n: int, wall_x: float | None) -> np.ndarray:
             safety = dataclasses.replace(safety, arm_walls={**safety.arm_walls, arm: box})
         else:
             safety = dataclasses.replace(safety, **{f"{arm}_wall_upper_m": (x0 + wall_x, hi[1], hi[2])})
-    sup = Supervisor(m, safety, DT)
-    tel = TeleopController(m, presets, dataclasses.replace(TeleopConfig(), initial_arm=arm), DT)
+    sup = Supervisor(m, safety, dt)
+    tel = TeleopController(m, presets, dataclasses.replace(TeleopConfig(), initial_arm=arm), dt)
     sup.seed(q0)
     sup.operator.arm(255, OperatorInput(stamp_s=0.0))
     state = {"t": 0.0, "seq": 0}
 
     def tick() -> None:
-        state["t"] += DT
+        state["t"] += dt
         state["seq"] += 1
         inp = OperatorInput(stamp_s=state["t"], x=0.5 if state["seq"] > 3 else 0.0,
                             held=frozenset({"deadman"}) if state["seq"] > 1 else frozenset(), seq=state["seq"])
         sup.tick(tel.step(inp, sup.q_setpoint), inp, state["t"], 0.1)
 
-    for _ in range(200 if wall_x is not None else 20):   # contact: pushed against the wall first
+    for _ in range(round(1.0 / dt) if wall_x is not None else 20):   # contact: pushed against the wall first
         tick()
     return time_calls(tick, n, warmup=0)
 

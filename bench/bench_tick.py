@@ -5,7 +5,9 @@ check).
 Two scenes at 1 kHz: free motion (Cartesian push, nothing near) and a contact scene (the long arm held at the
 short arm, every tick limited, with the final-check fall-back). Baselines in the same run: FK alone and
 the exact all-pairs distance of both arms (robot + ground), to give the ratio.
-Run: ``python -m bench.bench_tick``.
+Run: ``python -m bench.bench_tick``. Another robot (``./run bench --config FILE tick``): its first arm pushed
+from its first preset (free motion) and held at its wall moved 5 cm ahead of the tool (contact), as
+``bench_robot.py`` does, at the same 1 ms.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from bench.robots import load
 from bench.stats import print_row, summary_us, time_calls
 from onboard.model import RobotModel
 from onboard.model.collision_check import CompiledMeasure
@@ -49,11 +52,10 @@ def _scene(model: RobotModel, presets: Presets, warm_ticks: int, x: float, n: in
     return time_calls(tick, n, warmup=0)
 
 
-def main(n: int = 3000) -> dict:
+def main(n: int = 3000, config: str | None = None) -> dict:
     t0 = time.perf_counter()
-    model = RobotModel()
-    presets = Presets(model)
-    q = presets.configuration("folded", "folded")
+    robot = load(config)
+    model, presets, q = robot.model, robot.presets, robot.start
     res = {}
     res["baseline_fk"] = summary_us(time_calls(lambda: model.forward(q), n))
 
@@ -64,14 +66,14 @@ def main(n: int = 3000) -> dict:
 
     def distances() -> None:
         qq = qs[next(it) % 2]
-        for arm in ("long_arm", "short_arm"):
+        for arm in model.arms:
             model.min_distance(qq, arm)
             model.min_distance(qq, arm, ground=True)
 
     res["baseline_all_pair_distances_both_arms"] = summary_us(time_calls(distances, n))
     # the supervisor's collision measure of one configuration: the Python path (SelfCollision.measure, plus the
     # gradient of every watched pair) against the compiled one (one vk_measure call, gradients included)
-    cfg = SafetyConfig()
+    cfg = robot.safety
     sc = SelfCollision(model, cfg, 0.005, compiled=False)
 
     def measure_python() -> None:
@@ -90,10 +92,17 @@ def main(n: int = 3000) -> dict:
             time_calls(lambda: cm.measure_arrays(qs[next(it) % 2], cfg.collision_watch_m), n))
         sc_c = SelfCollision(model, cfg, 0.005, compiled=True)
         res["collision_measure_compiled_as_results"] = summary_us(time_calls(lambda: sc_c.measure(qs[next(it) % 2]), n))
-    res["tick_free_motion"] = summary_us(_scene(model, presets, 50, 0.6, n))
-    # long arm held at the short arm after 3.5 s of pushing
-    res["tick_in_contact"] = summary_us(_scene(model, presets, 3500, 1.0, n))
-    print("one full tick: teleop + supervisor (both arms, all pairs, final exact check), dt = 1 ms")
+    if robot.ours:
+        res["tick_free_motion"] = summary_us(_scene(model, presets, 50, 0.6, n))
+        # long arm held at the short arm after 3.5 s of pushing
+        res["tick_in_contact"] = summary_us(_scene(model, presets, 3500, 1.0, n))
+    else:
+        from bench.bench_robot import _tick_scene
+
+        res["tick_free_motion"] = summary_us(_tick_scene(robot.config, model, presets, n, None, dt=0.001))
+        res["tick_in_contact"] = summary_us(_tick_scene(robot.config, model, presets, n, 0.05, dt=0.001))
+    print(f"one full tick on {robot.name}: teleop + supervisor (every arm, all pairs, final exact check), "
+          "dt = 1 ms")
     for k, v in res.items():
         extra = ""
         if k.startswith("tick"):
