@@ -1,7 +1,11 @@
-"""Configuration switches: presets for each arm and both, preset -> random safe -> preset (paper 5.3), every
-executed path re-checked densely; and each bad request's named error."""
+"""Configuration switches: presets for each arm and all arms, a locked arm that never moves, preset -> random safe
+-> preset (paper 5.3), every executed path re-checked densely; and each bad request's named error. On each robot
+the suite runs on (``robot``): the arms, presets and vector length are the robot's own, and the poses a test
+needs (a goal or start in collision, a straight motion that is blocked) are searched, seeded, with the model's
+own distance queries."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -22,6 +26,7 @@ from onboard.planning.dense_validation import validate_dense
 from onboard.planning.executor import ExecutorState, TrajectoryExecutor
 from onboard.planning.random_configuration import random_safe_configuration
 from onboard.planning.rrt_connect import PLANNERS, seed_ompl
+from tests.robots import load_robot, start_configuration
 
 HALF_DEG = math.radians(0.5)
 DT_S = 0.01
@@ -31,11 +36,35 @@ seed_ompl(4)  # effective when no OMPL random number was drawn before in this pr
 
 
 @pytest.fixture(scope="module")
+def model(robot):
+    return robot[0]
+
+
+@pytest.fixture(scope="module")
+def presets(robot):
+    return robot[1]
+
+
+@pytest.fixture(scope="module")
 def planner(model, presets):
     # the budget that counts is in validity checks (the same on a loaded machine); the 30 s only backs it up
     pl = SwitchPlanner(model, presets, PlannerConfig(budget_s=30.0))
     pl.max_states = 200_000
     return pl
+
+
+def is_ours(model) -> bool:
+    return model is load_robot("dualarm")[0]
+
+
+def start_names(model, presets) -> dict[str, str]:
+    """Each arm's start preset (ours: folded)."""
+    return {a: presets.start(a) for a in model.arms}
+
+
+def second_names(model, presets) -> dict[str, str]:
+    """Each arm's first preset other than its start one (ours: extended)."""
+    return {a: next(n for n in presets.in_order(a) if n != presets.start(a)) for a in model.arms}
 
 
 def execute(planner, path) -> np.ndarray:
@@ -68,60 +97,128 @@ def assert_executed_path_is_safe(planner, path, goal):
     assert np.all(v <= planner.config.velocity_scaling * planner.model.velocity_limit + 1e-6)
 
 
-@pytest.mark.parametrize("arm", ["long_arm", "short_arm", "both"])
-@pytest.mark.parametrize("direction", [("folded", "extended"), ("extended", "folded")])
-def test_folded_extended_switch_is_collision_free(planner, presets, arm, direction):
-    a, b = direction
-    start = presets.configuration(a, a)
-    if arm == "both":
-        request = SwitchRequest(long_arm=b, short_arm=b)
-    else:
-        request = SwitchRequest(**{arm: b})
-    path = planner.plan(start, request)
-    goal = presets.configuration(b if arm != "short_arm" else a, b if arm != "long_arm" else a)
-    assert np.allclose(path.goal, goal)
-    assert path.dense.ok and path.dense.min_robot_distance_m >= 0.05
-    assert_executed_path_is_safe(planner, path, goal)
+def switch_cases(model, presets, moving: str, direction: str) -> list[tuple[str, dict[str, str], dict[str, str]]]:
+    """(what, start presets, requested presets): ``moving`` "each arm": every arm alone, to each of its other
+    presets ("there": the others in their start presets) and back to its start preset ("back": from there);
+    "all arms": every arm at once, from the start presets to the second ones or back."""
+    start = start_names(model, presets)
+    if moving == "all arms":
+        second = second_names(model, presets)
+        return [("all arms", start, second) if direction == "there" else ("all arms", second, start)]
+    out = []
+    for a in model.arms:
+        for n in presets.in_order(a):
+            if n == start[a]:
+                continue
+            if direction == "there":
+                out.append((f"{a} {start[a]} -> {n}", start, {a: n}))
+            else:
+                out.append((f"{a} {n} -> {start[a]}", {**start, a: n}, {a: start[a]}))
+    return out
 
 
-def test_locked_arm_does_not_move(planner, presets, model):
-    start = presets.configuration("folded", "folded")
-    path = planner.plan(start, SwitchRequest(short_arm="extended", lock="long_arm"))
-    idx = model.arm_q_indices["long_arm"]
-    executed = execute(planner, path)
-    assert np.all(executed[:, idx] == start[idx])
-    assert np.allclose(executed[-1], presets.configuration("folded", "extended"))
+@pytest.mark.parametrize("moving", ["each arm", "all arms"])
+@pytest.mark.parametrize("direction", ["there", "back"])
+def test_preset_switch_is_collision_free(planner, model, presets, moving, direction):
+    for what, first, asked in switch_cases(model, presets, moving, direction):
+        start = presets.full_configuration(first)
+        path = planner.plan(start, SwitchRequest(presets=asked))
+        goal = presets.full_configuration({**first, **asked})
+        assert np.allclose(path.goal, goal), what
+        assert path.dense.ok and path.dense.min_robot_distance_m >= 0.05, what
+        assert_executed_path_is_safe(planner, path, goal)
 
 
-def test_preset_to_random_safe_to_preset_over_seeded_configurations(planner, presets, model):
+def test_ours_long_arm_and_short_arm_keywords_are_the_presets_mapping():
+    """Ours only: ``long_arm=`` / ``short_arm=`` ask what ``presets={...}`` asks for our robot's two arms."""
+    m, p = load_robot("dualarm")
+    pl = SwitchPlanner(m, p, PlannerConfig(budget_s=30.0))
+    pl.max_states = 200_000
+    start = p.configuration("folded", "folded")
+    path = pl.plan(start, SwitchRequest(long_arm="extended", short_arm="folded"))
+    assert np.allclose(path.goal, p.configuration("extended", "folded"))
+    assert_executed_path_is_safe(pl, path, p.configuration("extended", "folded"))
+
+
+def blocked_single_arm_motion(planner, model, presets, arm, seed):
+    """A start and goal that differ only in ``arm``'s joints, both clear (with the planner's pad), whose straight
+    motion is not: a path must go around (seeded; exact distances at 9 points of the segment)."""
+    base = start_configuration(presets, model)
+    idx = model.arm_q_indices[arm]
+    rng = np.random.default_rng(seed)
+
+    def sample():
+        while True:
+            q = base.copy()
+            q[idx] = rng.uniform(model.lower[idx] + 0.02, model.upper[idx] - 0.02)
+            if planner.validity.is_clear(q, 0.005, 0.005):
+                return q
+
+    for _ in range(2000):
+        a, b = sample(), sample()
+        if any(planner.validity.violation(a + s * (b - a)) is not None for s in np.linspace(0.1, 0.9, 9)):
+            return a, b
+    raise AssertionError(f"no blocked straight motion of {arm} in 2000 pairs")
+
+
+def test_locked_arm_does_not_move(planner, model, presets):
+    """Lock the first arm, move the last one, each time to a preset (a straight motion on these robots) and to a
+    goal whose straight motion is blocked (a path that goes around: without the lock the search would move the
+    locked arm too)."""
+    if len(model.arms) < 2:
+        pytest.skip("one arm: no other arm to lock")
+    lock, moving = model.arms[0], model.arms[-1]
+    idx = model.arm_q_indices[lock]
+    start = start_configuration(presets, model)
+    to_preset = presets.full_configuration(
+        {**start_names(model, presets), moving: second_names(model, presets)[moving]}
+    )
+    around = blocked_single_arm_motion(planner, model, presets, moving, 11)
+    for what, (q0, goal) in (("to a preset", (start, to_preset)), ("around", around)):
+        path = planner.plan(q0, SwitchRequest(goal_q=goal, lock=lock))
+        executed = execute(planner, path)
+        assert np.all(executed[:, idx] == q0[idx]), f"{what}: {lock} moved"
+        assert np.allclose(executed[-1], goal), what
+        if what == "around":
+            assert len(path.waypoints) > 2
+
+
+def test_preset_to_random_safe_to_preset_over_seeded_configurations(planner, model, presets):
+    """Ours: 8 rounds; the other robots (a longer search on Baxter's meshes): 4."""
     rng = np.random.default_rng(20261212)
-    names = ["folded", "extended"]
-    for k in range(8):
+    names = [start_names(model, presets), second_names(model, presets)]
+    for k in range(8 if is_ours(model) else 4):
         first = names[k % 2]
         last = names[(k + 1) % 2]
-        start = presets.configuration(first, first)
+        start = presets.full_configuration(first)
         q_random = random_safe_configuration(model, planner.validity, rng, start)
         to_random = planner.plan(start, SwitchRequest(goal_q=q_random))
         assert_executed_path_is_safe(planner, to_random, q_random)
-        back = planner.plan(q_random, SwitchRequest(long_arm=last, short_arm=last))
-        assert_executed_path_is_safe(planner, back, presets.configuration(last, last))
+        back = planner.plan(q_random, SwitchRequest(presets=last))
+        assert_executed_path_is_safe(planner, back, presets.full_configuration(last))
 
 
 # ---------------------------------------------------------------------- bad requests: named errors, no motion
-def test_unknown_preset_is_refused(planner, presets):
-    with pytest.raises(UnknownPresetRequestError, match="no preset 'stowed' for long_arm"):
-        planner.plan(presets.configuration("folded", "folded"), SwitchRequest(long_arm="stowed"))
+def test_unknown_preset_is_refused(planner, model, presets):
+    start = start_configuration(presets, model)
+    for arm in model.arms:
+        with pytest.raises(UnknownPresetRequestError, match=f"no preset 'no_such_preset' for {arm}"):
+            planner.plan(start, SwitchRequest(presets={arm: "no_such_preset"}))
 
 
-def test_goal_outside_limits_is_refused_naming_the_joint(planner, presets, model):
-    start = presets.configuration("folded", "folded")
-    goal = start.copy()
-    goal[model.q_index("long_arm_elbow")] = model.upper[model.q_index("long_arm_elbow")] + 0.1
-    with pytest.raises(GoalOutsideLimitsError, match="long_arm_elbow"):
-        planner.plan(start, SwitchRequest(goal_q=goal))
+def test_goal_outside_limits_is_refused_naming_the_joint(planner, model, presets):
+    """Every arm joint, above its upper limit and below its lower one."""
+    start = start_configuration(presets, model)
+    for i in model.planning_q_indices:
+        for value in (model.upper[i] + 0.1, model.lower[i] - 0.1):
+            goal = start.copy()
+            goal[i] = value
+            with pytest.raises(GoalOutsideLimitsError, match=rf"{re.escape(model.joint_names[i])} = "):
+                planner.plan(start, SwitchRequest(goal_q=goal))
 
 
 def in_collision_configuration(planner, model, base, seed):
+    """A seeded configuration (every arm joint uniform in its limits) nearer than the threshold to the robot."""
     rng = np.random.default_rng(seed)
     idx = model.planning_q_indices
     while True:
@@ -132,52 +229,68 @@ def in_collision_configuration(planner, model, base, seed):
             return q, bad
 
 
-def test_goal_in_collision_is_refused(planner, presets, model):
-    start = presets.configuration("folded", "folded")
+def test_goal_in_collision_is_refused(planner, model, presets):
+    start = start_configuration(presets, model)
     goal, bad = in_collision_configuration(planner, model, start, 5)
-    with pytest.raises(GoalInCollisionError, match=bad.body_arm):
+    with pytest.raises(GoalInCollisionError, match=re.escape(f"{bad.body_arm} - {bad.body_other}")):
         planner.plan(start, SwitchRequest(goal_q=goal))
 
 
-def test_start_in_collision_is_refused_naming_the_pair(planner, presets, model):
-    base = presets.configuration("folded", "folded")
+def test_start_in_collision_is_refused_naming_the_pair(planner, model, presets):
+    base = start_configuration(presets, model)
     start, bad = in_collision_configuration(planner, model, base, 6)
     with pytest.raises(StartInCollisionError) as info:
-        planner.plan(start, SwitchRequest(long_arm="folded", short_arm="folded"))
+        planner.plan(start, SwitchRequest(presets=start_names(model, presets)))
     assert info.value.pair == bad.pair
+    assert abs(info.value.distance_m - bad.distance_m) < 1e-9
     assert bad.body_arm in str(info.value) and bad.body_other in str(info.value)
 
 
-def test_no_path_within_the_budget_is_reported(planner, presets):
-    start = presets.configuration("folded", "folded")
+def test_no_path_within_the_budget_is_reported(planner, model, presets):
+    start = start_configuration(presets, model)
     with pytest.raises(NoPathFoundError, match="within 0.00 s"):
-        planner.plan(start, SwitchRequest(long_arm="extended", short_arm="extended"), budget_s=0.0)
+        planner.plan(start, SwitchRequest(presets=second_names(model, presets)), budget_s=0.0)
 
 
-def test_cancelled_request_raises_cancelled(planner, presets):
-    start = presets.configuration("folded", "folded")
+def test_cancelled_request_raises_cancelled(planner, model, presets):
+    start = start_configuration(presets, model)
     with pytest.raises(PlanningCancelledError):
-        planner.plan(start, SwitchRequest(long_arm="extended"), should_stop=lambda: True)
+        planner.plan(start, SwitchRequest(presets=second_names(model, presets)), should_stop=lambda: True)
 
 
-@pytest.mark.parametrize("bad", [np.zeros(3), np.full(16, np.nan)])
-def test_malformed_start_vector_is_refused(planner, bad):
-    with pytest.raises(BadSwitchRequestError):
-        planner.plan(bad, SwitchRequest(long_arm="folded"))
+def test_malformed_start_vector_is_refused(planner, model, presets):
+    """The robot's own length less or more one, the arm joints alone, and NaN or infinity at the right length;
+    the same request with the start itself is planned (nothing to do)."""
+    arm = model.arms[0]
+    request = SwitchRequest(presets={arm: presets.start(arm)})
+    start = start_configuration(presets, model)
+    for n in (model.nq - 1, model.nq + 1, len(model.planning_q_indices)):
+        with pytest.raises(
+            BadSwitchRequestError,
+            match=rf"start configuration has shape \({n},\); expected "
+            rf"\({model.nq},\)",
+        ):
+            planner.plan(np.zeros(n), request)
+    for value in (np.nan, np.inf):
+        bad = start.copy()
+        bad[model.arm_q_indices[arm][0]] = value
+        with pytest.raises(BadSwitchRequestError, match="NaN or infinity"):
+            planner.plan(bad, request)
+    assert np.array_equal(planner.plan(start, request).goal, start)
 
 
-def test_locked_arm_with_a_goal_for_it_is_refused(planner, presets):
-    with pytest.raises(BadSwitchRequestError, match="locked"):
-        planner.plan(
-            presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended", lock="long_arm")
-        )
+def test_locked_arm_with_a_goal_for_it_is_refused(planner, model, presets):
+    start = start_configuration(presets, model)
+    for arm, other in second_names(model, presets).items():
+        with pytest.raises(BadSwitchRequestError, match=f"{arm} is locked"):
+            planner.plan(start, SwitchRequest(presets={arm: other}, lock=arm))
 
 
 def test_a_search_budget_in_validity_checks_ends_the_search(model, presets):
     pl = SwitchPlanner(model, presets, PlannerConfig(budget_s=30.0, retries=0))
-    pl.max_states = 20   # fewer than one straight motion between the presets needs
+    pl.max_states = 20  # fewer than one straight motion between the presets needs
     with pytest.raises(NoPathFoundError, match="1 attempt"):
-        pl.plan(presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended", short_arm="extended"))
+        pl.plan(start_configuration(presets, model), SwitchRequest(presets=second_names(model, presets)))
 
 
 def test_the_pure_python_validity_plans_the_same_switches(model, presets):
@@ -188,19 +301,21 @@ def test_the_pure_python_validity_plans_the_same_switches(model, presets):
     pl = SwitchPlanner(model, presets, PlannerConfig(budget_s=60.0))
     pl.max_states = 200_000
     pl.validity = StateValidity(model, 0.05, 0.02, None, check=PythonClearanceCheck(model))
-    start = presets.configuration("folded", "folded")
-    path = pl.plan(start, SwitchRequest(long_arm="extended", short_arm="extended"))
-    assert_executed_path_is_safe(pl, path, presets.configuration("extended", "extended"))
+    start = start_configuration(presets, model)
+    second = second_names(model, presets)
+    path = pl.plan(start, SwitchRequest(presets=second))
+    assert_executed_path_is_safe(pl, path, presets.full_configuration(second))
 
 
 @pytest.mark.parametrize("algorithm", sorted(PLANNERS))
 def test_every_offered_planner_returns_a_path_from_the_start_to_the_goal_or_none(model, presets, algorithm):
-    """(AORRTC reported "Invalid goal" with a one-state "solution" at the goal: it must not become a path.)"""
+    """(AORRTC reported "Invalid goal" with a one-state "solution" at the goal: it must not become a path.) Ours:
+    3 seeded goals; the other robots 1 (Baxter's 14 joints and meshes: up to 2 s a goal)."""
     pl = SwitchPlanner(model, presets, PlannerConfig(algorithm=algorithm, budget_s=30.0))
     pl.max_states = 50_000
     rng = np.random.default_rng(20261212)
-    start = presets.configuration("folded", "folded")
-    for _ in range(3):
+    start = start_configuration(presets, model)
+    for _ in range(3 if is_ours(model) else 1):
         goal = random_safe_configuration(model, pl.validity, rng, start)
         try:
             path = pl.plan(start, SwitchRequest(goal_q=goal))
