@@ -1,11 +1,14 @@
 """The configuration switch in the control loop: planning never blocks the caller, progress and result are
-observable, and execution goes through the safety supervisor (deadman release pauses, resume completes)."""
+observable, and execution goes through the safety supervisor (deadman release pauses, resume completes); on
+each robot the suite runs on (``robot``: each arm from its start preset to its next one, inside the robot's
+walls, as the service wires it)."""
 
 import threading
 import time
 
 import numpy as np
 import pytest
+from test_planning_roadmap import NOT_SEPARABLE, robot_name, separation, start_q, with_wall_box
 
 from onboard.model import RobotModel
 from onboard.planning import (
@@ -15,20 +18,78 @@ from onboard.planning import (
     SwitchRequest,
     UnknownPresetRequestError,
 )
-from onboard.planning.random_configuration import random_safe_configuration
-from onboard.planning.validity import StateValidity
-from onboard.safety.config import SafetyConfig
 from onboard.safety.motion_request import MotionRequest
 from onboard.safety.supervisor import Supervisor
 from onboard.safety.walls import Walls
 from onboard.teleop.operator_input import OperatorInput
+from tests.robots import robot_safety, start_configuration
 
 DT_S = 0.01
 
 
 @pytest.fixture(scope="module")
+def model(robot):
+    return robot[0]
+
+
+@pytest.fixture(scope="module")
+def presets(robot):
+    return robot[1]
+
+
+def planner_model(model) -> RobotModel:
+    """A second instance of ``model``'s robot for the plan worker (its own URDF, SRDF and description)."""
+    return RobotModel(model.urdf_path, model.srdf_path, description=model.description)
+
+
+def new_switch(model, presets, config=None, safety=None) -> ConfigurationSwitch:
+    """As the service wires it: the robot's clearances and walls (``safety``, default the robot's own)."""
+    s = safety or robot_safety(model)
+    return ConfigurationSwitch(
+        model,
+        presets,
+        config or PlannerConfig(retries=0, roadmap_nodes=0),
+        s.threshold_m,
+        s.ground_threshold_m,
+        planner_model=planner_model(model),
+        safety=s,
+    )
+
+
+@pytest.fixture(scope="module")
 def switch(model, presets):
-    return ConfigurationSwitch(model, presets, planner_model=RobotModel())
+    sw = new_switch(model, presets, PlannerConfig(roadmap_nodes=0))
+    yield sw
+    sw.shutdown()
+
+
+def next_presets(model, presets) -> dict[str, str]:
+    """Each arm's preset after its start one (the files' order): ours "extended"."""
+    return {a: next(n for n in presets.in_order(a) if n != presets.start(a)) for a in model.arms}
+
+
+def farthest_move(model, presets):
+    """(arm, axis, start, goal): the arm whose tool moves farthest along one axis of its base frame from its start
+    preset to its next one, and that axis's tool coordinate at both (ours: the long arm, x 0.34 m to 1.29 m)."""
+    q0, q1 = start_configuration(presets, model), presets.full_configuration(next_presets(model, presets))
+    moves = []
+    for a in model.arms:
+        t, g = model.tool_position_in_arm_base(a, q0), model.tool_position_in_arm_base(a, q1)
+        k = int(np.argmax(np.abs(g - t)))
+        moves.append((abs(g[k] - t[k]), a, k, float(t[k]), float(g[k])))
+    _, arm, k, t, g = max(moves)
+    return arm, k, t, g
+
+
+def moved_wall(s, model, presets, excludes: bool):
+    """(arm, ``s`` with one face of that arm's box moved): across the path of :func:`farthest_move`, halfway
+    between the tool's start and goal (``excludes``: the goal is outside), or halfway between the goal and the wall
+    (both still inside)."""
+    arm, k, t, g = farthest_move(model, presets)
+    lo, hi = (list(x) for x in s.wall_box(arm))
+    face = hi if g > t else lo
+    face[k] = 0.5 * (t + g) if excludes else 0.5 * (g + face[k])
+    return arm, with_wall_box(s, arm, lo, hi)
 
 
 def wait_until_not_planning(sw, timeout_s=5.0):
@@ -36,67 +97,68 @@ def wait_until_not_planning(sw, timeout_s=5.0):
     return sw.status()
 
 
-def goal_in_the_other_part(model, presets, safety):
-    """A valid goal inside the walls with the long arm's elbow bent the other way than at the presets: no path
-    inside the walls reaches it from them (docs/notes/issue-14.md), so a search for it runs its whole budget."""
-    validity = StateValidity(model, safety.threshold_m, safety.ground_threshold_m, Walls(model, safety, 0.005))
-    rng = np.random.default_rng(3)
-    elbow = model.q_index("long_arm_elbow")
-    while True:
-        q = random_safe_configuration(model, validity, rng, presets.configuration("folded", "folded"))
-        if q[elbow] < -1.0:
-            return q
+def goal_in_the_other_part(model, presets):
+    """(walls, goal): walls that split the free space (``test_planning_roadmap.separation``: ours its own) and a
+    valid goal inside them in another part than the start presets (docs/notes/issue-14.md): no path inside the
+    walls reaches it, so a search for it runs its whole budget."""
+    if robot_name(model) in NOT_SEPARABLE:
+        pytest.skip(NOT_SEPARABLE[robot_name(model)])
+    s, arm, rm, _, _, other = separation(model, presets, robot_safety(model))
+    goal = start_q(model, presets)
+    goal[model.arm_q_indices[arm]] = rm.nodes[np.flatnonzero(rm.component == other)[0]]
+    return s, goal
 
 
 def test_request_returns_while_planning_and_the_arms_hold_until_a_path_is_ready(model, presets):
-    s = SafetyConfig()
-    sw = ConfigurationSwitch(model, presets, PlannerConfig(budget_s=20.0, retries=0, roadmap_nodes=0), s.threshold_m,
-                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
-    start = presets.configuration("folded", "folded")
-    sw.request(start, SwitchRequest(goal_q=goal_in_the_other_part(model, presets, s)))
+    s, goal = goal_in_the_other_part(model, presets)
+    sw = new_switch(model, presets, PlannerConfig(budget_s=20.0, retries=0, roadmap_nodes=0), s)
+    start = start_q(model, presets)
+    sw.request(start, SwitchRequest(goal_q=goal))
     first = sw.status()
-    assert first.state == "planning" and 0.0 <= first.progress < 1.0   # request() returned before the plan
-    assert sw.step(0.0, start, True) is None                            # and the arms hold meanwhile
+    assert first.state == "planning" and 0.0 <= first.progress < 1.0  # request() returned before the plan
+    assert sw.step(0.0, start, True) is None  # and the arms hold meanwhile
     assert sw.status().state == "planning"
     sw.cancel("test over")
     assert wait_until_not_planning(sw).state == "failed"
     sw.shutdown()
 
 
-def test_a_planned_path_is_observable_and_executing(switch, presets):
-    start = presets.configuration("folded", "folded")
-    switch.request(start, SwitchRequest(long_arm="extended", short_arm="extended"))
+def test_a_planned_path_is_observable_and_executing(switch, model, presets):
+    start = start_configuration(presets, model)
+    switch.request(start, SwitchRequest(presets=next_presets(model, presets)))
     st = wait_until_not_planning(switch)
     assert st.state == "executing" and st.path is not None and st.path.dense.ok
     assert switch.step(0.0, start, True) is not None
 
 
-def test_bad_request_ends_failed_with_the_named_error(switch, presets):
-    switch.request(presets.configuration("folded", "folded"), SwitchRequest(short_arm="nope"))
+def test_bad_request_ends_failed_with_the_named_error(switch, model, presets):
+    switch.request(start_configuration(presets, model), SwitchRequest(presets={model.arms[-1]: "nope"}))
     st = wait_until_not_planning(switch)
     assert st.state == "failed" and isinstance(st.error, UnknownPresetRequestError)
     assert "nope" in st.reason
 
 
-def test_cancel_while_planning_fails_with_cancelled(switch, presets):
-    switch.request(presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended"))
+def test_cancel_while_planning_fails_with_cancelled(switch, model, presets):
+    start = start_configuration(presets, model)
+    first = model.arms[0]
+    switch.request(start, SwitchRequest(presets={first: next_presets(model, presets)[first]}))
     switch.cancel("operator cancelled")
     st = switch.status()
     assert st.state == "failed" and isinstance(st.error, PlanningCancelledError)
     wait_until_not_planning(switch)
     assert switch.status().state == "failed"
-    assert switch.step(0.0, presets.configuration("folded", "folded"), True) is None
+    assert switch.step(0.0, start, True) is None
 
 
 def run_through_supervisor(model, switch, start, release_ticks=range(0), max_ticks=3000):
-    sup = Supervisor(model, SafetyConfig(), DT_S)
+    sup = Supervisor(model, robot_safety(model), DT_S)
     sup.seed(start)
     assert sup.operator.arm(255, OperatorInput(stamp_s=0.0)).ok
     q = start.copy()
     log = []
     for k in range(max_ticks):
         now = k * DT_S
-        held = frozenset() if k in release_ticks or k == 0 else frozenset({"deadman"})   # k = 0: fresh press
+        held = frozenset() if k in release_ticks or k == 0 else frozenset({"deadman"})  # k = 0: fresh press
         inp = OperatorInput(stamp_s=now, held=held)
         req = switch.motion_request(now, q, "deadman" in held)
         if req is None:
@@ -110,9 +172,9 @@ def run_through_supervisor(model, switch, start, release_ticks=range(0), max_tic
 
 
 def test_deadman_release_mid_path_pauses_and_resume_completes_through_the_supervisor(model, presets, switch):
-    start = presets.configuration("folded", "folded")
-    goal = presets.configuration("extended", "extended")
-    switch.request(start, SwitchRequest(long_arm="extended", short_arm="extended"))
+    start = start_configuration(presets, model)
+    goal = presets.full_configuration(next_presets(model, presets))
+    switch.request(start, SwitchRequest(presets=next_presets(model, presets)))
     st = wait_until_not_planning(switch)
     assert st.state == "executing"
     mid = int(0.5 * st.path.trajectory.duration_s / DT_S)
@@ -125,15 +187,20 @@ def test_deadman_release_mid_path_pauses_and_resume_completes_through_the_superv
     assert not np.allclose(q_pause, goal, atol=1e-3)
     assert states[-1] == "done", switch.status().reason
     assert np.allclose(q, goal, atol=PlannerConfig().goal_tolerance_rad)
-    # the supervisor never had to stop the planned motion for clearance
+    # the supervisor never had to stop the planned motion for clearance or a wall
+    s = robot_safety(model)
+    walls = Walls(model, s, DT_S)
     for _, qq, _ in log:
         robot, ground = model.min_distance_all(qq)
-        assert robot.distance_m >= 0.05 - 1e-9 and ground.distance_m >= 0.02 - 1e-9
+        assert robot.distance_m >= s.threshold_m - 1e-9 and ground.distance_m >= s.ground_threshold_m - 1e-9
+        model.forward(qq)
+        assert np.max(walls.excess(walls.positions())) <= s.wall_tolerance_m
 
 
 def test_abort_during_execution_stops_it(model, presets, switch):
-    start = presets.configuration("folded", "folded")
-    switch.request(start, SwitchRequest(long_arm="extended"))
+    start = start_configuration(presets, model)
+    first = model.arms[0]
+    switch.request(start, SwitchRequest(presets={first: next_presets(model, presets)[first]}))
     wait_until_not_planning(switch)
     assert switch.step(0.0, start, True) is not None
     switch.abort("e-stop pressed")
@@ -150,27 +217,27 @@ def test_walls_moved_in_by_a_reconfiguration_reach_the_planner_and_cancel_the_ru
 
     from onboard.planning.errors import GoalOutsideWallsError
 
-    s = SafetyConfig()
-    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
-                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    s = robot_safety(model)
+    sw = new_switch(model, presets)
     try:
-        start = presets.configuration("folded", "folded")
-        extended = SwitchRequest(long_arm="extended", short_arm="extended")
-        sw.request(start, extended)
+        start = start_configuration(presets, model)
+        goal = SwitchRequest(presets=next_presets(model, presets))
+        sw.request(start, goal)
         assert wait_until_not_planning(sw).state == "executing"
-        assert not sw.reconfigure(replace(s))                 # the same configuration: the switch goes on
-        assert not sw.reconfigure(replace(s, stale_input_s=0.2))   # nothing the planner keeps to: recorded only
+        assert not sw.reconfigure(replace(s))  # the same configuration: the switch goes on
+        assert not sw.reconfigure(replace(s, stale_input_s=0.2))  # nothing the planner keeps to: recorded only
         assert sw.status().state == "executing" and sw.planner.safety.stale_input_s == 0.2
-        # the long arm's tool is at x 0.34 m folded, 1.29 m extended (wall frame): a wall at 0.8 m excludes it
-        inner = replace(s, long_arm_wall_upper_m=(0.8, *s.long_arm_wall_upper_m[1:]))
+        # a face of the arm's box across its tool's way, halfway (ours: the long arm's x, 0.34 m folded, 1.29 m
+        # extended: a wall at 0.81 m): the goal is outside
+        arm, inner = moved_wall(s, model, presets, excludes=True)
         assert sw.reconfigure(inner)
         st = sw.status()
         assert st.state == "failed" and "walls or clearances changed" in st.reason
-        assert sw.step(0.0, start, True) is None              # the cancelled path sends nothing more
-        sw.request(start, extended)
+        assert sw.step(0.0, start, True) is None  # the cancelled path sends nothing more
+        sw.request(start, goal)
         st = wait_until_not_planning(sw)
         assert st.state == "failed" and isinstance(st.error, GoalOutsideWallsError), st.reason
-        assert "long_arm_tool" in st.reason
+        assert model.description.arm(arm).tool_frame in st.reason
     finally:
         sw.shutdown()
 
@@ -187,9 +254,7 @@ def test_a_superseded_plan_worker_and_the_next_never_use_the_planner_model_at_on
     cancels the running one, whose worker can still be in its dense re-check: the next worker waits for it
     before planning. Here the first worker lingers inside ``plan`` until released; the second request's worker
     does not enter ``plan`` meanwhile, then plans its own goal; at most one worker was ever inside."""
-    s = SafetyConfig()
-    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
-                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    sw = new_switch(model, presets)
     guard = threading.Lock()
     inside, peak, entered = [0], [0], []
     release = threading.Event()
@@ -202,7 +267,7 @@ def test_a_superseded_plan_worker_and_the_next_never_use_the_planner_model_at_on
             entered.append(args[1])
         try:
             if len(entered) == 1:
-                release.wait(5.0)   # the superseded worker's tail (a dense re-check) as long as the test wants
+                release.wait(5.0)  # the superseded worker's tail (a dense re-check) as long as the test wants
             return real(*args, **kwargs)
         finally:
             with guard:
@@ -210,26 +275,28 @@ def test_a_superseded_plan_worker_and_the_next_never_use_the_planner_model_at_on
 
     sw.planner.plan = plan
     try:
-        start = presets.configuration("folded", "folded")
-        first = SwitchRequest(long_arm="extended")
-        second = SwitchRequest(long_arm="extended", short_arm="extended")
+        start = start_configuration(presets, model)
+        goals = next_presets(model, presets)
+        first = SwitchRequest(presets={model.arms[0]: goals[model.arms[0]]})
+        second = SwitchRequest(presets=goals)
         sw.request(start, first)
         _wait(lambda: len(entered) == 1)
         sw.request(start, second)
-        time.sleep(0.3)            # without the lock the second worker is inside within milliseconds
+        time.sleep(0.3)  # without the lock the second worker is inside within milliseconds
         assert entered == [first], "the next worker planned while the superseded one was still inside"
         release.set()
         st = wait_until_not_planning(sw)
         assert entered == [first, second] and peak[0] == 1
         assert st.state == "executing" and st.request_id == 2, st.reason
-        np.testing.assert_allclose(st.path.goal, presets.configuration("extended", "extended"), atol=1e-9)
+        np.testing.assert_allclose(st.path.goal, presets.full_configuration(goals), atol=1e-9)
     finally:
         release.set()
         sw.shutdown()
 
 
 def test_a_reconfiguration_builds_the_new_planner_off_the_callers_thread_and_before_the_next_plan(
-        model, presets, monkeypatch):
+    model, presets, monkeypatch
+):
     """``reconfigure`` is called in the service's tick: the new planner (validity check, compiled kernel: 6-25
     ms) is built in a thread, not in the caller's; the walls are still refused at once; a request made right
     after plans inside the new walls (its worker builds a pending configuration first)."""
@@ -245,27 +312,28 @@ def test_a_reconfiguration_builds_the_new_planner_off_the_callers_thread_and_bef
         built_in.append(threading.current_thread().name)
         return real(*args, **kwargs)
 
-    s = SafetyConfig()
-    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
-                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    s = robot_safety(model)
+    sw = new_switch(model, presets)
     monkeypatch.setattr(switch_module, "SwitchPlanner", recording)
     try:
-        with pytest.raises(KeyError, match="long_arm_no_such_frame"):
-            sw.reconfigure(replace(s, wall_extra_frames=("long_arm_no_such_frame",)))
+        no_such = f"{model.arms[0]}_no_such_frame"
+        with pytest.raises(KeyError, match=no_such):
+            sw.reconfigure(replace(s, wall_extra_frames=(no_such,)))
         assert built_in == [] and sw.status().state == "idle"
-        inner = replace(s, long_arm_wall_upper_m=(0.8, *s.long_arm_wall_upper_m[1:]))
+        arm, inner = moved_wall(s, model, presets, excludes=True)
         assert sw.reconfigure(inner)
-        sw.request(presets.configuration("folded", "folded"), SwitchRequest(long_arm="extended"))
+        sw.request(start_configuration(presets, model), SwitchRequest(presets={arm: next_presets(model, presets)[arm]}))
         st = wait_until_not_planning(sw)
         assert st.state == "failed" and isinstance(st.error, GoalOutsideWallsError), st.reason
         assert built_in and threading.current_thread().name not in built_in, built_in
-        assert sw.wait_roadmap(5.0) is False and sw.planner.safety == inner   # no roadmap asked (0 nodes)
+        assert sw.wait_roadmap(5.0) is False and sw.planner.safety == inner  # no roadmap asked (0 nodes)
     finally:
         sw.shutdown()
 
 
 def test_a_planner_that_could_not_be_built_fails_requests_naming_why_and_the_next_request_builds_it(
-        model, presets, monkeypatch):
+    model, presets, monkeypatch
+):
     """A reconfiguration whose planner cannot be built (anything ``Walls`` did not refuse at once): each
     request fails naming why and what to do, the old walls' planner is never used, and the build is tried again
     with every request, so one made once the cause is gone plans inside the new walls (a PARAM_SET of the
@@ -282,23 +350,23 @@ def test_a_planner_that_could_not_be_built_fails_requests_naming_why_and_the_nex
             raise RuntimeError("kernel out of memory")
         return real(*args, **kwargs)
 
-    s = SafetyConfig()
-    sw = ConfigurationSwitch(model, presets, PlannerConfig(retries=0, roadmap_nodes=0), s.threshold_m,
-                             s.ground_threshold_m, planner_model=RobotModel(), safety=s)
+    s = robot_safety(model)
+    sw = new_switch(model, presets)
     monkeypatch.setattr(switch_module, "SwitchPlanner", flaky)
     try:
-        inner = replace(s, long_arm_wall_upper_m=(1.4, *s.long_arm_wall_upper_m[1:]))
+        arm, inner = moved_wall(s, model, presets, excludes=False)  # moved, the goal still inside
+        request = SwitchRequest(presets={arm: next_presets(model, presets)[arm]})
         old = sw.planner
         assert sw.reconfigure(inner)
-        start = presets.configuration("folded", "folded")
+        start = start_configuration(presets, model)
         for _ in range(2):
-            sw.request(start, SwitchRequest(long_arm="extended"))
+            sw.request(start, request)
             st = wait_until_not_planning(sw)
             assert st.state == "failed" and "kernel out of memory" in st.reason, st.reason
             assert "request it again" in st.reason and sw.planner is old
-        assert not sw.reconfigure(replace(inner))                   # the same walls: nothing to rebuild
+        assert not sw.reconfigure(replace(inner))  # the same walls: nothing to rebuild
         fail["on"] = False
-        sw.request(start, SwitchRequest(long_arm="extended"))
+        sw.request(start, request)
         st = wait_until_not_planning(sw, 30.0)
         assert st.state in ("executing", "done"), st.reason
         assert sw.planner is not old and sw.planner.safety == inner and sw.rebuild_error is None
