@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from onboard.model.collision_check import PythonClearanceCheck
-from onboard.model.robot_model import SRDF_PATH
 from onboard.planning.config import PlannerConfig
 from onboard.planning.dense_validation import WALL_TOLERANCE_M, validate_dense
 from onboard.planning.errors import GoalNotConnectedError
@@ -243,17 +242,8 @@ def wall_keys(model, arm) -> set[str]:
     return {f"{sec}.{key}" for name, (sec, key, _) in table.items() if name.startswith("WALL_") and arm in key}
 
 
-def test_the_refusal_names_the_keys_of_the_arms_walls(separated, presets, model, request):
+def test_the_refusal_names_the_keys_of_the_arms_walls(separated, presets, model):
     pl, rm, s, arm, in_other_part = separated
-    if arm in s.arm_walls:  # another robot's arm
-        request.applymarker(
-            pytest.mark.xfail(
-                strict=True,
-                reason="onboard/planning/reasons.py names safety.<arm>_wall_lower_m / safety.<arm>_wall_upper_m "
-                "for every robot: our arms' keys; another robot's are safety.arm_walls.<arm>.lower_m / upper_m "
-                "(service_params.params_for), so the way out it gives names keys that do not exist",
-            )
-        )
     goal = other_part_goal(model, pl, presets, in_other_part)
     with pytest.raises(GoalNotConnectedError) as e:
         pl.plan(start_q(model, presets), SwitchRequest(goal_q=goal))
@@ -317,19 +307,9 @@ def test_build_settings_are_a_budget_in_nodes(model, presets, safety):
     assert len(a.nodes) == 30 and np.array_equal(a.nodes, b.nodes) and np.array_equal(a.edges, b.edges)
 
 
-def test_a_build_beside_planning_with_the_pure_python_check_is_this_robots_roadmap(model, presets, safety, request):
+def test_a_build_beside_planning_with_the_pure_python_check_is_this_robots_roadmap(model, presets, safety):
     """Without the compiled kernel, a build beside planning (``separate``: the switch's roadmap thread, when the
     child process could not build) gets a model of its own: this robot's, with its pairs."""
-    if model.srdf_path != SRDF_PATH:  # another robot than ours
-        request.applymarker(
-            pytest.mark.xfail(
-                strict=True,
-                reason="SwitchPlanner._build_here(separate=True) with the pure-Python check builds "
-                "RobotModel(self.model.urdf_path): our default SRDF and description, not the robot's own "
-                "(srdf_path, description); on Baxter and the four-arm robot that raises ValueError (joints to "
-                "lock), so without a C++ compiler the switch gets no roadmap when its child build fails",
-            )
-        )
     s = safety
     pl = SwitchPlanner(
         model, presets, PlannerConfig(roadmap_nodes=20, roadmap_cache=False), s.threshold_m, s.ground_threshold_m, s

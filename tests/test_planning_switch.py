@@ -372,3 +372,21 @@ def test_a_planner_that_could_not_be_built_fails_requests_naming_why_and_the_nex
         assert sw.planner is not old and sw.planner.safety == inner and sw.rebuild_error is None
     finally:
         sw.shutdown()
+
+
+def test_without_a_planner_model_given_the_worker_gets_a_model_of_this_robot(model, presets):
+    """``planner_model`` omitted: the switch builds the worker's own instance from this robot's URDF, SRDF and
+    description (it built ``RobotModel(urdf)``: our SRDF's pairs and our arms, for any robot's URDF), and a
+    switch planned by it ends at this robot's presets."""
+    sw = ConfigurationSwitch(model, presets, PlannerConfig(roadmap_nodes=0), build_roadmap=False)
+    try:
+        wm = sw.planner.model
+        assert wm is not model
+        assert wm.arms == model.arms and wm.srdf_path == model.srdf_path
+        assert wm.disabled_pairs == model.disabled_pairs and wm.group_pairs == model.group_pairs
+        path = sw.planner.plan(start_q(model, presets), SwitchRequest(presets=next_presets(model, presets)))
+        goal = presets.full_configuration({**{a: presets.start(a) for a in model.arms}, **next_presets(model, presets)})
+        arms = np.concatenate([model.arm_q_indices[a] for a in model.arms])
+        assert np.allclose(path.goal[arms], goal[arms])
+    finally:
+        sw.shutdown()

@@ -196,7 +196,8 @@ class SwitchPlanner:
         m, validity = self.model, self.validity
         if separate:
             if not isinstance(self.validity.check, CompiledClearanceCheck):
-                m = RobotModel(self.model.urdf_path)
+                # a model of its own (the Python path uses model.data): this robot's pairs and description
+                m = RobotModel(self.model.urdf_path, self.model.srdf_path, description=self.model.description)
             walls = Walls(m, self.safety, 0.005) if self.safety is not None else None
             validity = StateValidity(m, self.validity.threshold_m, self.validity.ground_threshold_m, walls)
         free = m.planning_q_indices

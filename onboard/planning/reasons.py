@@ -12,8 +12,9 @@ short search found no passage either. Three findings, each cheap (a few hundred 
   component barely overlap (5th-95th percentiles apart; on this robot: the long arm's elbow, bent one way or
   the other, which would have to straighten, and that takes the tool outside its walls).
 
-The resolution follows from the blocker: a wall can be widened for the switch (the ``safety.*_wall_*_m``
-parameters) or the goal chosen on the same side of the separating joint; a pair can be moved apart first.
+The resolution follows from the blocker: a wall can be widened for the switch (the arm's wall keys,
+``SafetyConfig.wall_keys``, also MAVLink parameters) or the goal chosen on the same side of the separating joint;
+a pair can be moved apart first.
 """
 
 from __future__ import annotations
@@ -97,7 +98,8 @@ def disconnection_reason(model: RobotModel, validity, q_start: np.ndarray, goal:
         parts.append(f"the direct joint path is blocked by {blocker.describe()} over {100 * fraction:.0f} % of it")
     if blocker is not None and blocker.kind == "wall":
         arm = blocker.second
-        resolution = (f"widen the {arm} walls (safety.{arm}_wall_lower_m / safety.{arm}_wall_upper_m) for this "
+        lo_key, hi_key = validity.walls.cfg.wall_keys(arm)   # a wall blocks: the validity has walls
+        resolution = (f"widen the {arm} walls ({lo_key} / {hi_key}) for this "
                       "switch, or choose a goal in the current part"
                       + (f" (with {joint} on the same side as now)" if joint else "")
                       + ", e.g. a preset or a random reachable configuration")

@@ -80,11 +80,11 @@ class ConfigurationSwitch:
         build_roadmap: bool = True,
     ) -> None:
         """``model``: the control loop's model (used in ``step`` for the resume check). ``planner_model``: a
-        separate instance for the worker thread (built from the same URDF when not given).
+        separate instance for the worker thread (built from the same URDF, SRDF and description when not given).
         ``build_roadmap``: start the roadmap thread now (``config.roadmap_nodes`` > 0)."""
         self.config = config or PlannerConfig()
         self.model = model
-        worker_model = planner_model or RobotModel(model.urdf_path)
+        worker_model = planner_model or RobotModel(model.urdf_path, model.srdf_path, description=model.description)
         if worker_model is model:
             raise ValueError(
                 "planner_model must not be the control loop's RobotModel (Pinocchio data is not "

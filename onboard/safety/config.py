@@ -77,6 +77,13 @@ class SafetyConfig:
                               "upper_m (in the arm's base frame)")
         return box.lower_m, box.upper_m
 
+    def wall_keys(self, arm: str) -> tuple[str, str]:
+        """The configuration keys of ``arm``'s box (lower, upper), as :meth:`wall_box` reads them: what an operator
+        sets to move that arm's walls."""
+        if arm in OWN_ARMS:
+            return f"safety.{arm}_wall_lower_m", f"safety.{arm}_wall_upper_m"
+        return f"safety.arm_walls.{arm}.lower_m", f"safety.arm_walls.{arm}.upper_m"
+
     def validate(self) -> None:
         for arm in self.arm_walls:
             if arm in OWN_ARMS:
