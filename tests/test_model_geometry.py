@@ -280,16 +280,6 @@ def test_srdf_disables_adjacent_links_and_the_model_watches_every_other_pair(rob
         assert frozenset(("long_arm_hand_link", "front_flippers_link")) not in ours.disabled_pairs
 
 
-BAXTER_COVERS = (
-    "models/baxter/baxter.srdf disables ('User', from the published baxter_manipulation.srdf) each "
-    "arm's *_upper_elbow_visual and *_upper_forearm_visual links against the other arm's links; their "
-    "collision cylinders (r 0.06 m, 0.27 m long) are the upper arm's and the forearm's tubes, so the "
-    "other arm's approach to them is not watched: with every watched pair at d0 or more, "
-    "right_lower_forearm is 23.5 mm deep in left_upper_forearm_visual (this search; 46 mm "
-    "left_lower_forearm in right_upper_forearm_visual in a longer one)"
-)
-
-
 def _hidden_depth(m, gd: pin.GeometryData, pairs: list[tuple[int, int]], q: np.ndarray) -> tuple[float, tuple, float]:
     """The deepest (most negative) exact distance of ``pairs`` (geometry indices) at ``q``, by coal: (it, its
     links, the pairs' mean distance)."""
@@ -348,18 +338,14 @@ def _hidden_contact(m, p, cfg, tries: int = 1500) -> tuple[float, tuple, np.ndar
     return worst
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=BAXTER_COVERS)) if n == "baxter" else n
-        for n in ROBOTS
-    ],
-)
+@pytest.mark.parametrize("name", ROBOTS)
 def test_no_contact_between_two_arms_is_hidden_by_a_pair_the_srdf_disables(name):
     """Where every watched pair is at d0 or more (the supervisor lets the arms be there), no pair of two arms'
     links that the SRDF disables is in contact: a seeded search (``_hidden_contact``) toward the deepest contact
     of those disabled pairs whose distance the joints change (a rigid pair's is the same everywhere). Ours
-    disables none such."""
+    disables none such; Baxter's published SRDF disabled its arms' upper elbow and forearm covers (the tubes)
+    against the other arm, and this search found the arms 23-46 mm deep in each other with every watched pair at
+    d0: models/baxter/baxter.srdf keeps only the published hand-given pairs within one arm."""
     m, p = load_robot(name)
     depth, links, q = _hidden_contact(m, p, robot_safety(m))
     assert depth >= 0.0, f"{links} {-1e3 * depth:.1f} mm deep, unwatched, at q = {q.round(3).tolist()}"

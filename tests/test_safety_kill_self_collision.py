@@ -67,6 +67,16 @@ def _every_pair(m, q, arm, ground):
     return m.last_pair_results(arm, list(pairs), ground=ground)
 
 
+def _pair_tol(m, k: int) -> float:
+    """How closely two evaluations of pair ``k`` agree: primitives 1e-9 m; a convex part (a mesh robot's hull or
+    piece) GJK's 1e-6 m tolerance (the compiled kernel and Pinocchio's coal call stop at different iterates:
+    0.06 um measured on Baxter's upper elbow cylinder against a torso piece)."""
+    cp = m.geom.collisionPairs[k]
+    objs = m.geom.geometryObjects
+    convex = any("Convex" in type(objs[i].geometry).__name__ for i in (cp.first, cp.second))
+    return 2e-6 if convex else 1e-9
+
+
 @pytest.mark.parametrize("compiled", [None, False], ids=["default", "python"])
 def test_measure_is_every_pair_within_the_watch_distance_and_each_arms_closest(compiled, robot):
     """On each robot (the compiled kernel and the Python path): the measure's near pairs and each arm's closest
@@ -91,15 +101,15 @@ def test_measure_is_every_pair_within_the_watch_distance_and_each_arms_closest(c
             ground = _every_pair(m, q, arm, True)
             best_r, best_g = min(robot, key=lambda r: r.distance_m), min(ground, key=lambda r: r.distance_m)
             assert meas.robot[arm].pair_index == best_r.pair_index
-            assert meas.robot[arm].distance_m == pytest.approx(best_r.distance_m, abs=1e-9)
+            assert meas.robot[arm].distance_m == pytest.approx(best_r.distance_m, abs=_pair_tol(m, best_r.pair_index))
             assert meas.ground[arm].pair_index == best_g.pair_index
-            assert meas.ground[arm].distance_m == pytest.approx(best_g.distance_m, abs=1e-9)
+            assert meas.ground[arm].distance_m == pytest.approx(best_g.distance_m, abs=_pair_tol(m, best_g.pair_index))
             for r in robot + ground:
                 if r.distance_m < watch:
                     want[r.pair_index] = r.distance_m
         assert set(meas.near) == set(want), (i, watch)
         for k, r in meas.near.items():
-            assert r.pair_index == k and r.distance_m == pytest.approx(want[k], abs=1e-9)
+            assert r.pair_index == k and r.distance_m == pytest.approx(want[k], abs=_pair_tol(m, k))
         assert meas.min_robot_m() == min(meas.robot[a].distance_m for a in m.arms)
         assert meas.min_ground_m() == min(meas.ground[a].distance_m for a in m.arms)
     assert near_seen > 0    # some configuration had pairs within its watch distance
