@@ -94,6 +94,29 @@ def param_action(action: str | Mapping[str, object]) -> tuple[str, float] | None
     return pid, value
 
 
+def _spec(action: str | Mapping[str, object]) -> dict[str, object]:
+    """An action as a table (a string's words: ``mode M``, ``home J``, ``preset A P``)."""
+    if not isinstance(action, str):
+        return dict(action)
+    parts = action.split()
+    spec: dict[str, object] = {"name": parts[0]} if parts else {"name": ""}
+    if parts[:1] == ["mode"] and len(parts) == 2:
+        spec["mode"] = parts[1]
+    if parts[:1] == ["home"] and len(parts) == 2:
+        spec["joint"] = parts[1]
+    if parts[:1] == ["preset"] and len(parts) == 3:
+        spec["arm"], spec["preset"] = parts[1], parts[2]
+    return spec
+
+
+def names_needed(action: str | Mapping[str, object]) -> bool:
+    """Whether ``action`` names a joint, an arm or a preset (not by number): those names are the vehicle's, so
+    it is sent once the vehicle has named itself (``GcsLink.command``)."""
+    spec = _spec(action)
+    keys = {"preset": ("arm", "preset"), "home": ("joint",)}.get(str(spec.get("name")), ())
+    return any(isinstance(spec.get(k), str) and not str(spec.get(k)).lstrip("-").isdigit() for k in keys)
+
+
 def action_command(action: str | Mapping[str, object], vehicle: object | None = None
                    ) -> tuple[str, int, tuple[float, ...]]:
     """``"arm"``, ``"disarm"``, ``"estop"``, ``"estop_reset"``, ``"fault_reset"``, ``"home [joint]"``,
@@ -101,17 +124,7 @@ def action_command(action: str | Mapping[str, object], vehicle: object | None = 
     ``{name = "preset", arm = "long", preset = "extended"}``. Joint, arm and preset names are the vehicle's
     (``vehicle``: the ``HudState`` that heard its DUALARM_ROBOT_INFO; None: the project robot's names)."""
     joint_index, arm_index, preset_index = _vehicle_names(vehicle)
-    if isinstance(action, str):
-        parts = action.split()
-        spec: dict[str, object] = {"name": parts[0]} if parts else {"name": ""}
-        if parts[:1] == ["mode"] and len(parts) == 2:
-            spec["mode"] = parts[1]
-        if parts[:1] == ["home"] and len(parts) == 2:
-            spec["joint"] = parts[1]
-        if parts[:1] == ["preset"] and len(parts) == 3:
-            spec["arm"], spec["preset"] = parts[1], parts[2]
-    else:
-        spec = dict(action)
+    spec = _spec(action)
     name = spec.get("name")
     if name == "arm":
         return "arm", CMD_ARM_DISARM, (1.0,)

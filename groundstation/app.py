@@ -2,17 +2,19 @@
 ``rate_hz`` and HEARTBEAT at 1 Hz, run command retries, fold telemetry into the HUD and draw it.
 
 Gamepad buttons travel as MANUAL_CONTROL bits (the robot maps them with BTNn_FN). Discrete actions from the
-keyboard go as COMMAND_LONG with retries: F1 arm, F2 disarm, F5/F6/F7 cartesian/joint/base mode, F9/F10 preset
-folded/extended for the selected arm, F11 fault reset, F12 or PAUSE e-stop, F4 e-stop reset.
+keyboard go as COMMAND_LONG with retries: F1 arm, F2 disarm, F5/F6/F7 cartesian/joint/base mode, F9 the selected
+arm's first preset (ours: folded), F10 home, F11 fault reset, F12 or PAUSE e-stop, F4 e-stop reset.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from groundstation.actions import UnknownActionError
 from groundstation.gamepad import GamepadInput, InputFrame, KeyboardInput, StickShaping
 from groundstation.gcs_link import GcsLink
 from groundstation.script import load_script
@@ -80,11 +82,15 @@ def run(opts: AppOptions) -> dict:
             if script is not None:
                 frame, actions = script.advance(t)
                 for a in actions:
-                    link.command(a)
+                    try:
+                        link.command(a)
+                    except UnknownActionError as e:   # a name the vehicle does not have: reported, not fatal
+                        link.command_errors.append(f"{a}: not sent: {e}")
+                        print(f"groundstation: {a}: not sent: {e}", file=sys.stderr)
                 if script.finished(t):
                     frame = InputFrame()
                     settle_until = settle_until or now + opts.settle_s
-                    if link.commands.idle() or now >= settle_until:
+                    if (link.commands.idle() and not link.deferred) or now >= settle_until:
                         running = False
             else:
                 frame = source.read()
@@ -93,7 +99,10 @@ def run(opts: AppOptions) -> dict:
                     if ev.type == pg.QUIT:
                         running = False
                     elif ev.type == pg.KEYDOWN:
-                        _function_key(link, pg.key.name(ev.key))
+                        try:
+                            _function_key(link, pg.key.name(ev.key))
+                        except UnknownActionError as e:
+                            link.command_errors.append(f"{pg.key.name(ev.key)}: not sent: {e}")
             if now >= next_send:
                 next_send += period
                 if next_send < now:
@@ -123,6 +132,5 @@ def run(opts: AppOptions) -> dict:
 def _function_key(link: GcsLink, key: str) -> None:
     if key in FUNCTION_KEYS:
         link.command(FUNCTION_KEYS[key])
-    elif key in ("f9", "f10"):
-        arm = "short" if link.state.selected_arm == 1 else "long"
-        link.command({"name": "preset", "arm": arm, "preset": "folded" if key == "f9" else "extended"})
+    elif key == "f9":   # the selected arm's first preset (ours: folded), by number: any vehicle's
+        link.command({"name": "preset", "arm": int(link.state.selected_arm), "preset": 0})

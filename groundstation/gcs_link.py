@@ -16,7 +16,7 @@ import json
 import time
 from pathlib import Path
 
-from groundstation.actions import action_command, param_action
+from groundstation.actions import UnknownActionError, action_command, names_needed, param_action
 from groundstation.command_sender import CommandSender, PendingCommand
 from groundstation.hud_state import HudState
 from onboard.link.dialect_loader import load_dialect
@@ -27,6 +27,9 @@ from onboard.link.transport import open_transport
 SENT_INPUT = "GCS_SENT_INPUT"      # record entries of what we sent (not a MAVLink message)
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_RESULT_UNSUPPORTED = 3
+NAMES_WAIT_S = 3.0   # an action naming the vehicle's arm/preset/joint waits this long for its DUALARM_ROBOT_INFO
 
 
 def _jsonable(value: object) -> object:
@@ -66,6 +69,12 @@ class GcsLink:
         self.sent = 0
         self._next_hb = 0.0
         self._next_timesync = 0.0
+        # actions that name the vehicle's arms, presets or joints, held until it has named them (or
+        # NAMES_WAIT_S, or it answered that it has no DUALARM_ROBOT_INFO): (action, when submitted)
+        self.deferred: list[tuple[object, float]] = []
+        self.command_errors: list[str] = []   # actions that could not be sent, with the reason
+        self._info_requested = -1e9
+        self._no_robot_info = False
 
     def close(self) -> None:
         self.transport.close()
@@ -99,19 +108,57 @@ class GcsLink:
         self.state.last_command = f"param {name} {value:g}"
         self._send(self.d.MAVLink_param_set_message(self.target, 1, name.encode(), float(value), 9))
 
-    def command(self, action: object) -> PendingCommand | None:
+    def command(self, action: object, now_s: float | None = None) -> PendingCommand | None:
         """Queue an action (see :func:`groundstation.actions.action_command`); sent with retries by tick(). A
-        ``param`` action is a PARAM_SET instead (no command: None)."""
+        ``param`` action is a PARAM_SET instead (no command: None). An action that names the vehicle's arm,
+        preset or joint before the vehicle has named them all (DUALARM_ROBOT_INFO, streamed after connecting)
+        is held (None; its names asked for with MAV_CMD_REQUEST_MESSAGE) and sent by :meth:`tick` once they are
+        known: the names would otherwise be looked up in the project robot's. A name the vehicle does not have
+        raises UnknownActionError (held: recorded in ``command_errors``)."""
+        now = time.monotonic() if now_s is None else now_s
         param = param_action(action)   # type: ignore[arg-type]
         if param is not None:
             self.set_param(*param)
             return None
+        if names_needed(action) and not self.state.names_known and not self._no_robot_info:   # type: ignore[arg-type]
+            self.deferred.append((action, now))
+            self.state.last_command = f"{action} (waiting for the vehicle's names)"
+            self._request_robot_info(now)
+            return None
+        return self._submit(action, now)
+
+    def _submit(self, action: object, now: float) -> PendingCommand:
         name, cmd_id, params = action_command(action, self.state)   # the vehicle's names once it gave them
         self.state.last_command = name
-        return self.commands.submit(name, cmd_id, params, time.monotonic())
+        return self.commands.submit(name, cmd_id, params, now)
+
+    def _request_robot_info(self, now: float) -> None:
+        if now - self._info_requested >= 1.0:
+            self._info_requested = now
+            self._send(self.d.MAVLink_command_long_message(self.target, 1, MAV_CMD_REQUEST_MESSAGE, 0,
+                                                           float(self.d.MAVLINK_MSG_ID_DUALARM_ROBOT_INFO),
+                                                           0, 0, 0, 0, 0, 0))
+
+    def _send_deferred(self, now: float) -> None:
+        waiting = []
+        for action, t in self.deferred:
+            if not (self.state.names_known or self._no_robot_info or now - t >= NAMES_WAIT_S):
+                waiting.append((action, t))
+                self._request_robot_info(now)
+                continue
+            try:
+                self._submit(action, now)
+            except UnknownActionError as e:
+                why = f"{action}: not sent: {e}" + ("" if self.state.names_known else
+                                                     f" (the vehicle did not name itself within {NAMES_WAIT_S:g} s)")
+                self.command_errors.append(why)
+                self.state.last_command = why
+        self.deferred = waiting
 
     def tick(self, now_s: float | None = None) -> None:
         now = time.monotonic() if now_s is None else now_s
+        if self.deferred:
+            self._send_deferred(now)
         if now >= self._next_hb:
             self._next_hb = now + 1.0
             self.send_heartbeat()
@@ -143,6 +190,8 @@ class GcsLink:
         now = time.monotonic()
         t = m.get_type()
         if t == "COMMAND_ACK" and m.target_system in (0, self.sysid):
+            if int(m.command) == MAV_CMD_REQUEST_MESSAGE and int(m.result) == MAV_RESULT_UNSUPPORTED:
+                self._no_robot_info = True   # a vehicle without DUALARM_ROBOT_INFO: the project robot's names
             self.commands.on_ack(int(m.command), int(m.result), int(m.progress), now)
         elif t == "TIMESYNC" and int(m.tc1) != 0:
             self.state.rtt_ms = (time.monotonic_ns() - int(m.ts1)) / 1e6
@@ -157,6 +206,7 @@ class GcsLink:
         s = self.state
         return {
             "commands": [c.to_dict() for c in self.commands.history],
+            "command_errors": list(self.command_errors),
             "statustext": [m["fields"]["text"] for m in self.messages if m["type"] == "STATUSTEXT"],
             "armed_seen": sorted({bool(m["fields"]["base_mode"] & 128) for m in self.messages
                                   if m["type"] == "HEARTBEAT" and m["src"] == self.target}),

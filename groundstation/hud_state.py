@@ -94,6 +94,14 @@ class HudState:
         return n is not None and len(have) >= n
 
     @property
+    def names_known(self) -> bool:
+        """The vehicle has named all its arms, joints and every arm's presets (DUALARM_ROBOT_INFO)."""
+        if not (self._complete(ITEM_ARM, self.info_arms) and self._complete(ITEM_JOINT, self.info_joints)):
+            return False
+        return all(self._complete((ITEM_PRESET, a), {i: n for (b, i), n in self.info_presets.items() if b == a})
+                   for a in range(self.info_counts[ITEM_ARM]))
+
+    @property
     def arm_names(self) -> tuple[str, ...]:
         """The vehicle's arms (DUALARM_ARM order) once it has named them all; until then the project robot's."""
         if self._complete(ITEM_ARM, self.info_arms):

@@ -20,7 +20,6 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from test_link_util import make_endpoint  # noqa: E402
 
-from groundstation.actions import UnknownActionError  # noqa: E402
 from groundstation.app import AppOptions, run  # noqa: E402
 from groundstation.cli import main as gs_main  # noqa: E402
 from groundstation.gcs_link import replay_record  # noqa: E402
@@ -28,7 +27,7 @@ from groundstation.hud import AMBER, RED, render_png  # noqa: E402
 from onboard.link import endpoint as ep_mod  # noqa: E402
 from onboard.link.telemetry import ArmTelemetry, RobotInfo, TelemetrySnapshot  # noqa: E402
 from onboard.service.reporter import robot_info  # noqa: E402
-from tests.robots import load_robot  # noqa: E402
+from tests.robots import ROBOTS, load_robot  # noqa: E402
 
 TELEMETRY_HZ = 50.0      # the vehicle's stream: one DUALARM_ROBOT_INFO item per period
 TOUCHED = frozenset({"x_max", "z_min"})
@@ -198,21 +197,12 @@ def test_hud_renders_headless_from_a_recorded_telemetry_stream(session, tmp_path
     assert lit[:, 1].mean() > lit_first[:, 1].mean() + 20
 
 
-@pytest.mark.parametrize("name", [
-    "dualarm",
-    pytest.param("baxter", marks=pytest.mark.xfail(strict=True, raises=UnknownActionError, reason=(
-        "groundstation/gcs_link.py GcsLink.command resolves a script step's arm and preset names when the step "
-        "is due, against HudState.arm_names/preset_names, which are the project robot's until the vehicle's "
-        "DUALARM_ROBOT_INFO is complete: a step naming another vehicle's arm or preset before then raises "
-        "UnknownActionError out of groundstation.app.run (the session ends, the command is never sent), "
-        "although the script was accepted (AnyName: 'looked up when sent'); the ground station neither waits "
-        "for the names nor requests them (MAV_CMD_REQUEST_MESSAGE 53204)"))),
-    pytest.param("quadarm", marks=pytest.mark.xfail(strict=True, raises=UnknownActionError, reason="as baxter")),
-])
+@pytest.mark.parametrize("name", ROBOTS)
 def test_a_step_naming_the_vehicles_arm_before_it_has_named_itself_is_sent_once_it_has(name, tmp_path):
     """A script whose preset step (the vehicle's last arm, its second preset, by name) is due at 0.3 s, before the
     vehicle's DUALARM_ROBOT_INFO has been streamed: the step is sent with the vehicle's numbers once the names are
-    known. Ours passes because its names are the ground station's defaults."""
+    known (it was looked up in the project robot's names at once: UnknownActionError ended the session on every
+    other robot)."""
     model, presets = load_robot(name)
     info = robot_info(model, presets)
     k = len(info.arms) - 1
@@ -240,3 +230,53 @@ def test_keygen_command_writes_a_0600_key(tmp_path):
     assert gs_main(["keygen", str(path)]) == 0
     assert stat.S_IMODE(path.stat().st_mode) == 0o600 and len(path.read_bytes()) == 32
     assert gs_main(["keygen", str(path)]) == 1                      # refuses to overwrite
+
+
+def _session(tmp_path, info: RobotInfo | None, side_info: RobotInfo, steps: str, duration: float = 1.5,
+             settle_s: float = 3.0) -> tuple:
+    """A scripted session against an endpoint that names itself with ``info`` (None: a vehicle without
+    DUALARM_ROBOT_INFO) and answers like ``RobotSide``; (the run's result, the side)."""
+    ep = make_endpoint(tmp_path, telemetry_rate_hz=TELEMETRY_HZ)
+    if info is not None:
+        ep.set_robot_info(info)
+    ep.start()
+    side = RobotSide(ep, side_info, "")
+    side.thread.start()
+    script = tmp_path / "steps.toml"
+    script.write_text(f"duration_s = {duration}\n" + steps)
+    try:
+        result = run(AppOptions(url=f"udpout:127.0.0.1:{ep.local_address[1]}", script=str(script), hud=False,
+                                settle_s=settle_s))
+    finally:
+        side.stop.set()
+        side.thread.join()
+        ep.stop()
+    return result, side
+
+
+def test_a_vehicle_without_robot_info_gets_the_step_at_once_with_the_project_robots_names(tmp_path):
+    """Our names for a vehicle that says it has no DUALARM_ROBOT_INFO (MAV_CMD_REQUEST_MESSAGE: UNSUPPORTED):
+    the held step is sent as soon as it says so, with our robot's numbers: the session ends 1 s after its last
+    step, before the 3 s wait (``NAMES_WAIT_S``) would have run out."""
+    model, presets = load_robot("dualarm")
+    steps = ('[[step]]\nat_s = 0.1\ncommand = "arm"\n'
+             '[[step]]\nat_s = 0.3\ncommand = { name = "preset", arm = "short", preset = "extended" }\n')
+    result, side = _session(tmp_path, None, robot_info(model, presets), steps, duration=1.0, settle_s=1.0)
+    by_name = {c["name"]: c for c in result["commands"]}
+    assert by_name["preset short_arm 1"]["result"] == "ACCEPTED" and side.presets == [(1, 1)]
+    assert result["command_errors"] == []
+
+
+def test_a_name_the_vehicle_does_not_have_is_reported_and_the_session_goes_on(tmp_path):
+    """A step naming a preset Baxter does not have is not sent and is named in the record (it used to raise out
+    of the session); the next step, naming one it has, is sent."""
+    model, presets = load_robot("baxter")
+    info = robot_info(model, presets)
+    arm = model.arms[1]
+    steps = ('[[step]]\nat_s = 0.1\ncommand = "arm"\n'
+             f'[[step]]\nat_s = 0.3\ncommand = {{ name = "preset", arm = "{arm}", preset = "folded" }}\n'
+             f'[[step]]\nat_s = 0.5\ncommand = {{ name = "preset", arm = "{arm}", preset = '
+             f'"{presets.in_order(arm)[1]}" }}\n')
+    result, side = _session(tmp_path, info, info, steps, duration=1.5)
+    assert len(result["command_errors"]) == 1 and "'folded'" in result["command_errors"][0], result["command_errors"]
+    assert side.presets == [(1, 1)]
