@@ -72,6 +72,32 @@ def _tick_scene(cfg, m, presets, n: int, wall_x: float | None, dt: float = DT) -
     return time_calls(tick, n, warmup=0)
 
 
+def _coherence_ab(m, q0: np.ndarray, n: int) -> dict:
+    """The compiled measure (watch 0.1 m) along a seeded joint path of 2 mrad steps from ``q0``, with the
+    temporal-coherence bound off and on (``CompiledMeasure.set_coherence``; the same calls alternate, A/B in one
+    run): medians and exact GJK calls per configuration."""
+    from onboard.safety.self_collision import compiled_measure
+
+    cm = compiled_measure(m)
+    if cm is None:
+        return {}
+    rng = np.random.default_rng(3)
+    qs = [q0]
+    for _ in range(n):
+        qs.append(m.apply_mimic(np.clip(qs[-1] + rng.normal(0.0, 0.002, m.nq), m.lower, m.upper)))
+    out = {}
+    for on in (False, True):
+        cm.set_coherence(on)
+        cm.measure_arrays(qs[0], 0.1)
+        it = iter(qs[1:])
+        e0 = cm.check.exact_queries()
+        out[f"measure_coherence_{'on' if on else 'off'}"] = summary_us(
+            time_calls(lambda it=it: cm.measure_arrays(next(it), 0.1), n, warmup=0))
+        out[f"exact_calls_coherence_{'on' if on else 'off'}"] = (cm.check.exact_queries() - e0) / n
+    cm.set_coherence(True)
+    return out
+
+
 def one(name: str, config: str | None, n: int) -> dict:
     cfg, m, presets = _load(config)
     q = presets.full_configuration({a: presets.names(a)[0] for a in m.arms})
@@ -86,10 +112,13 @@ def one(name: str, config: str | None, n: int) -> dict:
     res["fk"] = summary_us(time_calls(lambda: m.forward(q), n))
     res["closest_all_arms"] = summary_us(time_calls(
         lambda: [m.min_distance(qs[next(it) % 64], a, ground=g) for a in m.arms for g in (False, True)], n))
+    res.update(_coherence_ab(m, q, n))
     res["tick_free"] = summary_us(_tick_scene(cfg, m, presets, n, None))
     res["tick_contact"] = summary_us(_tick_scene(cfg, m, presets, n, 0.05))
-    for k in ("fk", "closest_all_arms", "tick_free", "tick_contact"):
-        print_row(f"{name} {k}", res[k])
+    for k in ("fk", "closest_all_arms", "measure_coherence_off", "measure_coherence_on", "tick_free", "tick_contact"):
+        if k in res:
+            extra = f"{res[k.replace('measure', 'exact_calls')]:.1f} GJK calls" if k.startswith("measure") else ""
+            print_row(f"{name} {k}", res[k], extra)
     return res
 
 

@@ -95,24 +95,65 @@ def test_measure_is_every_pair_within_the_watch_distance_and_each_arms_closest(c
         sc = SelfCollision(m, dataclasses.replace(base, collision_watch_m=watch), DT, compiled=compiled)
         meas = sc.measure(q)
         near_seen += len(meas.near)
-        want: dict[int, float] = {}
-        for arm in m.arms:
-            robot = _every_pair(m, q, arm, False)
-            ground = _every_pair(m, q, arm, True)
-            best_r, best_g = min(robot, key=lambda r: r.distance_m), min(ground, key=lambda r: r.distance_m)
-            assert meas.robot[arm].pair_index == best_r.pair_index
-            assert meas.robot[arm].distance_m == pytest.approx(best_r.distance_m, abs=_pair_tol(m, best_r.pair_index))
-            assert meas.ground[arm].pair_index == best_g.pair_index
-            assert meas.ground[arm].distance_m == pytest.approx(best_g.distance_m, abs=_pair_tol(m, best_g.pair_index))
-            for r in robot + ground:
-                if r.distance_m < watch:
-                    want[r.pair_index] = r.distance_m
-        assert set(meas.near) == set(want), (i, watch)
-        for k, r in meas.near.items():
-            assert r.pair_index == k and r.distance_m == pytest.approx(want[k], abs=_pair_tol(m, k))
-        assert meas.min_robot_m() == min(meas.robot[a].distance_m for a in m.arms)
-        assert meas.min_ground_m() == min(meas.ground[a].distance_m for a in m.arms)
+        _assert_exhaustive(m, meas, q, watch, i)
     assert near_seen > 0    # some configuration had pairs within its watch distance
+
+
+def _assert_exhaustive(m, meas: CollisionMeasure, q: np.ndarray, watch: float, where: object) -> None:
+    """``meas`` at ``q`` is the exhaustive evaluation of every pair of every arm: each arm's closest robot and
+    ground pair, and every pair within ``watch``."""
+    want: dict[int, float] = {}
+    for arm in m.arms:
+        robot = _every_pair(m, q, arm, False)
+        ground = _every_pair(m, q, arm, True)
+        best_r, best_g = min(robot, key=lambda r: r.distance_m), min(ground, key=lambda r: r.distance_m)
+        assert meas.robot[arm].pair_index == best_r.pair_index, (where, arm)
+        assert meas.robot[arm].distance_m == pytest.approx(best_r.distance_m, abs=_pair_tol(m, best_r.pair_index))
+        assert meas.ground[arm].pair_index == best_g.pair_index, (where, arm)
+        assert meas.ground[arm].distance_m == pytest.approx(best_g.distance_m, abs=_pair_tol(m, best_g.pair_index))
+        for r in robot + ground:
+            if r.distance_m < watch:
+                want[r.pair_index] = r.distance_m
+    assert set(meas.near) == set(want), (where, watch)
+    for k, r in meas.near.items():
+        assert r.pair_index == k and r.distance_m == pytest.approx(want[k], abs=_pair_tol(m, k))
+    assert meas.min_robot_m() == min(meas.robot[a].distance_m for a in m.arms)
+    assert meas.min_ground_m() == min(meas.ground[a].distance_m for a in m.arms)
+
+
+def test_along_joint_paths_the_coherent_measure_is_still_every_pair_and_each_arms_closest(robot):
+    """The compiled measure bounds a pair from below by its last exact distance less what the joints' motion
+    since can have closed (``CompiledMeasure.set_coherence``) and skips its GJK call when that proves it is not
+    needed: along seeded joint paths in small steps (as the supervisor moves, 4 mrad a joint a step, into
+    contact and through it), every step is still the exhaustive evaluation of every pair, and the bound did
+    skip calls (the same path with it off makes more)."""
+    from onboard.safety.self_collision import compiled_measure
+
+    m, p = robot
+    cm = compiled_measure(m)
+    if cm is None:
+        pytest.skip("no compiled kernel here")
+    cfg = dataclasses.replace(_safety_of(robot), collision_watch_m=0.1)
+    rng = np.random.default_rng(15)
+    paths = [(q0, m.apply_mimic(rng.uniform(m.lower, m.upper))) for q0 in _robot_configs(robot, 3, 16)]
+    calls = {}
+    for on in (True, False):
+        cm.set_coherence(on)
+        try:
+            sc = SelfCollision(m, cfg, DT, compiled=True)
+            before, steps = cm.check.exact_queries(), 0
+            for s, (q0, goal) in enumerate(paths):
+                n = int(np.ceil(np.max(np.abs(goal - q0)) / 0.004))
+                for k in range(n + 1):
+                    q = q0 + (goal - q0) * (k / n)
+                    meas = sc.measure(q)
+                    steps += 1
+                    if on and k % 3 == 0:
+                        _assert_exhaustive(m, meas, q, 0.1, (s, k))
+            calls[on] = (cm.check.exact_queries() - before) / steps
+        finally:
+            cm.set_coherence(True)
+    assert calls[True] < calls[False], calls   # per step (Baxter: about a tenth; the primitive robots: 0.9)
 
 
 @pytest.mark.parametrize("compiled", [None, False], ids=["default", "python"])

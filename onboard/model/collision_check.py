@@ -501,6 +501,18 @@ class CompiledMeasure:
         self._fn.restype = ctypes.c_int
         self._max = ctypes.c_int(n)
         self._slack = ctypes.c_double(1e-9)
+        self.set_coherence(True)
+
+    def set_coherence(self, on: bool) -> None:
+        """Temporal coherence (on by default): a pair's last exact distance, less how far the joints moved since
+        can have brought its two objects together (each joint's reach, from the kinematic tree and the objects'
+        bounding spheres), is a lower bound of its distance now: at a tick's small step it proves most pairs are
+        not an arm's closest without a GJK call. The result is the same exact measure (``tests/
+        test_safety_kill_self_collision.py`` checks it along joint paths against every pair); off: the spheres'
+        bounds alone."""
+        qmax = np.ascontiguousarray(np.maximum(np.abs(self.model.lower), np.abs(self.model.upper)), dtype=float)
+        self._qmax = qmax   # kept alive with the kernel's handle (it copies the weights, not this)
+        self._lib.vk_set_coherence(self.check._handle, int(bool(on)), qmax.ctypes.data_as(ctypes.c_void_p))
 
     def measure(self, q: np.ndarray, horizon_m: float
                 ) -> tuple[list[MeasureEntry], dict[tuple[str, bool], MeasureEntry]] | None:

@@ -98,6 +98,7 @@ def load_kernel(build_if_missing: bool = True) -> ctypes.CDLL | None:
     lib.vk_set_capsules.argtypes = [vp, vp, vp, vp, vp]
     lib.vk_set_convex.argtypes = [vp, ci, ci, vp]
     lib.vk_set_convex.restype = ci
+    lib.vk_set_coherence.argtypes = [vp, ci, vp]
     lib.vk_exact_queries.argtypes = [vp]
     lib.vk_exact_queries.restype = ctypes.c_longlong
     lib.vk_free.argtypes = [vp]

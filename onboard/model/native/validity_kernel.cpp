@@ -121,6 +121,13 @@ struct Kernel {
   std::vector<double> lb, ed;               // per call: lower bound, exact distance (NaN: not computed)
   std::vector<Eigen::Vector3d> e1, e2;      // per call: witness points on pa[k], pb[k] (world)
   std::vector<Eigen::Vector3d> jw_axis;     // per call: joint axes and origins in the world
+  // temporal coherence (vk_set_coherence): a pair's last exact distance d_at, at q_at, bounds it at any q from
+  // below by d_at - sum_j w_j |q_j - q_at_j| (w_j: how far joint j can move a point of either object relative
+  // to the other per unit of q_j, over the joints on one object's side of their common ancestor only)
+  bool coherent = false;
+  std::vector<std::vector<std::pair<int, double>>> pweight;
+  std::vector<double> d_at, q_at;           // per pair: last exact distance (NaN: none), where (np x nq)
+  const double* cur_q = nullptr;            // the configuration measure() is evaluating
 
   void forward(const double* qv) {
     oMi[0] = Pose{};
@@ -210,7 +217,60 @@ struct Kernel {
     ed[k] = res.min_distance;
     e1[k] = res.nearest_points[0];
     e2[k] = res.nearest_points[1];
+    if (coherent && cur_q != nullptr) {
+      d_at[k] = ed[k];
+      std::copy(cur_q, cur_q + nq, q_at.begin() + static_cast<std::ptrdiff_t>(k) * nq);
+    }
     return ed[k];
+  }
+
+  // the coherence bound of pair k at q (-inf without a last exact distance); GJK's tolerance kept aside
+  double coherence_bound(size_t k, const double* qv) const {
+    if (!coherent || std::isnan(d_at[k]) || d_at[k] < 0.0) return -INFINITY;
+    const double* qa = q_at.data() + k * static_cast<size_t>(nq);
+    double m = 0.0;
+    for (const auto& [i, w] : pweight[k]) m += w * std::fabs(qv[i] - qa[i]);
+    return d_at[k] - m - 1e-5;
+  }
+
+  // how far from joint j's origin a point of object g can be, over every configuration: the placements down
+  // its chain, the travel of each prismatic joint on the way (qmax: |q| bound per q index), its sphere
+  double reach(int j, int g, const double* qmax) const {
+    double r = clocal[g].norm() + crad[g];
+    for (int i = gjoint[g]; i != j && i > 0; i = jparent[i]) {
+      r += jplace[i].t.norm();
+      if (jtype[i] == PRISMATIC && jq[i] >= 0) r += qmax[jq[i]];
+    }
+    return r;
+  }
+
+  void set_coherence(bool on, const double* qmax) {
+    coherent = false;
+    const size_t np = pa.size();
+    pweight.assign(np, {});
+    d_at.assign(np, NAN);
+    q_at.assign(np * static_cast<size_t>(nq), 0.0);
+    if (!on) return;
+    for (size_t k = 0; k < np; ++k) {
+      std::vector<int> anc_a, anc_b;
+      for (int i = gjoint[pa[k]]; i > 0; i = jparent[i]) anc_a.push_back(i);
+      for (int i = gjoint[pb[k]]; i > 0; i = jparent[i]) anc_b.push_back(i);
+      auto side = [&](const std::vector<int>& mine, const std::vector<int>& other, int g) {
+        for (int j : mine) {
+          if (std::find(other.begin(), other.end(), j) != other.end() || jq[j] < 0) continue;
+          const double w = jtype[j] == PRISMATIC ? 1.0 : reach(j, g, qmax);
+          if (!std::isfinite(w)) return false;
+          pweight[k].emplace_back(jq[j], w);
+        }
+        return true;
+      };
+      if (!side(anc_a, anc_b, pa[k]) || !side(anc_b, anc_a, pb[k])) {
+        pweight[k].clear();
+        d_at[k] = NAN;
+        pweight[k].emplace_back(0, INFINITY);   // never bounded this way (an unbounded prismatic joint)
+      }
+    }
+    coherent = true;
   }
 
   // n^T J_p over all q (added into g): the linear velocity of point p rigidly attached to joint j's body
@@ -237,7 +297,8 @@ struct Kernel {
     ed.assign(np, NAN);
     e1.resize(np);
     e2.resize(np);
-    for (size_t k = 0; k < np; ++k) lb[k] = lower_bound(k);
+    cur_q = qv;
+    for (size_t k = 0; k < np; ++k) lb[k] = std::max(lower_bound(k), coherence_bound(k, qv));
     std::vector<char> listed(np, 0);
     std::vector<int> order;
     order.reserve(np);
@@ -530,6 +591,9 @@ int vk_measure(void* h, const double* q, double horizon, double slack, int max_o
   return static_cast<Kernel*>(h)->measure(q, horizon, slack, max_out, out_k, out_d, out_p, out_g, out_has_g,
                                           out_closest);
 }
+
+// temporal coherence on (qmax: per q index, the largest |q| a prismatic joint reaches) or off
+void vk_set_coherence(void* h, int on, const double* qmax) { static_cast<Kernel*>(h)->set_coherence(on != 0, qmax); }
 
 long long vk_exact_queries(void* h) { return static_cast<Kernel*>(h)->exact_queries; }
 
