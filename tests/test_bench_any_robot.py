@@ -33,7 +33,9 @@ def test_the_harness_writes_another_robots_figures_beside_ours_and_refuses_what_
     assert res["_meta"]["config"] == QUADARM
     other = res["robot"]["other"]
     assert set(other["watched_pairs"]) == {"front_arm", "left_arm", "rear_arm", "right_arm"}
-    assert set(_finite_medians(other)) == {"fk", "closest_all_arms", "tick_free", "tick_contact"}
+    assert set(_finite_medians(other)) == {"fk", "closest_all_arms", "tick_free", "tick_contact",
+                                           "measure_coherence_off", "measure_coherence_on"}
+    assert other["exact_calls_coherence_on"] <= other["exact_calls_coherence_off"]
 
 
 def test_the_model_and_tick_benchmarks_measure_the_configured_robot(capsys):
