@@ -10,15 +10,15 @@ It loads the description the service would load (``[model]`` paths, ``[safety]``
 - the description (``onboard/model/description.py``: SRDF groups and end effectors, ``[robot]``) is
   inconsistent, or differs from the arms this code still drives; an SRDF ``<disable_collisions>`` names an
   unknown link;
-- a moving link of an arm has no collision geometry (nothing would protect it);
 - a preset outside the joint limits (minus the gate's margin), closer than d0 to the robot or the ground with
   the other arm in any of its presets, or with the tool outside its walls;
 - a wall box no sampled configuration puts the tool in (an unreachable box: the arm could never move);
 - a joint without a drive, or a drive for a joint the model does not have.
 
-Then it prints a summary (arms, joints, tool frames, walls, presets with their clearances, pairs) and, with
-``--png``, a picture: each arm's skeleton in each preset inside its wall box. Exit status 0 when there is no
-problem, 1 otherwise.
+A link drawn but not collided that moves with an arm is a warning, not a problem (a cosmetic part may lie
+inside a colliding one; make sure it does: nothing protects it otherwise). Then it prints a summary (arms,
+joints, tool frames, walls, presets with their clearances, pairs) and, with ``--png``, a picture: each arm's
+skeleton in each preset inside its wall box. Exit status 0 when there is no problem, 1 otherwise.
 """
 
 from __future__ import annotations
