@@ -8,6 +8,7 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+import pytest
 
 from onboard.config import REPO_ROOT
 from onboard.model.presets import Presets
@@ -53,3 +54,19 @@ def preset_combinations(m: RobotModel, p: Presets, by_name: bool = False) -> lis
     for a in m.arms:
         combos = [{**c, a: n} for c in combos for n in (p.names(a) if by_name else p.in_order(a))]
     return [p.full_configuration(c) for c in combos]
+
+
+
+def robot_fixtures():
+    """(``model``, ``presets``) fixtures of the parametrised robot (``robot``, ``conftest.py``), for a module that
+    runs on every robot: ``model, presets = robot_fixtures()`` replaces the session fixtures of ours."""
+
+    @pytest.fixture(scope="module", name="model")
+    def _model(robot):
+        return robot[0]
+
+    @pytest.fixture(scope="module", name="presets")
+    def _presets(robot):
+        return robot[1]
+
+    return _model, _presets

@@ -23,7 +23,9 @@ import pytest
 from onboard.model.robot_model import URDF_PATH
 from onboard.record.oracle import srdf_arms
 from tests.oracle import Oracle
-from tests.robots import load_robot, preset_combinations, robot_safety
+from tests.robots import load_robot, preset_combinations, robot_fixtures, robot_safety
+
+model, presets = robot_fixtures()   # each robot's model and presets (the ``robot`` fixture)
 
 # per robot: ours as before; the others fewer (Baxter's meshes as BVHs cost the oracle 10 ms a configuration)
 N_CONFIGS = {True: 1200, False: 400}
@@ -38,16 +40,6 @@ MAKERS = "touch by design (the maker's)"
 
 def _ours(m) -> bool:
     return m.urdf_path == URDF_PATH
-
-
-@pytest.fixture(scope="module")
-def model(robot):
-    return robot[0]
-
-
-@pytest.fixture(scope="module")
-def presets(robot):
-    return robot[1]
 
 
 def oracle_arguments(m) -> dict:

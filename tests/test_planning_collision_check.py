@@ -15,7 +15,9 @@ from onboard.model.collision_check import (
 )
 from onboard.model.native.build import load_kernel
 from onboard.safety.walls import Walls
-from tests.robots import robot_safety, start_configuration
+from tests.robots import robot_fixtures, robot_safety, start_configuration
+
+model, presets = robot_fixtures()   # each robot's model and presets (the ``robot`` fixture)
 
 THRESHOLD_M, GROUND_M = 0.05, 0.03
 GJK_TOL_M = 1e-6
@@ -72,16 +74,6 @@ def agree_with_exact(model, walls, check, qs):
             assert (d_robot < THRESHOLD_M + SLACK_M + GJK_TOL_M or d_ground < GROUND_M + SLACK_M + GJK_TOL_M), \
                 (blocker, d_robot, d_ground)
     return valid_exact, valid_check
-
-
-@pytest.fixture(scope="module")
-def model(robot):
-    return robot[0]
-
-
-@pytest.fixture(scope="module")
-def presets(robot):
-    return robot[1]
 
 
 @pytest.fixture(scope="module")

@@ -26,23 +26,15 @@ from onboard.planning.dense_validation import validate_dense
 from onboard.planning.executor import ExecutorState, TrajectoryExecutor
 from onboard.planning.random_configuration import random_safe_configuration
 from onboard.planning.rrt_connect import PLANNERS, seed_ompl
-from tests.robots import load_robot, start_configuration
+from tests.robots import load_robot, robot_fixtures, start_configuration
+
+model, presets = robot_fixtures()   # each robot's model and presets (the ``robot`` fixture)
 
 HALF_DEG = math.radians(0.5)
 DT_S = 0.01
 
 
 seed_ompl(4)  # effective when no OMPL random number was drawn before in this process
-
-
-@pytest.fixture(scope="module")
-def model(robot):
-    return robot[0]
-
-
-@pytest.fixture(scope="module")
-def presets(robot):
-    return robot[1]
 
 
 @pytest.fixture(scope="module")

@@ -31,7 +31,9 @@ from onboard.planning.validity import StateValidity
 from onboard.safety.config import WallBox
 from onboard.safety.walls import Walls
 from onboard.service.service_params import params_for
-from tests.robots import ROBOTS, load_robot, preset_combinations, robot_safety
+from tests.robots import ROBOTS, load_robot, preset_combinations, robot_fixtures, robot_safety
+
+model, presets = robot_fixtures()   # each robot's model and presets (the ``robot`` fixture)
 
 seed_ompl(14)  # effective when no OMPL random number was drawn before in this process
 NODES = 500
@@ -54,16 +56,6 @@ NOT_HEMMED = {
 
 def robot_name(model) -> str:
     return next(n for n in ROBOTS if load_robot(n)[0] is model)
-
-
-@pytest.fixture(scope="module")
-def model(robot):
-    return robot[0]
-
-
-@pytest.fixture(scope="module")
-def presets(robot):
-    return robot[1]
 
 
 @pytest.fixture(scope="module")

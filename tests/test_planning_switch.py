@@ -22,19 +22,11 @@ from onboard.safety.motion_request import MotionRequest
 from onboard.safety.supervisor import Supervisor
 from onboard.safety.walls import Walls
 from onboard.teleop.operator_input import OperatorInput
-from tests.robots import robot_safety, start_configuration
+from tests.robots import robot_fixtures, robot_safety, start_configuration
+
+model, presets = robot_fixtures()   # each robot's model and presets (the ``robot`` fixture)
 
 DT_S = 0.01
-
-
-@pytest.fixture(scope="module")
-def model(robot):
-    return robot[0]
-
-
-@pytest.fixture(scope="module")
-def presets(robot):
-    return robot[1]
 
 
 def planner_model(model) -> RobotModel:

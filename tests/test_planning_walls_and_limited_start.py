@@ -17,17 +17,9 @@ from onboard.planning.request import SwitchRequest
 from onboard.planning.validity import StateValidity
 from onboard.safety.config import SafetyConfig
 from onboard.safety.walls import Walls
-from tests.robots import load_robot, robot_safety, start_configuration
+from tests.robots import load_robot, robot_fixtures, robot_safety, start_configuration
 
-
-@pytest.fixture(scope="module")
-def model(robot):
-    return robot[0]
-
-
-@pytest.fixture(scope="module")
-def presets(robot):
-    return robot[1]
+model, presets = robot_fixtures()   # each robot's model and presets (the ``robot`` fixture)
 
 
 def walled_planner(model, presets, s):

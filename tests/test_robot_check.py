@@ -14,7 +14,6 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from onboard.cli import main as onboard_main
 from onboard.config import DEFAULT_CONFIG_PATH, MODELS_DIR, read_toml
@@ -22,19 +21,11 @@ from onboard.model.description import RobotDescription
 from onboard.safety.config import OWN_ARMS
 from onboard.safety.walls import Walls
 from onboard.service.config import load_config
-from tests.robots import ROBOTS, load_robot, robot_safety
+from tests.robots import ROBOTS, load_robot, robot_fixtures, robot_safety
+
+model, presets = robot_fixtures()   # each robot's model and presets (the ``robot`` fixture)
 
 PRIMITIVES = ("box", "cylinder", "sphere")
-
-
-@pytest.fixture(scope="module")
-def model(robot):
-    return robot[0]
-
-
-@pytest.fixture(scope="module")
-def presets(robot):
-    return robot[1]
 
 
 def _source(model) -> Path:
