@@ -257,3 +257,19 @@ def first_word(frame: dict) -> int | None:
     """The first two bytes of a logged CAN frame, little endian: an RPDO1's controlword, a TPDO1's statusword."""
     data = bytes.fromhex(frame.get("data_hex", ""))
     return None if len(data) < 2 else int.from_bytes(data[:2], "little")
+
+
+def param_set(op: Operator, name: str, value: float, ptype: int, attempts: int = 3) -> object | None:
+    """PARAM_SET and the PARAM_VALUE that answers it (None if none came), resent after 3 s without an answer as
+    the parameter protocol has a ground station do (https://mavlink.io/en/services/parameter.html: UDP may drop
+    either message; a set is idempotent). The service is not excused: every attempt sends the same set."""
+    for _ in range(attempts):
+        start = len(op.received)
+        op.conn.mav.param_set_send(1, 1, name.encode(), float(value), ptype)
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            for _, m in op.received[start:]:
+                if m.get_type() == "PARAM_VALUE" and m.param_id == name:
+                    return m
+            time.sleep(0.02)
+    return None

@@ -33,7 +33,7 @@ from onboard.record.reader import read_log
 from onboard.record.tools import main as log_main
 from onboard.service.service_params import _value, params_for
 from tests.oracle import Oracle
-from tests.service_harness import Operator, ServiceRun, first_word
+from tests.service_harness import Operator, ServiceRun, first_word, param_set
 
 pytestmark = [pytest.mark.timeout(300), pytest.mark.serial]
 
@@ -415,19 +415,6 @@ def test_a_drive_that_stops_its_heartbeat_is_a_latched_fault_stop_reported_namin
 
 
 # ---------------------------------------------------------------------------------------------- 4. parameters
-def _param_set(op: Operator, name: str, value: float, ptype: int, attempts: int = 3) -> object | None:
-    """PARAM_SET and the PARAM_VALUE that answers it (None if none came), resent after 3 s without one (the
-    parameter protocol's retry: UDP may drop either message; a set is idempotent)."""
-    for _ in range(attempts):
-        start = len(op.received)
-        op.conn.mav.param_set_send(1, 1, name.encode(), float(value), ptype)
-        t_end = time.monotonic() + 3.0
-        while time.monotonic() < t_end:
-            for _, m in op.received[start:]:
-                if m.get_type() == "PARAM_VALUE" and m.param_id == name:
-                    return m
-            time.sleep(0.01)
-    return None
 
 
 def _refusal_named(op: Operator, name: str, since: int, timeout_s: float = 3.0) -> bool:
@@ -496,7 +483,7 @@ def test_every_listed_parameter_set_to_a_valid_value_is_applied_or_refused_and_t
             assert spec.maximum is None or v <= spec.maximum
             before = store.get(name)
             since = len(op.received)
-            pv = _param_set(op, name, v, ptype)
+            pv = param_set(op, name, v, ptype)
             assert pv is not None, f"no PARAM_VALUE for {name}"
             assert run.thread.is_alive(), f"PARAM_SET {name}={v} stopped the service: {run.error!r}"
             if store.get(name) == before and abs(v - before) > 1e-9:
@@ -519,7 +506,7 @@ def test_every_listed_parameter_set_to_a_valid_value_is_applied_or_refused_and_t
                 run.wait_for(
                     lambda: svc.switch.planner.safety == svc.cfg.safety, 5.0, f"{name} = {v} reached the planner"
                 )
-            back = _param_set(op, name, cur, ptype)  # back, so the run's log is judged by the walls it had
+            back = param_set(op, name, cur, ptype)  # back, so the run's log is judged by the walls it had
             assert back is not None and abs(back.param_value - cur) < 1e-5 * max(1.0, abs(cur)), name
     print(f"{len(applied)} sets applied, {len(refused)} refused: {refused}")
     assert applied and refused

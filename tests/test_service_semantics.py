@@ -20,7 +20,7 @@ from pymavlink import mavutil
 from onboard.record.reader import read_log
 from onboard.record.tools import main as log_main
 from onboard.service.service_params import PARAMS
-from tests.service_harness import Operator, ServiceRun, first_word, geometry_model
+from tests.service_harness import Operator, ServiceRun, first_word, geometry_model, param_set
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.serial]
 
@@ -200,20 +200,6 @@ def _refusal_named(op: Operator, name: str, since: int, timeout_s: float = 3.0) 
     return False
 
 
-def _param_set(op: Operator, name: str, value: float, ptype: int, attempts: int = 3) -> object | None:
-    """PARAM_SET and the PARAM_VALUE that answers it (None if none came), resent after 3 s without an answer as
-    the parameter protocol has a ground station do (https://mavlink.io/en/services/parameter.html: UDP may drop
-    either message; a set is idempotent). The service is not excused: every attempt sends the same set."""
-    for _ in range(attempts):
-        start = len(op.received)
-        op.conn.mav.param_set_send(1, 1, name.encode(), float(value), ptype)
-        t_end = time.monotonic() + 3.0
-        while time.monotonic() < t_end:
-            for _, m in op.received[start:]:
-                if m.get_type() == "PARAM_VALUE" and m.param_id == name:
-                    return m
-            time.sleep(0.02)
-    return None
 
 
 def test_every_parameter_set_over_mavlink_is_applied_or_refused_and_the_service_keeps_running(run):
@@ -232,7 +218,7 @@ def test_every_parameter_set_over_mavlink_is_applied_or_refused_and_the_service_
         for v in candidates:
             before = store.get(name)
             since = len(op.received)
-            pv = _param_set(op, name, v, ptype)
+            pv = param_set(op, name, v, ptype)
             assert pv is not None, f"no PARAM_VALUE for {name}"
             assert run.thread.is_alive(), f"PARAM_SET {name}={v} stopped the service: {run.svc.exit_code}"
             if store.get(name) == before and abs(v - before) > 1e-9:
@@ -253,7 +239,7 @@ def test_every_parameter_set_over_mavlink_is_applied_or_refused_and_the_service_
                     assert run.svc.supervisor.cfg == run.svc.cfg.safety, name
                     run.wait_for(lambda: run.svc.switch.planner.safety == run.svc.cfg.safety, 5.0,
                                  f"{name} = {v} reached the planner")
-            _param_set(op, name, cur, ptype)      # back, so the run's log is judged by the walls it had
+            param_set(op, name, cur, ptype)      # back, so the run's log is judged by the walls it had
     time.sleep(0.3)
     assert run.thread.is_alive()
     assert run.svc.stats.ticks > 0 and "INTERNAL_ERROR" not in run.codes()
@@ -264,10 +250,10 @@ def test_a_threshold_set_over_mavlink_moves_where_the_arm_stops(tmp_path):
     r.op = op = Operator(r.port).connect()
     try:
         real = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
-        pv = _param_set(op, "SAF_THRESH_M", 0.2, real)      # above collision_watch_m: refused, old value back
+        pv = param_set(op, "SAF_THRESH_M", 0.2, real)      # above collision_watch_m: refused, old value back
         assert pv is not None and abs(pv.param_value - 0.05) < 1e-6
-        assert _param_set(op, "SAF_THRESH_M", 0.09, real).param_value == pytest.approx(0.09)
-        assert _param_set(op, "SAF_D0_M", 0.08, real).param_value == pytest.approx(0.08)
+        assert param_set(op, "SAF_THRESH_M", 0.09, real).param_value == pytest.approx(0.09)
+        assert param_set(op, "SAF_D0_M", 0.08, real).param_value == pytest.approx(0.08)
         r.wait_for(lambda: r.svc.supervisor.cfg.d0_m == pytest.approx(0.08), 2.0, "new d0 applied")
         assert op.arm() == 0
         fresh_deadman(op)
