@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from tools.make_quadarm import box_inertia, cylinder_inertia, inertial, joint, link, shape  # the URDF writer
+
 OUT = Path(__file__).resolve().parents[1] / "models" / "onearm" / "onearm.urdf"
 # base_link's origin is on the wheels' axle, so the floor is at z = -WHEEL_R in it ([robot].ground_z_m)
 CHASSIS = (0.8, 0.44, 0.2)  # m, the chassis box (x, y, z)
@@ -32,61 +34,9 @@ ALONG_X = "0 1.5707963267948966 0"  # a cylinder along its link's x
 ALONG_Y = "1.5707963267948966 0 0"  # a cylinder along its link's y
 
 
-def cylinder_inertia(m: float, r: float, h: float) -> tuple[float, float, float]:
-    """(ixx, iyy, izz) of a solid cylinder along z."""
-    side = m * (3 * r * r + h * h) / 12
-    return side, side, m * r * r / 2
-
-
-def box_inertia(m: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    return m * (y * y + z * z) / 12, m * (x * x + z * z) / 12, m * (x * x + y * y) / 12
-
-
 def sphere_inertia(m: float, r: float) -> tuple[float, float, float]:
     i = 2 * m * r * r / 5
     return i, i, i
-
-
-def inertial(m: float, xyz: str, rpy: str, i: tuple[float, float, float]) -> str:
-    return (
-        f'<inertial><origin xyz="{xyz}" rpy="{rpy}"/><mass value="{m}"/>'
-        f'<inertia ixx="{i[0]:.6g}" ixy="0" ixz="0" iyy="{i[1]:.6g}" iyz="0" izz="{i[2]:.6g}"/></inertial>'
-    )
-
-
-def shape(geometry: str, xyz: str, rpy: str = "0 0 0") -> str:
-    o = f'<origin xyz="{xyz}" rpy="{rpy}"/>'
-    g = f"<geometry>{geometry}</geometry>"
-    return f"<visual>{o}{g}</visual><collision>{o}{g}</collision>"
-
-
-def link(name: str, body: str = "") -> str:
-    if not body:  # a frame without a body of its own: a token inertia (pybullet would give it 1 kg)
-        body = (
-            '<inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/>'
-            '<inertia ixx="1e-07" ixy="0" ixz="0" iyy="1e-07" iyz="0" izz="1e-07"/></inertial>'
-        )
-    return f'  <link name="{name}">{body}</link>\n'
-
-
-def joint(
-    name: str,
-    kind: str,
-    parent: str,
-    child: str,
-    xyz: str = "0 0 0",
-    rpy: str = "0 0 0",
-    axis: str | None = None,
-    limit: str | None = None,
-    extra: str = "",
-) -> str:
-    s = f'  <joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-    s += f'<origin xyz="{xyz}" rpy="{rpy}"/>'
-    if axis:
-        s += f'<axis xyz="{axis}"/>'
-    if limit:
-        s += f"<limit {limit}/>"
-    return s + extra + "</joint>\n"
 
 
 def base() -> str:

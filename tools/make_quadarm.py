@@ -49,14 +49,15 @@ def link(name: str, body: str = "") -> str:
 
 
 def joint(name: str, kind: str, parent: str, child: str, xyz: str = "0 0 0", rpy: str = "0 0 0",
-          axis: str | None = None, limit: str | None = None) -> str:
+          axis: str | None = None, limit: str | None = None, extra: str = "") -> str:
+    """A URDF joint; ``extra``: more elements inside it (e.g. a ``<mimic>``)."""
     s = f'  <joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
     s += f'<origin xyz="{xyz}" rpy="{rpy}"/>'
     if axis:
         s += f'<axis xyz="{axis}"/>'
     if limit:
         s += f"<limit {limit}/>"
-    return s + "</joint>\n"
+    return s + extra + "</joint>\n"
 
 
 def arm(name: str, yaw: float) -> str:
