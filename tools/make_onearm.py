@@ -17,7 +17,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tools.make_quadarm import box_inertia, cylinder_inertia, inertial, joint, link, shape  # the URDF writer
+try:   # the URDF writer: imported as tools.make_onearm (tests), or run as a script from tools/
+    from tools.make_quadarm import box_inertia, cylinder_inertia, inertial, joint, link, shape
+except ImportError:
+    from make_quadarm import box_inertia, cylinder_inertia, inertial, joint, link, shape
 
 OUT = Path(__file__).resolve().parents[1] / "models" / "onearm" / "onearm.urdf"
 # base_link's origin is on the wheels' axle, so the floor is at z = -WHEEL_R in it ([robot].ground_z_m)
