@@ -126,6 +126,7 @@ struct Kernel {
   // to the other per unit of q_j, over the joints on one object's side of their common ancestor only)
   bool coherent = false;
   std::vector<std::vector<std::pair<int, double>>> pweight;
+  std::vector<char> pbounded;               // per pair: its weights are finite (no unbounded prismatic joint)
   std::vector<double> d_at, q_at;           // per pair: last exact distance (NaN: none), where (np x nq)
   const double* cur_q = nullptr;            // the configuration measure() is evaluating
 
@@ -226,7 +227,7 @@ struct Kernel {
 
   // the coherence bound of pair k at q (-inf without a last exact distance); GJK's tolerance kept aside
   double coherence_bound(size_t k, const double* qv) const {
-    if (!coherent || std::isnan(d_at[k]) || d_at[k] < 0.0) return -INFINITY;
+    if (!coherent || !pbounded[k] || std::isnan(d_at[k]) || d_at[k] < 0.0) return -INFINITY;
     const double* qa = q_at.data() + k * static_cast<size_t>(nq);
     double m = 0.0;
     for (const auto& [i, w] : pweight[k]) m += w * std::fabs(qv[i] - qa[i]);
@@ -248,6 +249,7 @@ struct Kernel {
     coherent = false;
     const size_t np = pa.size();
     pweight.assign(np, {});
+    pbounded.assign(np, 0);
     d_at.assign(np, NAN);
     q_at.assign(np * static_cast<size_t>(nq), 0.0);
     if (!on) return;
@@ -264,11 +266,7 @@ struct Kernel {
         }
         return true;
       };
-      if (!side(anc_a, anc_b, pa[k]) || !side(anc_b, anc_a, pb[k])) {
-        pweight[k].clear();
-        d_at[k] = NAN;
-        pweight[k].emplace_back(0, INFINITY);   // never bounded this way (an unbounded prismatic joint)
-      }
+      pbounded[k] = side(anc_a, anc_b, pa[k]) && side(anc_b, anc_a, pb[k]);   // else never bounded this way
     }
     coherent = true;
   }
