@@ -23,7 +23,7 @@ def test_no_leak_report_after_a_plan_with_a_frozen_heap():
         from onboard.model import Presets, RobotModel
         from onboard.planning import SwitchPlanner, SwitchRequest
         m = RobotModel(); p = Presets(m)
-        SwitchPlanner(m, p).plan(p.configuration("folded", "folded"), SwitchRequest(long_arm="extended"))
+        SwitchPlanner(m, p).plan(p.configuration("folded", "folded"), SwitchRequest(presets={"long_arm": "extended"}))
         gc.collect(); gc.freeze()   # as the service does after start-up
         print("planned")
     """)

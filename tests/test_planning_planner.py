@@ -121,17 +121,6 @@ def test_preset_switch_is_collision_free(planner, model, presets, moving, direct
         assert_executed_path_is_safe(planner, path, goal)
 
 
-def test_ours_long_arm_and_short_arm_keywords_are_the_presets_mapping():
-    """Ours only: ``long_arm=`` / ``short_arm=`` ask what ``presets={...}`` asks for our robot's two arms."""
-    m, p = load_robot("dualarm")
-    pl = SwitchPlanner(m, p, PlannerConfig(budget_s=30.0))
-    pl.max_states = 200_000
-    start = p.configuration("folded", "folded")
-    path = pl.plan(start, SwitchRequest(long_arm="extended", short_arm="folded"))
-    assert np.allclose(path.goal, p.configuration("extended", "folded"))
-    assert_executed_path_is_safe(pl, path, p.configuration("extended", "folded"))
-
-
 def blocked_single_arm_motion(planner, model, presets, arm, seed):
     """A start and goal that differ only in ``arm``'s joints, both clear (with the planner's pad), whose straight
     motion is not: a path must go around (seeded; exact distances at 9 points of the segment)."""

@@ -12,7 +12,6 @@ ARM_LONG = 0
 ARM_SHORT = 1
 ARM_BOTH = 2                     # both arms of a two-arm vehicle (the third arm of one with more)
 ARM_ALL = 255                    # every arm of the vehicle
-ARM_NAMES = {ARM_LONG: "long_arm", ARM_SHORT: "short_arm", ARM_BOTH: "both", ARM_ALL: "all"}   # the project robot
 
 PRESET_FOLDED = 0
 PRESET_EXTENDED = 1

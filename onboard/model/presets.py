@@ -95,10 +95,15 @@ class Presets:
         out[self.model.arm_q_indices[arm]] = self.get(arm, name)
         return out
 
-    def configuration(self, long_arm: str, short_arm: str, base: np.ndarray | None = None) -> np.ndarray:
+    def configuration(self, *names: str, base: np.ndarray | None = None) -> np.ndarray:
+        """``base`` (default: neutral) with the description's arms, in their order, in the presets ``names``
+        (one name per arm, fewer: the rest unchanged); grippers and other joints as in ``base``."""
+        if len(names) > len(self.model.arms):
+            raise ValueError(f"{len(names)} preset names for the arms {', '.join(self.model.arms)}")
         q = self.model.neutral() if base is None else np.array(base, dtype=float)
-        q = self.apply(q, "long_arm", long_arm)
-        return self.apply(q, "short_arm", short_arm)
+        for arm, name in zip(self.model.arms[: len(names)], names, strict=True):
+            q = self.apply(q, arm, name)
+        return q
 
     def full_configuration(self, names: dict[str, str], base: np.ndarray | None = None,
                            open_grippers: bool = True) -> np.ndarray:

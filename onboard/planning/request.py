@@ -16,24 +16,18 @@ from onboard.planning.errors import BadSwitchRequestError, UnknownPresetRequestE
 @dataclass(frozen=True)
 class SwitchRequest:
     """``presets``: arm -> preset name, for any arm of the description (an arm not named keeps its goal from
-    ``goal_q`` or where it is now); ``long_arm`` / ``short_arm``: the same for our robot's two arms.
+    ``goal_q`` or where it is now).
     ``goal_q``: a full configuration (RobotModel.joint_names order); only its arm joints are used.
     ``lock``: an arm that must not move at all (the planner then searches only the other arms' joints)."""
 
-    long_arm: str | None = None
-    short_arm: str | None = None
     goal_q: np.ndarray | None = None
     lock: str | None = None
     random_seed: int | None = None  # goal: a seeded random safe configuration of every arm (paper 5.3)
     presets: Mapping[str, str] | None = None
 
     def arm_presets(self) -> dict[str, str]:
-        """Every arm's requested preset (``presets``, then ``long_arm`` / ``short_arm``)."""
-        out = dict(self.presets or {})
-        for arm, name in (("long_arm", self.long_arm), ("short_arm", self.short_arm)):
-            if name is not None:
-                out[arm] = name
-        return out
+        """Every arm's requested preset."""
+        return dict(self.presets or {})
 
     def describe(self) -> str:
         parts = [f"{a}={n}" for a, n in self.arm_presets().items() if n]

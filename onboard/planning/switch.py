@@ -3,7 +3,7 @@ source.
 
 The control loop calls, per tick and never blocking:
 
-    switch.request(q_measured, SwitchRequest(long_arm="folded", short_arm="folded"))   # once, on the command
+    switch.request(q_measured, SwitchRequest(presets={a: "folded" for a in model.arms}))   # once, on the command
     q_desired = switch.step(now_s, q_measured, motion_allowed)   # every tick; None: hold
     status = switch.status()                                     # state, reason, progress 0..1, error
 
