@@ -14,6 +14,7 @@ Ranges and choices are declared next to the field with :func:`rng` and :func:`ch
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import types
@@ -51,6 +52,19 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"configuration file {path} does not exist") from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"configuration file {path} is not valid TOML: {e}") from e
+
+
+@functools.cache
+def _default_file() -> dict[str, Any]:
+    return read_toml(DEFAULT_CONFIG_PATH)
+
+
+def default_value(section: str, key: str) -> Any:
+    """``[section] key`` of ``models/default.toml``, the project robot's file. The code's defaults for what names
+    that robot (its arms, flipper and track joints, its drive table, the arm the operator starts with) are read
+    from there, so that no module names them; a key the file lacks is a programming error (KeyError)."""
+    value = _default_file()[section][key]
+    return tuple(value) if isinstance(value, list) else value
 
 
 def _check_range(where: str, value: float, meta: dict[str, Any]) -> None:
@@ -232,12 +246,13 @@ class RobotConfig:
     """What the SRDF cannot say about the robot (``onboard/model/description.py``): the SRDF groups that are
     teleoperated arms, in order (empty: every group with a chain), the base kind, its flipper and track joints."""
 
-    arms: tuple[str, ...] = ("long_arm", "short_arm")
+    # defaults: the project robot's ([robot] of models/default.toml)
+    arms: tuple[str, ...] = dataclasses.field(default_factory=lambda: default_value("robot", "arms"))
     base: str = dataclasses.field(default="tracked", metadata=choice("tracked", "wheeled", "fixed"))
-    flippers: tuple[str, ...] = ("front_flipper", "rear_flipper")
-    tracks: tuple[str, ...] = ("left_track", "right_track")
+    flippers: tuple[str, ...] = dataclasses.field(default_factory=lambda: default_value("robot", "flippers"))
+    tracks: tuple[str, ...] = dataclasses.field(default_factory=lambda: default_value("robot", "tracks"))
     ground_z_m: float = dataclasses.field(default=0.0, metadata=rng(-10.0, 10.0))  # the ground plane's height in
-    # the URDF's root frame (our robot: its base_link is on the ground; a robot on a pedestal: minus its height)
+    # the URDF's root frame (our robot: its root link is on the ground; a robot on a pedestal: minus its height)
     capsules: bool = True   # elongated cylinders collide as capsules (analytic, conservative by a radius per end)
     decompose_meshes: tuple[str, ...] = ()   # links whose concave collision meshes become convex parts (meshes.py)
     mesh_parts: str = ""   # folder (relative to models/) keeping those parts; "": ~/.cache/dualarm-teleop/mesh-parts

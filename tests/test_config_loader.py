@@ -56,6 +56,17 @@ def test_default_toml_loads():
     assert load_section(LoopConfig, data["loop"], "loop").rate_hz == 200.0
 
 
+def test_every_sections_code_defaults_are_default_toml():
+    """models/default.toml says "the code's defaults are these values": each section's dataclass built with no
+    keys equals the section as the file gives it (the project robot's names, its drive table and its walls
+    included: the code reads those from the file, every other default is written in both)."""
+    from onboard.service.config import SECTIONS
+
+    data = read_toml(DEFAULT_CONFIG_PATH)
+    for name, cls in SECTIONS.items():
+        assert load_section(cls, data.get(name), name) == cls(), name
+
+
 def test_broken_toml_is_a_config_error(tmp_path):
     p = tmp_path / "x.toml"
     p.write_text("[loop\n")

@@ -5,10 +5,12 @@ from __future__ import annotations
 import pytest
 
 from onboard.config import ConfigError, load_section
-from onboard.motors.config import JOINT_NAMES, MotorsConfig
+from onboard.motors.config import MotorsConfig, default_joint_names
 
 
 def test_defaults_list_all_18_joints_on_two_1_mbit_buses_with_unique_node_ids():
+    """The defaults are the project robot's drive table (models/default.toml), in its order."""
+    JOINT_NAMES = default_joint_names()
     cfg = load_section(MotorsConfig, None, "motors")
     assert set(cfg.nodes) == set(JOINT_NAMES) and len(JOINT_NAMES) == 18
     assert {n: b.bitrate for n, b in cfg.buses.items()} == {

@@ -19,13 +19,11 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-JOINT_NAMES = (
-    "long_arm_turret", "long_arm_shoulder", "long_arm_elbow", "long_arm_wrist1", "long_arm_wrist2",
-    "long_arm_wrist3", "long_arm_gripper",
-    "short_arm_yaw", "short_arm_shoulder", "short_arm_elbow", "short_arm_wrist1", "short_arm_wrist2",
-    "short_arm_wrist3", "short_arm_gripper",
-    "front_flipper", "rear_flipper", "left_track", "right_track",
-)
+from onboard.config import default_value
+
+# the project robot's joints in its drive table's order (models/default.toml [motors.nodes]): the joint list of a
+# vehicle that has not named its own
+JOINT_NAMES: tuple[str, ...] = tuple(default_value("motors", "nodes"))
 WALL_NAMES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")       # bit order of DUALARM_WALL
 PLANNER_STATES = ("idle", "planning", "moving", "succeeded", "failed")   # DUALARM_PLANNER_STATE
 CAN_STATES = ("ok", "degraded", "fault", "offline")                      # DUALARM_CAN_STATE
@@ -88,7 +86,7 @@ class TelemetrySnapshot:
     joint_names: tuple[str, ...] = JOINT_NAMES                             # the vehicle's joint list (RobotInfo)
     joint_positions: Mapping[str, float] = field(default_factory=dict)     # rad / m, by joint name
     joint_velocities: Mapping[str, float] = field(default_factory=dict)    # rad/s / m/s
-    long_tool_m: Sequence[float] = (math.nan, math.nan, math.nan)          # in base_link
+    long_tool_m: Sequence[float] = (math.nan, math.nan, math.nan)          # in the root frame
     short_tool_m: Sequence[float] = (math.nan, math.nan, math.nan)
     selected_arm: int = 0                                                  # 0 long, 1 short
     mode: int = 0                                                          # onboard.link.modes

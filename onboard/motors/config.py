@@ -5,8 +5,8 @@ zero offset); the master derives every drive-unit value from those and from what
 (``onboard/motors/units.py``). SI units here (rad, m, s); converted to drive units and CANopen milliseconds only
 when written to the drives.
 
-Defaults: two 1 Mbit/s buses, ``arm_long`` (long arm, 7 nodes) and ``arm_short_base`` (short arm, flippers,
-tracks; 11 nodes), 200 Hz cycle, the master's own heartbeat as node 127 (CiA 301 node ids are 1..127).
+Defaults: the project robot's buses, drive types and drive table as ``models/default.toml`` gives them (two
+1 Mbit/s buses, 18 nodes), 200 Hz cycle, the master's own heartbeat as node 127 (CiA 301 node ids are 1..127).
 """
 
 from __future__ import annotations
@@ -14,31 +14,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from onboard.config import ConfigError, choice, rng
+from onboard.config import ConfigError, choice, default_value, load_section, rng
 
-# The robot's actuated joints (models/dualarm.urdf). The fixed joint order of arrays passed to and returned
-# by the
-# master is this tuple, filtered to the configured nodes.
-JOINT_NAMES: tuple[str, ...] = (
-    "long_arm_turret",
-    "long_arm_shoulder",
-    "long_arm_elbow",
-    "long_arm_wrist1",
-    "long_arm_wrist2",
-    "long_arm_wrist3",
-    "long_arm_gripper",
-    "short_arm_yaw",
-    "short_arm_shoulder",
-    "short_arm_elbow",
-    "short_arm_wrist1",
-    "short_arm_wrist2",
-    "short_arm_wrist3",
-    "short_arm_gripper",
-    "front_flipper",
-    "rear_flipper",
-    "left_track",
-    "right_track",
-)
 
 @dataclass(frozen=True)
 class BusConfig:
@@ -102,46 +79,24 @@ class NodeConfig:
         return self.lead_m > 0
 
 
-def _node(bus: str, node_id: int, gear: float, **kw: object) -> NodeConfig:
-    return NodeConfig(bus=bus, node_id=node_id, gear_ratio=gear, **kw)  # type: ignore[arg-type]
-
-
 def _default_buses() -> dict[str, BusConfig]:
-    return {"arm_long": BusConfig(channel="can0"), "arm_short_base": BusConfig(channel="can1")}
+    return {n: load_section(BusConfig, v, f"motors.buses.{n}") for n, v in default_value("motors", "buses").items()}
 
 
 def _default_drive_types() -> dict[str, DriveTypeConfig]:
-    return {
-        "gs402": DriveTypeConfig(eds="drives/gs402.eds"),
-        "cx402": DriveTypeConfig(eds="drives/cx402.eds"),
-    }
+    return {n: load_section(DriveTypeConfig, v, f"motors.drive_types.{n}")
+            for n, v in default_value("motors", "drive_types").items()}
 
 
 def _default_nodes() -> dict[str, NodeConfig]:
-    lo, sb = "arm_long", "arm_short_base"
-    grip = {"lead_m": 0.002, "following_error_window": 0.01, "quick_stop_decel": 6.0}   # 1 m/s^2 x 6
-    cx = {"drive": "cx402", "encoder_counts": 16384}
-    return {
-        "long_arm_turret": _node(lo, 1, 160.0, zero_offset_counts=1_204_112),
-        "long_arm_shoulder": _node(lo, 2, 160.0, zero_offset_counts=-877_301, direction=-1),
-        "long_arm_elbow": _node(lo, 3, 160.0, zero_offset_counts=533_020),
-        "long_arm_wrist1": _node(lo, 4, 50.0, zero_offset_counts=61_770),
-        "long_arm_wrist2": _node(lo, 5, 50.0, zero_offset_counts=-12_450),
-        "long_arm_wrist3": _node(lo, 6, 50.0, zero_offset_counts=99_001),
-        "long_arm_gripper": _node(lo, 7, 1.0, zero_offset_counts=4_096, **grip),
-        "short_arm_yaw": _node(sb, 1, 100.0, zero_offset_counts=-340_112),
-        "short_arm_shoulder": _node(sb, 2, 100.0, zero_offset_counts=720_555),
-        "short_arm_elbow": _node(sb, 3, 100.0, zero_offset_counts=-66_000, direction=-1),
-        "short_arm_wrist1": _node(sb, 4, 50.0, zero_offset_counts=10_203),
-        "short_arm_wrist2": _node(sb, 5, 50.0, zero_offset_counts=-41_000),
-        "short_arm_wrist3": _node(sb, 6, 50.0, zero_offset_counts=77_777),
-        "short_arm_gripper": _node(sb, 7, 1.0, zero_offset_counts=-2_048, **grip),
-        "front_flipper": _node(sb, 8, 160.0, zero_offset_counts=88_000, quick_stop_decel=24.0, **cx),  # 4 x 6
-        "rear_flipper": _node(sb, 9, 160.0, zero_offset_counts=-123_000, direction=-1, quick_stop_decel=24.0, **cx),
-        "left_track": _node(sb, 10, 15.0, mode="csv", referencing="none", quick_stop_decel=20.0, **cx),
-        "right_track": _node(sb, 11, 15.0, mode="csv", referencing="none", quick_stop_decel=20.0,
-                             direction=-1, **cx),
-    }
+    """The project robot's drive table, ``[motors.nodes]`` of ``models/default.toml`` (its order is the master's
+    joint order)."""
+    return {j: load_section(NodeConfig, v, f"motors.nodes.{j}") for j, v in default_value("motors", "nodes").items()}
+
+
+def default_joint_names() -> tuple[str, ...]:
+    """The project robot's driven joints, in the order of its drive table (``models/default.toml``)."""
+    return tuple(default_value("motors", "nodes"))
 
 
 @dataclass(frozen=True)
@@ -171,10 +126,12 @@ class MotorsConfig:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
-        """The fixed joint order of the master's arrays: for our robot :data:`JOINT_NAMES` filtered to the
-        configured nodes; for another robot (a node not in it) the nodes in the configuration's order."""
-        if set(self.nodes) <= set(JOINT_NAMES):
-            return tuple(j for j in JOINT_NAMES if j in self.nodes)
+        """The fixed joint order of the master's arrays: for the project robot its drive table's order
+        (:func:`default_joint_names`) filtered to the configured nodes; for another robot (a node not in it) the
+        nodes in the configuration's order."""
+        ours = default_joint_names()
+        if set(self.nodes) <= set(ours):
+            return tuple(j for j in ours if j in self.nodes)
         return tuple(self.nodes)
 
     def with_channels(self, channels: dict[str, str] | str) -> MotorsConfig:
@@ -192,11 +149,10 @@ class MotorsConfig:
             raise ConfigError("motors.nodes: at least one node is needed")
         # our robot's joints, when the nodes are ours (another robot's are checked against its URDF on loading,
         # onboard/service/config.py)
-        unknown = sorted(set(self.nodes) - set(JOINT_NAMES))
-        if unknown and set(self.nodes) & set(JOINT_NAMES):
-            raise ConfigError(
-                f"motors.nodes: unknown joint(s) {', '.join(unknown)}; known: {', '.join(JOINT_NAMES)}"
-            )
+        ours = default_joint_names()
+        unknown = sorted(set(self.nodes) - set(ours))
+        if unknown and set(self.nodes) & set(ours):
+            raise ConfigError(f"motors.nodes: unknown joint(s) {', '.join(unknown)}; known: {', '.join(ours)}")
         seen: dict[tuple[str, int], str] = {}
         for joint, n in self.nodes.items():
             where = f"motors.nodes.{joint}"

@@ -10,18 +10,18 @@ brings the gripper close to it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from onboard.config import ConfigError, rng
 
 Vec3 = tuple[float, float, float]
-OWN_ARMS = ("long_arm", "short_arm")   # our robot's arms: their walls are the keys below, also MAVLink parameters
+_FLAT_LOWER, _FLAT_UPPER = "_wall_lower_m", "_wall_upper_m"
 
 
 @dataclass(frozen=True)
 class WallBox:
     """The wall box of an arm other than our robot's two (``[safety.arm_walls.<arm>]``), in the arm's base frame
-    (its SRDF chain's base_link). Also MAVLink parameters: ``WALL_<n>_XMIN`` ... ``WALL_<n>_ZMAX``, ``n`` the arm's
+    (its SRDF chain's base link). Also MAVLink parameters: ``WALL_<n>_XMIN`` ... ``WALL_<n>_ZMAX``, ``n`` the arm's
     index in ``[robot].arms`` (``onboard/service/service_params.py``; ours are ``WALL_L_*`` and ``WALL_S_*``)."""
 
     lower_m: Vec3 = field(default=(-0.5, -0.5, -0.5), metadata=rng(-10.0, 10.0))
@@ -40,7 +40,7 @@ class SafetyConfig:
     short_arm_wall_lower_m: Vec3 = field(default=(-0.2, -0.5, -0.35), metadata=rng(-10.0, 10.0))
     short_arm_wall_upper_m: Vec3 = field(default=(0.9, 0.5, 0.6), metadata=rng(-10.0, 10.0))
     arm_walls: dict[str, WallBox] = field(default_factory=dict)   # another robot's arms (issue 15)
-    wall_extra_frames: tuple[str, ...] = ()  # e.g. ("long_arm_wrist1",): frames walled besides the tools
+    wall_extra_frames: tuple[str, ...] = ()  # frames walled besides the tools (e.g. an arm's wrist)
     wall_brake_accel_m_s2: float = field(default=1.5, metadata=rng(0.01, 100.0))
     wall_tolerance_m: float = field(default=0.0005, metadata=rng(0.0, 0.01))
     # 5. self-collision (paper 4.3) and ground
@@ -70,7 +70,7 @@ class SafetyConfig:
         """``arm``'s box (lower, upper): our arms' keys, or ``[safety.arm_walls.<arm>]``; a ConfigError naming
         the key to give when the arm has neither."""
         if arm in OWN_ARMS:
-            return getattr(self, f"{arm}_wall_lower_m"), getattr(self, f"{arm}_wall_upper_m")
+            return getattr(self, arm + _FLAT_LOWER), getattr(self, arm + _FLAT_UPPER)
         box = self.arm_walls.get(arm)
         if box is None:
             raise ConfigError(f"safety: no wall box for arm {arm!r}: give [safety.arm_walls.{arm}] lower_m and "
@@ -110,5 +110,11 @@ class SafetyConfig:
             raise ConfigError(f"safety.collision_watch_m = {self.collision_watch_m}: "
                               "must be >= the thresholds")
         for fr in self.wall_extra_frames if not self.arm_walls else ():   # another robot: Walls asks its model
-            if not (fr.startswith("long_arm_") or fr.startswith("short_arm_")):
-                raise ConfigError(f"safety.wall_extra_frames: {fr!r} is not a frame of long_arm or short_arm")
+            if not any(fr.startswith(arm + "_") for arm in OWN_ARMS):
+                raise ConfigError(f"safety.wall_extra_frames: {fr!r} is not a frame of {' or '.join(OWN_ARMS)}")
+
+
+# the project robot's arms, whose walls are the flat keys <arm>_wall_lower_m / <arm>_wall_upper_m above (also
+# MAVLink parameters WALL_L_* / WALL_S_*); every other arm's are [safety.arm_walls.<arm>]
+OWN_ARMS: tuple[str, ...] = tuple(f.name[: -len(_FLAT_LOWER)] for f in fields(SafetyConfig)
+                                  if f.name.endswith(_FLAT_LOWER))

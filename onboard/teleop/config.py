@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from onboard.config import ConfigError, choice, rng
+from onboard.config import ConfigError, choice, default_value, rng
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,8 @@ class TeleopConfig:
     # state machine
     rest_speed_rad_s: float = field(default=1e-3, metadata=rng(0.0, 1.0))
     initial_mode: str = field(default="cartesian", metadata=choice("cartesian", "joint", "base"))
-    initial_arm: str = "long_arm"   # an arm of the robot's description (checked by the controller)
+    # an arm of the robot's description (checked by the controller; default: the project robot's, default.toml)
+    initial_arm: str = field(default_factory=lambda: default_value("teleop", "initial_arm"))
 
     def validate(self) -> None:
         if self.singularity_halt_condition <= self.singularity_decelerate_condition:

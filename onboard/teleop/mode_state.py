@@ -8,25 +8,28 @@ while a switch is pending), so a switch never happens mid-motion (``MODE_SWITCH_
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from onboard.config import default_value
 
 MODES = ("cartesian", "joint", "base")
-ARMS = ("long_arm", "short_arm")
 
 
 class UnknownModeError(ValueError):
-    """A mode or arm name that is not one of MODES / ARMS."""
+    """A mode or arm name that is not one of MODES / the robot's arms."""
 
 
 @dataclass
 class ModeState:
     mode: str = "cartesian"
-    arm: str = "long_arm"
+    arm: str | None = None          # None: the first of ``arms``
     pending_mode: str | None = None
     pending_arm: str | None = None
-    arms: tuple[str, ...] = ARMS
+    arms: tuple[str, ...] = field(default_factory=lambda: default_value("robot", "arms"))
 
     def __post_init__(self) -> None:
+        if self.arm is None and self.arms:
+            self.arm = self.arms[0]
         if self.arm not in self.arms:
             raise UnknownModeError(f"arm {self.arm!r} is not one of {', '.join(self.arms)}")
         if self.mode not in MODES:
