@@ -121,7 +121,7 @@ def one_of_each(model: ReplayModel) -> dict[str, dict]:
             t, 7, 0.005, names, q, ("left_track", "right_track"), (0.1, -0.1), "teleop"
         ),
         "/joint_states": T.joint_states(t, names, q, np.zeros(len(names)), np.ones(len(names))),
-        "/tf": T.frame_transforms(t, model.link_poses(q)),
+        "/tf": T.frame_transforms(t, model.link_poses(q), model.root_link),
         "/robot_description": T.robot_description(URDF_PATH.read_text(), "<robot/>"),
         "/can/arm/rx": T.can_frame_from_message(
             t,
@@ -196,7 +196,7 @@ def test_logged_urdf_loads_in_pinocchio_and_tf_covers_every_link(tmp_path: Path,
 def test_tf_quaternions_reproduce_pinocchio_link_rotations(model: ReplayModel) -> None:
     q = np.linspace(-1.0, 1.0, len(model.joint_names))
     poses = model.link_poses(q)
-    msg = T.frame_transforms(0, poses)
+    msg = T.frame_transforms(0, poses, model.root_link)
     for tr in msg["transforms"]:
         r = tr["rotation"]
         quat = pin.Quaternion(r["w"], r["x"], r["y"], r["z"])

@@ -77,7 +77,7 @@ class ModelError(RuntimeError):
 
 @dataclass(frozen=True)
 class DistanceResult:
-    """Closest pair between an arm and the rest. Points are in ``base_link`` coordinates."""
+    """Closest pair between an arm and the rest. Points are in the root link's coordinates."""
 
     distance_m: float
     body_arm: str           # link of the queried arm
@@ -233,7 +233,7 @@ class RobotModel:
                     self.mesh_covers[part.name] = cov
         for part in extra_parts:
             self.geom.addGeometryObject(part)
-        # the ground plane z = [robot].ground_z_m of the root frame (our robot: 0, base_link on the ground): a
+        # the ground plane z = [robot].ground_z_m of the root frame (our robot: 0, its root link on the ground): a
         # coal half-space (analytic distance to every primitive)
         self.ground_z_m = float(description.ground_z_m)
         ground = pin.GeometryObject(GROUND_NAME, 0, 0, pin.SE3.Identity(),
@@ -368,7 +368,7 @@ class RobotModel:
                 owner.append(gid)
         self._sph_radius = np.array(radii)
         self._sph_joint = np.array(joints, dtype=int)
-        # centres in base_link as one product: (stacked joint placements oMi, 4 njoints x 4) @ (homogeneous
+        # centres in the root frame as one product: (stacked joint placements oMi, 4 njoints x 4) @ (homogeneous
         # local centres, 4 x S), then the entry (4 j_s + r, s), r = 0..2, of each sphere s
         self._sph_local_h = np.vstack([np.array(centres).T, np.ones(len(radii))])
         rows = 4 * self._sph_joint[None, :] + np.arange(3)[:, None]            # 3 x S
@@ -526,7 +526,7 @@ class RobotModel:
         return base.rotation.T @ (tool.translation - base.translation)
 
     def frame_jacobian(self, frame: str, q: np.ndarray, reference=pin.LOCAL_WORLD_ALIGNED) -> np.ndarray:
-        """6 x nq Jacobian [v; w] of ``frame`` (linear velocity of its origin, in base_link axes)."""
+        """6 x nq Jacobian [v; w] of ``frame`` (linear velocity of its origin, in the root frame's axes)."""
         return pin.computeFrameJacobian(self.model, self.data, q, self.frame_ids[frame], reference)
 
     def point_jacobian(self, geom_id: int, point: np.ndarray) -> np.ndarray:
@@ -668,8 +668,13 @@ class RobotModel:
             out += self.near_pairs(q, arm, margin_m) + self.near_pairs(q, arm, margin_m, ground=True)
         return sorted(out, key=lambda r: r.distance_m)
 
+    @property
+    def root_link(self) -> str:
+        """The URDF's root link: the frame every pose of this model is given in."""
+        return next(f.name for f in self.model.frames if f.type == pin.FrameType.BODY)
+
     def link_poses(self, q: np.ndarray) -> dict[str, pin.SE3]:
-        """Pose of every link in base_link (for /tf)."""
+        """Pose of every link in the root link's frame (:attr:`root_link`; for /tf)."""
         self.forward(q)
         return {f.name: self.data.oMf[i] for i, f in enumerate(self.model.frames) if f.type == pin.FrameType.BODY}
 

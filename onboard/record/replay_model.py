@@ -87,5 +87,9 @@ class ReplayModel:
             out[a] = ArmDistance(r.distance_m, r.pair, g.distance_m)
         return out
 
+    @property
+    def root_link(self) -> str:
+        return self.model.root_link
+
     def link_poses(self, q: np.ndarray) -> Mapping[str, object]:
         return self.model.link_poses(q)

@@ -268,11 +268,11 @@ def _pose_parts(pose: Any) -> tuple[Sequence[float], tuple[float, float, float, 
 
 
 def frame_transforms(
-    stamp_ns: int, link_poses: Mapping[str, Any], parent_frame: str = "base_link"
+    stamp_ns: int, link_poses: Mapping[str, Any], parent_frame: str
 ) -> dict[str, Any]:
     """``foxglove.FrameTransforms`` with one transform ``parent_frame -> link`` per link pose given in
-    ``parent_frame`` coordinates (the frame named ``parent_frame`` itself is skipped). With the URDF on
-    ``/robot_description`` this is what Foxglove's 3D panel needs to draw the robot moving."""
+    ``parent_frame`` coordinates (the model's root link, ``RobotModel.root_link``; the frame itself is skipped).
+    With the URDF on ``/robot_description`` this is what Foxglove's 3D panel needs to draw the robot moving."""
     t = stamp(stamp_ns)
     out = []
     for name, pose in link_poses.items():

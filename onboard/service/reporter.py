@@ -90,7 +90,7 @@ class Reporter:
         self.record("/joint_states", T.joint_states(stamp_ns, fb.joint_names, fb.positions, fb.velocities))
         if now - self._last_tf_s >= TF_PERIOD_S:
             self._last_tf_s = now
-            self.record("/tf", T.frame_transforms(stamp_ns, m.link_poses(q_setpoint)))
+            self.record("/tf", T.frame_transforms(stamp_ns, m.link_poses(q_setpoint), m.root_link))
         codes = frozenset(status.codes)
         if codes != self._last_codes:
             added, removed = sorted(codes - self._last_codes), sorted(self._last_codes - codes)
