@@ -251,7 +251,7 @@ class StepResult:
 def analyse(steps: list[Step], log_path: Path, gs_record: dict, cfg=None) -> list[StepResult]:  # noqa: ANN001
     """``cfg``: the service's configuration (default: ours); a step's ``params`` are applied to its walls."""
     from onboard.model import RobotModel
-    from onboard.record.oracle import ARM_BASE_LINKS, srdf_arms
+    from onboard.record.oracle import project_arms, srdf_arms
     from onboard.record.reader import read_log
     from onboard.safety.walls import Walls
     from onboard.service.config import load_config
@@ -272,7 +272,7 @@ def analyse(steps: list[Step], log_path: Path, gs_record: dict, cfg=None) -> lis
 
     # exhaustive distances on the URDF's own geometry (not the supervisor's query); another robot's arms and its
     # makers' touch-by-design pairs from its SRDF, as `onboard log check` takes them
-    if set(model.arms) == set(ARM_BASE_LINKS):
+    if set(model.arms) == set(project_arms()[0]):
         oracle = GeometryOracle()
     else:
         bases, tools, given = srdf_arms(cfg.model.path(cfg.model.srdf).read_text(), model.arms)

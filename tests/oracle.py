@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.record.oracle import ARM_BASE_LINKS, GROUND, GeometryOracle, OracleJointLimit, PairDistance
+from onboard.record.oracle import GROUND, GeometryOracle, OracleJointLimit, PairDistance
 
-__all__ = ["ARM_BASE_LINKS", "GROUND", "GeometryOracle", "Oracle", "OracleJointLimit", "PairDistance",
+__all__ = ["GROUND", "GeometryOracle", "Oracle", "OracleJointLimit", "PairDistance",
            "StepLimits"]
 
 

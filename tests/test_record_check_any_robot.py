@@ -41,7 +41,7 @@ class World:
     the oracle ``onboard log check`` builds from them."""
 
     def __init__(self, name: str) -> None:
-        from onboard.record.oracle import ARM_BASE_LINKS, GeometryOracle, srdf_arms
+        from onboard.record.oracle import GeometryOracle, project_arms, srdf_arms
         from onboard.service.config import load_config
 
         self.name = name
@@ -52,7 +52,7 @@ class World:
         self.srdf = Path(self.m.srdf_path).read_text() if self.m.srdf_path else ""
         arms = list(self.m.arms)
         kw = {}
-        if set(arms) != set(ARM_BASE_LINKS):
+        if set(arms) != set(project_arms()[0]):
             bases, tools, given = srdf_arms(self.srdf, arms)
             kw = {"arm_base_links": bases, "tool_frames": tools, "excluded_link_pairs": given}
         self.oracle = GeometryOracle(self.urdf, **kw)

@@ -1,7 +1,11 @@
-"""Issue 15 item 1, a ratchet toward zero: how often each file of ``onboard/`` names a link, a joint or an arm of
-our robot (``models/dualarm.urdf``). The goal is none (the robot is configuration); until then no file may name
-them more often than today, and a file that stops naming them leaves the table (the test says so). Comments and
-docstrings count too: an example that names our robot is still a constant of it."""
+"""Issue 15 item 1: no file of ``onboard/`` names a link, a joint or an arm of our robot (``models/dualarm.urdf``,
+its SRDF groups); the robot is configuration (``models/default.toml`` and the files it names). It was a ratchet
+from 134 names in 17 files (2026-12-20) down to none (2026-12-21); ``CEILING`` stays as the place to put a file
+back with a reason, which should not be needed. Comments and docstrings count too: an example that names our
+robot is still a constant of it. Not counted: ``base_link`` as the SRDF schema's attribute of ``<chain>``
+(``base_link=...``, ``"base_link"``), MoveIt's word, not our link. Whole words only: the flat wall keys of our
+robot's two arms (``long_arm_wall_lower_m``, also the MAVLink parameters ``WALL_L_*``) are configuration keys,
+not names of its links or joints."""
 
 from __future__ import annotations
 
@@ -10,16 +14,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-# file -> most allowed (2026-12-20); lower these as layers follow the description
-CEILING = {
-    "onboard/config.py": 7, "onboard/link/modes.py": 2, "onboard/link/telemetry.py": 19,
-    "onboard/model/description.py": 7, "onboard/model/presets.py": 6, "onboard/model/robot_model.py": 5,
-    "onboard/motors/config.py": 36, "onboard/planning/request.py": 10, "onboard/planning/switch.py": 2,
-    "onboard/record/oracle.py": 8,   # one of them the SRDF's attribute name base_link
-    "onboard/record/synthetic.py": 16, "onboard/record/topics.py": 1,
-    "onboard/safety/config.py": 6, "onboard/safety/status.py": 1,
-    "onboard/service/status_report.py": 4, "onboard/teleop/config.py": 1, "onboard/teleop/mode_state.py": 3,
-}
+SRDF_SCHEMA = re.compile(r'\bbase_link(?==)|"base_link"')
+CEILING: dict[str, int] = {}   # file -> most allowed (none since 2026-12-21)
 
 
 def _counts() -> dict[str, int]:
@@ -31,13 +27,13 @@ def _counts() -> dict[str, int]:
     for p in sorted((REPO / "onboard").rglob("*.py")):
         if "generated" in p.parts:       # the dialect's generated module (its source is the XML)
             continue
-        n = len(pat.findall(p.read_text()))
+        n = len(pat.findall(SRDF_SCHEMA.sub("", p.read_text())))
         if n:
             out[str(p.relative_to(REPO))] = n
     return out
 
 
-def test_no_file_of_onboard_names_our_robot_more_than_it_did():
+def test_no_file_of_onboard_names_our_robots_links_joints_or_arms():
     counts = _counts()
     new = {f: n for f, n in counts.items() if f not in CEILING}
     assert not new, f"new files naming our robot's links, joints or arms (read them from the description): {new}"

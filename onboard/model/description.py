@@ -4,8 +4,8 @@ its URDF, read the MoveIt way from the SRDF, plus a ``[robot]`` table for what t
 From the SRDF:
 
 - each teleoperated arm is a ``<group>`` with a ``<chain base_link=... tip_link=.../>``: its joints are the
-  actuated joints (revolute, continuous, prismatic) of the URDF chain from ``base_link`` to ``tip_link``, in
-  order; its base frame is ``base_link`` (where its walls are), its tool frame ``tip_link``;
+  actuated joints (revolute, continuous, prismatic) of the URDF chain from the chain's base link to its tip
+  link, in order; its base frame is the base link (where its walls are), its tool frame the tip link;
 - its gripper is the ``<end_effector parent_group="ARM" group="G">`` whose group ``G`` lists the gripper's
   ``<joint>`` (none: an arm without a gripper);
 - ``<group_state name="N" group="ARM">`` with a ``<joint name value>`` for each arm joint is a preset
@@ -40,7 +40,7 @@ class DescriptionError(ConfigError):
 class ArmDescription:
     name: str                      # the SRDF group
     joints: tuple[str, ...]        # actuated joints, base to tip
-    base_frame: str                # the chain's base_link: the arm's walls are in this frame
+    base_frame: str                # the chain's base link: the arm's walls are in this frame
     tool_frame: str                # the chain's tip_link
     gripper_joint: str | None      # the end effector's joint, None without one
 

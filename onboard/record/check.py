@@ -227,11 +227,11 @@ def _check_geometry(
     sps: list[tuple[int, dict[str, Any]]],
     states: list[tuple[int, dict[str, Any]]],
 ) -> None:
-    from onboard.record.oracle import ARM_BASE_LINKS, GeometryOracle, srdf_arms
+    from onboard.record.oracle import GeometryOracle, project_arms, srdf_arms
 
     arms = list(robot.get("arms") or ()) if isinstance(robot, dict) else []
     kw: dict[str, Any] = {}
-    if srdf and arms and set(arms) != set(ARM_BASE_LINKS):   # another robot: its arms from the logged SRDF
+    if srdf and arms and set(arms) != set(project_arms()[0]):   # another robot: its arms from the logged SRDF
         bases, tools, given = srdf_arms(srdf, arms)
         kw = {"arm_base_links": bases, "tool_frames": tools, "excluded_link_pairs": given}
         rep.notes.append(f"arms {', '.join(bases)} from the logged SRDF; {len(given)} pairs its makers say touch "

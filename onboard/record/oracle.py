@@ -16,7 +16,7 @@ What it computes, from the URDF text alone:
   derived from the kinematic tree only:
 
   1. *rigidly attached*: both objects move with the same joint (their links are joined by fixed joints only,
-     which Pinocchio merges into one body; e.g. base_link and the track modules, a hand and its tool frame);
+     which Pinocchio merges into one body; e.g. the chassis and the track modules, a hand and its tool frame);
   2. *adjacent*: the two bodies are joined by exactly one moving joint (parent and child in the tree), whose
      geometry meets at the joint axis by construction (a hub inside its parent link, a sprocket in its
      track module, a flipper axle in the chassis);
@@ -25,9 +25,10 @@ What it computes, from the URDF text alone:
 
   No pair is dropped because it "is never closer than" some distance (the SRDF's pruning): that claim is what
   this oracle tests.
-- **Arms**: the links of arm ``a`` are the subtree below link ``<a>_base`` (for this robot ``long_arm_base``
-  and ``short_arm_base``; :data:`ARM_BASE_LINKS`). An arm's pairs are the non-excluded pairs with at least one
-  object on that arm: the other arm, the base, tracks, flippers and its own far links.
+- **Arms**: the links of arm ``a`` are the subtree below its base link, the first link of its SRDF group's
+  chain (the project robot's: :func:`project_arms`, from its SRDF as plain XML). An arm's pairs are the
+  non-excluded pairs with at least one object on that arm: the other arm, the base, tracks, flippers and its
+  own far links.
 - **Ground**: the plane the robot stands on, ``z = z_ground`` in the root frame, with ``z_ground`` the lowest
   point of the root body's collision geometry at rest (the track modules' undersides: 0 m here). The ground
   distance of a collision object is its lowest point's height above that plane, in closed form per primitive
@@ -54,8 +55,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-DEFAULT_URDF = Path(__file__).resolve().parents[2] / "models" / "dualarm.urdf"
-ARM_BASE_LINKS = {"long_arm": "long_arm_base", "short_arm": "short_arm_base"}
+MODELS = Path(__file__).resolve().parents[2] / "models"
 GROUND = "ground"
 # GJK/EPA stopping tolerance of the oracle (coal's default, used by the product, is 1e-6 m: a product distance
 # may exceed the true one by about that much where the closest points lie on a cylinder's side)
@@ -134,6 +134,21 @@ def srdf_arms(srdf_text: str, arms: Sequence[str]) -> tuple[dict[str, str], dict
     return bases, tools, given
 
 
+def _default_urdf() -> Path:
+    from onboard.config import default_value
+
+    return MODELS / default_value("model", "urdf")
+
+
+def project_arms() -> tuple[dict[str, str], dict[str, str]]:
+    """The project robot's arms (``[robot].arms`` of ``models/default.toml``): each one's base and tool link, from
+    the chains of its SRDF (plain XML, as :func:`srdf_arms`)."""
+    from onboard.config import default_value
+
+    bases, tools, _ = srdf_arms((MODELS / default_value("model", "srdf")).read_text(), default_value("robot", "arms"))
+    return bases, tools
+
+
 class GeometryOracle:
     """Exhaustive distances on the URDF's own geometry (see module docstring).
 
@@ -156,7 +171,7 @@ class GeometryOracle:
         else:   # a URDF's text (e.g. from a log): package:// meshes are found in the package folders
             from onboard.config import package_dirs
 
-            self.urdf_text = DEFAULT_URDF.read_text() if urdf_text is None else urdf_text
+            self.urdf_text = _default_urdf().read_text() if urdf_text is None else urdf_text
             with tempfile.TemporaryDirectory(prefix="oracle-") as d:
                 path = Path(d) / "robot.urdf"
                 path.write_text(self.urdf_text)
@@ -173,7 +188,11 @@ class GeometryOracle:
         objs = self.geom.geometryObjects
         self.obj_link = [self.model.frames[g.parentFrame].name for g in objs]
         self.obj_joint = [int(g.parentJoint) for g in objs]
-        bases = ARM_BASE_LINKS if arm_base_links is None else dict(arm_base_links)
+        if arm_base_links is None:    # the project robot's arms, and its tool frames unless given
+            bases, own_tools = project_arms()
+            tool_frames = own_tools if tool_frames is None else tool_frames
+        else:
+            bases = dict(arm_base_links)
         self.arms = tuple(bases)
         self.arm_base = dict(bases)
         self.tool_frames = dict(tool_frames) if tool_frames is not None else {a: f"{a}_tool" for a in self.arms}

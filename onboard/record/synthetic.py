@@ -29,17 +29,10 @@ from onboard.record.recorder import Recorder
 from onboard.record.replay_model import ReplayModel
 
 PLANTS = ("wall", "distance", "position", "velocity", "acceleration")
-TRACKS = ("left_track", "right_track")
-CENTER = {
-    "long_arm_shoulder": 0.5,
-    "long_arm_elbow": 0.9,
-    "long_arm_wrist2": 0.4,
-    "short_arm_shoulder": 0.4,
-    "short_arm_elbow": 0.8,
-    "short_arm_wrist2": 0.3,
-    "long_arm_gripper": 0.04,
-    "short_arm_gripper": 0.03,
-}
+# The project robot's motion, per arm of its description in order: arm i's joint k (base to tip) is centred at
+# ARM_CENTER_RAD[i][k] (unlisted: 0) and swings; its gripper is held at GRIPPER_M[i]; the other joints stay at 0
+ARM_CENTER_RAD = ({1: 0.5, 2: 0.9, 4: 0.4}, {1: 0.4, 2: 0.8, 4: 0.3})
+GRIPPER_M = (0.04, 0.03)
 AMPLITUDE_RAD = 0.2
 FREQ_HZ = 0.2
 THRESHOLD_M = 0.05
@@ -48,15 +41,20 @@ MAX_ACCEL_RAD_S2 = 2.0
 WALL_MARGIN_M = 0.05
 
 
-def _moving(name: str) -> bool:
-    return "_arm_" in name and not name.endswith("gripper")
+def _arm_joint(model: ReplayModel, arm: int, k: int) -> int:
+    """Index in ``model.joint_names`` of arm ``arm``'s joint ``k`` (the description's order, base to tip)."""
+    return model.joint_names.index(model.model.description.arms[arm].joints[k])
 
 
-def joint_positions(names: tuple[str, ...], t_s: float) -> np.ndarray:
-    q = np.array([CENTER.get(n, 0.0) for n in names])
-    for i, n in enumerate(names):
-        if _moving(n):
-            q[i] += AMPLITUDE_RAD * math.sin(2 * math.pi * FREQ_HZ * t_s + 0.7 * i)
+def joint_positions(model: ReplayModel, t_s: float) -> np.ndarray:
+    names = model.joint_names
+    q = np.zeros(len(names))
+    for i, arm in enumerate(model.model.description.arms):
+        for k, j in enumerate(arm.joints):
+            q[names.index(j)] = ARM_CENTER_RAD[i].get(k, 0.0)
+            q[names.index(j)] += AMPLITUDE_RAD * math.sin(2 * math.pi * FREQ_HZ * t_s + 0.7 * names.index(j))
+        if arm.gripper_joint is not None:
+            q[names.index(arm.gripper_joint)] = GRIPPER_M[i]
     return q
 
 
@@ -64,7 +62,7 @@ def synthetic_config(model: ReplayModel, duration_s: float, rate_hz: float) -> d
     """Walls: the tool's swept box over the run plus ``WALL_MARGIN_M`` on every side."""
     pts: dict[str, list[np.ndarray]] = {a: [] for a in model.arms}
     for t in np.arange(0.0, duration_s + 1.0 / rate_hz, 0.05):
-        for a, p in model.tool_positions(joint_positions(model.joint_names, float(t))).items():
+        for a, p in model.tool_positions(joint_positions(model, float(t))).items():
             pts[a].append(p)
     walls = {
         a: {
@@ -85,15 +83,15 @@ def synthetic_config(model: ReplayModel, duration_s: float, rate_hz: float) -> d
     }
 
 
-def _plant_measured(plant: str | None, names: tuple[str, ...], q: np.ndarray) -> np.ndarray:
+def _plant_measured(plant: str | None, model: ReplayModel, q: np.ndarray) -> np.ndarray:
     q = q.copy()
-    idx = {n: i for i, n in enumerate(names)}
     if plant == "wall":
-        q[idx["long_arm_shoulder"]] += 0.6  # tool swings ~0.7 m forward, out of its box
-    elif plant == "distance":
-        q[idx["short_arm_shoulder"]], q[idx["short_arm_elbow"]] = 0.3, 2.6  # hand ~1 cm from the chassis
-    elif plant == "position":
-        q[idx["short_arm_wrist2"]] = 2.25  # URDF limit 2.1
+        q[_arm_joint(model, 0, 1)] += 0.6  # the first arm's shoulder: its tool swings ~0.7 m forward, out of its box
+    elif plant == "distance":   # the second arm's shoulder and elbow: its hand ~1 cm from the chassis
+        q[_arm_joint(model, 1, 1)], q[_arm_joint(model, 1, 2)] = 0.3, 2.6
+    elif plant == "position":   # the second arm's fifth joint 0.15 rad past its URDF upper limit
+        i = _arm_joint(model, 1, 4)
+        q[i] = model.model.upper[i] + 0.15
     return q
 
 
@@ -159,7 +157,8 @@ def write_synthetic_run(
     plant_window = (int(n_ticks * 0.45), int(n_ticks * 0.55))
     prev_codes: tuple[str, ...] = ()
     start_mono = time.monotonic()
-    q_cmd = joint_positions(names, 0.0)
+    q_cmd = joint_positions(model, 0.0)
+    tracks = model.model.description.tracks
     accel_offset = 0.0
     for k in range(n_ticks):
         if realtime:
@@ -173,16 +172,16 @@ def write_synthetic_run(
         else:
             t_ns = t0 + int(k * period * 1e9)
         ts = k * period
-        q_cmd = joint_positions(names, ts)
+        q_cmd = joint_positions(model, ts)
         in_window = plant_window[0] <= k < plant_window[1]
         if plant == "velocity" and k == plant_window[0]:
             q_cmd = q_cmd.copy()
-            q_cmd[names.index("long_arm_wrist1")] += 0.05  # 10 rad/s for one tick
+            q_cmd[_arm_joint(model, 0, 3)] += 0.05  # the first arm's fourth joint: 10 rad/s for one tick
         if plant == "acceleration" and k >= plant_window[0]:
             accel_offset += 0.3 * period  # +0.3 rad/s step at one tick
             q_cmd = q_cmd.copy()
-            q_cmd[names.index("long_arm_wrist1")] += accel_offset
-        q_meas = _plant_measured(plant if in_window else None, names, q_cmd)
+            q_cmd[_arm_joint(model, 0, 3)] += accel_offset
+        q_meas = _plant_measured(plant if in_window else None, model, q_cmd)
         tools = model.tool_positions(q_meas)
         dist = model.distances(q_meas)
         arm_min = min(dist, key=lambda a: dist[a].distance_m)
@@ -230,14 +229,14 @@ def write_synthetic_run(
             )
             prev_codes = codes
         tv = [0.5 * math.sin(ts), 0.5 * math.sin(ts)]
-        rec.write(T.TOPIC_SETPOINTS, T.setpoints(t_ns, k, period, names, q_cmd, TRACKS, tv, "teleop"), t_ns)
+        rec.write(T.TOPIC_SETPOINTS, T.setpoints(t_ns, k, period, names, q_cmd, tracks, tv, "teleop"), t_ns)
         rec.write(
             T.TOPIC_JOINT_STATES,
-            T.joint_states(t_ns, names + TRACKS, list(q_meas) + [0.0, 0.0], list(np.zeros(len(names))) + tv),
+            T.joint_states(t_ns, names + tracks, list(q_meas) + [0.0] * len(tracks), list(np.zeros(len(names))) + tv),
             t_ns,
         )
         if k % tf_every == 0:
-            rec.write(T.TOPIC_TF, T.frame_transforms(t_ns, model.link_poses(q_meas)), t_ns)
+            rec.write(T.TOPIC_TF, T.frame_transforms(t_ns, model.link_poses(q_meas), model.root_link), t_ns)
         if k % 4 == 0:
             from onboard.teleop.operator_input import OperatorInput
 

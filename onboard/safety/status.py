@@ -100,7 +100,7 @@ class SupervisorStatus:
     codes: list[str] = field(default_factory=list)
     source: str = "hold"
     arms: dict[str, ArmDistance] = field(default_factory=dict)
-    wall_contacts: list[str] = field(default_factory=list)    # e.g. "long_arm_tool:x+"
+    wall_contacts: list[str] = field(default_factory=list)    # "<frame>:<axis><side>", e.g. "<tool>:x+"
     condition_number: float = 1.0
     watchdog_stale: bool = False
     link_lost: bool = False

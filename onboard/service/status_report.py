@@ -12,13 +12,13 @@ from onboard.safety.status import SupervisorStatus
 _SIDE = {"-": "min", "+": "max"}
 
 
-def wall_contacts(st: SupervisorStatus, arm_of=None) -> list[tuple[str, str, str, str]]:
-    """``"long_arm_tool:x+"`` -> (arm, frame, axis, side); the radial bound of eq. 4 is axis ``r``. ``arm_of``:
-    frame -> arm (``RobotModel.arm_of_frame``; default: our robot's arm whose name the frame starts with)."""
+def wall_contacts(st: SupervisorStatus, arm_of) -> list[tuple[str, str, str, str]]:
+    """``"<frame>:x+"`` -> (arm, frame, axis, side); the radial bound of eq. 4 is axis ``r``. ``arm_of``:
+    frame -> arm (``RobotModel.arm_of_frame``)."""
     out = []
     for item in st.wall_contacts:
         frame, _, face = item.partition(":")
-        arm = arm_of(frame) if arm_of is not None else ("long_arm" if frame.startswith("long_arm") else "short_arm")
+        arm = arm_of(frame)
         if face == "radial":
             out.append((arm, frame, "r", "max"))
         elif len(face) == 2 and face[0] in "xyz" and face[1] in _SIDE:
@@ -26,7 +26,7 @@ def wall_contacts(st: SupervisorStatus, arm_of=None) -> list[tuple[str, str, str
     return out
 
 
-def wall_names(st: SupervisorStatus, arm: str, arm_of=None) -> set[str]:
+def wall_names(st: SupervisorStatus, arm: str, arm_of) -> set[str]:
     """Telemetry wall names (``x_min`` ...) in contact for ``arm`` (any of its wall frames)."""
     return {f"{axis}_{side}" for a, _, axis, side in wall_contacts(st, arm_of) if a == arm and axis != "r"}
 
@@ -41,9 +41,9 @@ def closest(st: SupervisorStatus) -> tuple[float, tuple[str, str] | None, int]:
     return best, pair, state
 
 
-def status_message(stamp_ns: int, tick: int, st: SupervisorStatus, arm_of=None, **extra: Any) -> dict[str, Any]:
-    """The /supervisor/status record; ``arm_of``: frame -> arm, as :func:`wall_contacts` (another robot's
-    model's ``arm_of_frame``: without it each wall contact named one of our arms)."""
+def status_message(stamp_ns: int, tick: int, st: SupervisorStatus, arm_of, **extra: Any) -> dict[str, Any]:
+    """The /supervisor/status record; ``arm_of``: frame -> arm, as :func:`wall_contacts` (the model's
+    ``arm_of_frame``)."""
     best, pair, state = closest(st)
     contacts = [dict(T.wall_contact(a, axis, side), frame=f) for a, f, axis, side in wall_contacts(st, arm_of)
                 if axis != "r"]
