@@ -240,6 +240,24 @@ def test_walls_on_setpoints_and_measured_states_with_their_own_tolerances(tmp_pa
     assert {(v.kind, v.subject) for v in rep.violations} == {("wall", "long_arm_tool:x:max (/joint_states)")}
 
 
+def test_a_measured_sample_with_an_unknown_joint_is_not_placed_at_zero_but_counted_as_unchecked(tmp_path, world):
+    """The service logs an unreferenced joint's position as unknown (null: no joint angle before homing). The
+    checker cannot place that arm, so it checks no walls or distances on such a sample and says how many it
+    left; placed at 0 instead (as before), the four-arm robot's stowed elbow read 140 mm outside its wall."""
+    m, p, o = world
+    q = p.configuration("folded", "folded")
+    x = o.walled_points(o.q(names=m.joint_names, positions=list(q)))["long_arm_tool"][0]
+    walls = _safety()["walls"]
+    walls["long_arm"] = {"min_m": [-0.9, -0.65, -0.35], "max_m": [x + 0.001, 0.65, 0.65]}   # folded: 1 mm inside
+    unknown = q.copy()
+    unknown[m.q_index("long_arm_elbow")] = np.nan     # at 0 the folded long arm's tool is far out of that box
+    rep = check_log(read_log(_write(tmp_path / "u.mcap", m.joint_names, [q] * 10, [unknown] * 4 + [q] * 6,
+                                    safety=_safety(walls=walls))))
+    assert rep.ok, rep.violations
+    assert rep.checked["wall /joint_states"] == 6 * rep.checked["wall /setpoints"] // 10
+    assert any("4 /joint_states sample(s) with a joint position unknown" in n for n in rep.notes), rep.notes
+
+
 def test_ground_below_ground_d0_fails(tmp_path, world):
     m, p, o = world
     q = p.configuration("folded", "folded")

@@ -259,7 +259,7 @@ def _check_geometry(
         ("/setpoints", sps, SETPOINT_DISTANCE_TOL_M, sp_wall_tol),
         ("/joint_states", states, measured_dist_tol, measured_wall_tol),
     ):
-        nw = nd = 0
+        nw = nd = unknown = 0
         near = True   # the previous evaluated sample was close to a limit
         prev_pairs: list[float] | None = None    # every pair, when the previous sample had one below d0
         for k, (t_log, msg) in enumerate(rows):
@@ -270,6 +270,9 @@ def _check_geometry(
             t = _msg_time(t_log, msg)
             names, pos = (_joint_state_arrays(msg) if topic == "/joint_states"
                           else (msg.get("joint_names", []), msg.get("positions", [])))
+            if any(p is None and n in oracle.limits for n, p in zip(names, pos, strict=False)):
+                unknown += 1   # a joint of the model without a position (unreferenced): no geometry to check
+                continue
             q = oracle.q(names=names, positions=pos)
             margin = math.inf
             if lim.walls:
@@ -313,6 +316,9 @@ def _check_geometry(
                 prev_pairs = pairs
             near = margin < NEAR_M
         rep.checked[f"wall {topic}"], rep.checked[f"distance {topic}"] = nw, nd
+        if unknown:
+            rep.notes.append(f"{unknown} {topic} sample(s) with a joint position unknown (null: e.g. a joint not yet "
+                             "referenced) not checked for walls and distances")
     rep.notes.append(
         f"geometry by the independent oracle ({len(oracle.pairs)} pairs, URDF geometry): setpoints within "
         f"{SETPOINT_DISTANCE_TOL_M:g} m of d0 and {sp_wall_tol:g} m of the walls, measured states within "

@@ -87,7 +87,10 @@ class Reporter:
         if status.quick_stop:
             sp["quick_stop"] = True  # an emergency brake of the final check: the log check applies that limit
         self.record("/setpoints", sp)
-        self.record("/joint_states", T.joint_states(stamp_ns, fb.joint_names, fb.positions, fb.velocities))
+        # an unreferenced joint's reading is no joint angle: logged as unknown (null), as the telemetry sends NaN
+        ref = fb.referenced if len(fb.referenced) == len(fb.joint_names) else (True,) * len(fb.joint_names)
+        measured = [p if r else math.nan for p, r in zip(fb.positions, ref, strict=True)]
+        self.record("/joint_states", T.joint_states(stamp_ns, fb.joint_names, measured, fb.velocities))
         if now - self._last_tf_s >= TF_PERIOD_S:
             self._last_tf_s = now
             self.record("/tf", T.frame_transforms(stamp_ns, m.link_poses(q_setpoint), m.root_link))
