@@ -76,6 +76,7 @@ class HudState:
     long_tool_m: tuple[float, float, float] = (math.nan,) * 3
     short_tool_m: tuple[float, float, float] = (math.nan,) * 3
     statustext: deque = field(default_factory=lambda: deque(maxlen=8))
+    _text_id: int = 0   # the id of the chunked STATUSTEXT the last line is (0: none): its next chunks join it
     # link
     received: int = 0
     lost: int = 0
@@ -224,4 +225,11 @@ class HudState:
             self.robot_rx_errors = int(msg.errors_comm)
         elif t == "STATUSTEXT":
             sev = SEVERITY_NAMES[msg.severity] if msg.severity < len(SEVERITY_NAMES) else str(msg.severity)
-            self.statustext.append(f"{sev}: {msg.text}")
+            # a text longer than 50 characters comes in chunks sharing a non-zero id (MAVLink 2), one after the
+            # other: shown as one line
+            tid = int(getattr(msg, "id", 0) or 0)
+            if tid and tid == self._text_id and int(getattr(msg, "chunk_seq", 0)) > 0 and self.statustext:
+                self.statustext[-1] += msg.text
+            else:
+                self.statustext.append(f"{sev}: {msg.text}")
+            self._text_id = tid

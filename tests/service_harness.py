@@ -129,6 +129,23 @@ class Operator:
     def statustexts(self) -> list[str]:
         return [m.text for _, m in self.received if m.get_type() == "STATUSTEXT"]
 
+    def whole_statustexts(self, since: int = 0) -> list[str]:
+        """The STATUSTEXTs received from ``received[since]`` on, each one whole: a text longer than one message's
+        50 characters comes in chunks sharing an ``id`` (MAVLink 2), joined here in ``chunk_seq`` order."""
+        order: list[str | int] = []   # a whole text, or the id of a chunked one (where its first chunk came)
+        parts: dict[int, dict[int, str]] = {}
+        for _, m in self.received[since:]:
+            if m.get_type() != "STATUSTEXT":
+                continue
+            if not getattr(m, "id", 0):
+                order.append(m.text)
+                continue
+            if m.id not in parts:
+                parts[m.id] = {}
+                order.append(int(m.id))
+            parts[m.id][int(m.chunk_seq)] = m.text
+        return [t if isinstance(t, str) else "".join(parts[t][k] for k in sorted(parts[t])) for t in order]
+
     def messages(self, mtype: str) -> list[object]:
         return [m for _, m in self.received if m.get_type() == mtype]
 

@@ -57,3 +57,26 @@ def test_a_strangers_flood_of_refused_commands_does_not_bury_the_link_lost_text(
         owner.close()
         other.close()
         e.stop()
+
+
+def test_a_text_longer_than_one_message_reaches_the_hud_whole_as_one_line():
+    """A fault's text names its joint past the 50th character (e.g. "STOP: PROTECTIVE_STOP: following error moves
+    left_arm by up to 5.4 mm (most: left_s1 0.0047)"): the queue sends it in chunks sharing an id, the HUD joins
+    them into one line; a short text after it is a line of its own."""
+    from pymavlink.dialects.v20 import common
+
+    from groundstation.hud_state import HudState
+
+    text = "STOP: PROTECTIVE_STOP: following error moves left_arm by up to 5.4 mm (most: left_s1 0.0047)"
+    q = StatusTextQueue(rate_hz=10.0, burst=5, queue_max=5, now_s=0.0)
+    q.put(C.MAV_SEVERITY_CRITICAL, text)
+    q.put(C.MAV_SEVERITY_CRITICAL, "e-stop")
+    mav = common.MAVLink(None, srcSystem=1, srcComponent=1)
+    hud = HudState()
+    sent = q.due(0.0)
+    assert len(sent) == 3 and sent[0][2] == sent[1][2] != 0 and [s[3] for s in sent[:2]] == [0, 1]
+    for sev, raw, tid, seq in sent:
+        m = mav.statustext_encode(sev, raw, tid, seq)
+        m.pack(mav)   # the header: from the vehicle (system 1)
+        hud.update(m, 0.0)
+    assert list(hud.statustext) == [f"CRIT: {text}", "CRIT: e-stop"]

@@ -11,7 +11,11 @@ CAN frames, its measured states by the independent oracle on the published URDF)
 - the e-stop is a quick stop at every drive seen on both buses, and its reset alone brings motion back;
 - every parameter of the vehicle's list (PARAM_REQUEST_LIST), set to a valid value in its range, is applied or
   refused with a reason, and the service keeps running;
-- a drive that stops its heartbeat is a latched fault stop reported to the operator naming Baxter's joint.
+- a drive that stops its heartbeat is a latched fault stop reported to the operator naming Baxter's joint, and
+  so is a joint that stops following (jammed in the twin);
+- a lost link (no MANUAL_CONTROL, no heartbeat) stops the pushed arm within its braking distance, then disarms;
+  the operator back with the stick still pushed moves nothing;
+- the log's /tf hangs every link from Baxter's own root link.
 
 One service start serves the module (about 5 s of start-up); each test sets up the state it needs (armed or not,
 the deadman released) from whatever the previous one left. Time is the service's: ticks, not wall clock.
@@ -513,3 +517,78 @@ def test_every_listed_parameter_set_to_a_valid_value_is_applied_or_refused_and_t
     ticks(run, 40, "running on")
     assert run.thread.is_alive() and not svc.supervisor.operator.fault and not svc.master.faults, run.codes()
     assert all(store.get(n) == pytest.approx(listed[n].param_value, abs=1e-6) for n in listed)
+
+
+# ---------------------------------------------------------------------------------------------- 6. the log's tree
+def test_the_logged_tf_hangs_every_link_from_baxters_own_root_link(run):
+    """/tf names the parent its poses are in: Baxter's root link (``base``, read from the logged URDF), not our
+    robot's ``base_link`` (which Baxter has not: Foxglove would draw no Baxter at all), and every other link of
+    the URDF is a child."""
+    got = log_since(run, 0, {"/tf", "/robot_description"})
+    root = ET.fromstring(got["/robot_description"][-1][1]["data"])
+    links = {e.get("name") for e in root.findall("link")}
+    tops = links - {j.find("child").get("link") for j in root.findall("joint")}
+    assert len(tops) == 1
+    tf = got["/tf"][-1][1]["transforms"]
+    assert {t["parent_frame_id"] for t in tf} == tops
+    assert {t["child_frame_id"] for t in tf} == links - tops
+
+
+# ---------------------------------------------------------------------------------------------- 7. more faults
+def test_a_joint_that_stops_following_is_a_latched_fault_stop_naming_it(run):
+    svc, op, tw = run.svc, run.op, run.svc.sim_robot
+    ensure_armed(run)
+    joints, joint = list(svc.master.joint_names), "left_s1"
+    since = len(op.received)
+    tw.inject_following_error(joint)   # jammed where it is; its encoder stays honest
+    try:
+        fresh_deadman(run)
+        op.stick(z=1.0)
+        run.wait_for(lambda: bool(svc.master.faults), 5.0, "a following-error fault")
+        assert any(joint in str(f) for f in svc.master.faults), svc.master.faults
+        op.neutral()
+        ticks(run, 60, "braking")
+        stopped = twin(run)
+        ticks(run, 100, "0.5 s with the fault latched")
+        assert not moved(stopped, twin(run), joints), "a joint moved while the following error is latched"
+        run.wait_for(lambda: any(joint in t for t in op.whole_statustexts(since)), 3.0, f"a STATUSTEXT naming {joint}")
+    finally:
+        tw.inject_following_error(joint, jammed=False)
+        op.neutral()
+    ensure_armed(run)   # the reset brings it back (the next test starts from there)
+
+
+def test_a_lost_link_stops_the_pushed_arm_within_its_braking_distance_then_disarms(run):
+    svc, op = run.svc, run.op
+    ensure_armed(run)
+    joints, pushed = list(svc.master.joint_names), arm_joints(run, PUSHED)
+    fresh_deadman(run)
+    op.stick(z=1.0)
+    ticks(run, 40, "the left arm moving up")
+    here = twin(run)
+    ticks(run, 10, "moving")
+    assert moved(here, twin(run), pushed, tol_rad=1e-4), "the arm is not moving"
+    op.sending = op.heartbeats = False   # the radio gone: no MANUAL_CONTROL, no HEARTBEAT, the stick still pushed
+    try:
+        run.wait_for(lambda: "STALE_INPUT" in run.codes(), 3.0, "STALE_INPUT")
+        q_stale = twin(run)
+        ticks(run, 100, "braking")
+        rest = twin(run)
+        ticks(run, 60, "held")
+        assert not moved(rest, twin(run), joints), "a joint moved after the stop on stale input"
+        # no farther than braking from the fastest the joint may go, plus that speed for 100 ms (the ticks between
+        # the stale input's report and the reading above; test_service_faults.py's bound on our robot)
+        m, sc = svc.model, svc.cfg.safety
+        for j in pushed:
+            v = m.velocity_limit[m.q_index(j)] * sc.velocity_scale
+            reach = v * v / (2 * sc.arm_accel_limit_rad_s2) + v * 0.1
+            assert abs(rest[j] - q_stale[j]) <= reach, (j, rest[j] - q_stale[j], reach)
+        run.wait_for(lambda: not svc.armed, 5.0 + 3 * sc.link_lost_s, "disarmed after the link's loss")
+        run.wait_for(lambda: {"LINK_LOST", "DISARMED"} <= set(run.codes()), 3.0, "LINK_LOST and DISARMED")
+    finally:
+        op.sending = op.heartbeats = True
+    # the operator back, the stick and the deadman still held: nothing moves until armed again
+    before = twin(run)
+    ticks(run, 100, "0.5 s of the returned operator's pushed stick")
+    assert not moved(before, twin(run), joints), "the arm moved on the returned link without arming"
+    op.neutral()

@@ -500,7 +500,7 @@ class OnboardService:
         self.master.quick_stop(why)
         self.coordinator.cancel(why)
         self.event("WARNING", f"quick stop at the drives: {why}")
-        self.link.statustext(SEV_CRITICAL, f"STOP: {why}"[:50])
+        self.link.statustext(SEV_CRITICAL, f"STOP: {why}")
 
     def _after_stop(self, fb) -> None:
         """While stopped (category 1) the drives run their own quick-stop ramp and ignore targets; the
@@ -540,7 +540,7 @@ class OnboardService:
             self.event("ERROR", f"internal error in a control tick ({self._errors} so far): "
                                 f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}")
             try:
-                self.link.statustext(SEV_CRITICAL, f"internal error: {type(e).__name__}"[:50])
+                self.link.statustext(SEV_CRITICAL, f"internal error: {type(e).__name__}")
             except Exception:
                 pass
         try:
@@ -635,11 +635,11 @@ class OnboardService:
             else:
                 v = self._arm(inp.source_sysid, inp)
                 if not v.ok:
-                    self.link.statustext(SEV_WARNING, v.reason[:50])
+                    self.link.statustext(SEV_WARNING, v.reason)
         if "fault_reset" in p:
             v = self._fault_reset(inp.source_sysid, inp)
             if not v.ok:
-                self.link.statustext(SEV_WARNING, v.reason[:50])
+                self.link.statustext(SEV_WARNING, v.reason)
         if self.teleop.mode != "joint":   # in joint mode the preset buttons are held for eq. 1 (teleop)
             for name in PRESET_NAMES:
                 if f"preset_{name}" in p:
@@ -718,7 +718,7 @@ class OnboardService:
         failed = {f.joint for f in fb.faults if f.reason is FaultReason.NOT_REFERENCED}
         for j in sorted(self._homing - unreferenced):
             self.event("INFO", f"{j} referenced (homing done)")
-            self.link.statustext(SEV_INFO, f"{j} referenced"[:50])
+            self.link.statustext(SEV_INFO, f"{j} referenced")
         self._homing -= (self._homing - unreferenced) | failed
 
     def _arm(self, sysid: int, inp: OperatorInput | None):
@@ -739,7 +739,7 @@ class OnboardService:
         self.link.set_armed(False)
         self.coordinator.cancel(why)
         self.event("WARNING", why)
-        self.link.statustext(SEV_WARNING, why[:50])
+        self.link.statustext(SEV_WARNING, why)
 
     # ------------------------------------------------------------------ parameters
     def _apply_persisted_params(self) -> None:
@@ -780,7 +780,7 @@ class OnboardService:
                 raise
         except (ConfigError, ValueError) as e:
             self.event("ERROR", f"parameters {', '.join(changes)} not applied: {e}")
-            self.link.statustext(SEV_WARNING, f"params not applied: {e}"[:50])
+            self.link.statustext(SEV_WARNING, f"params not applied: {e}")
             return
         self.cfg = new
         self.teleop.reconfigure(new.teleop)
@@ -810,7 +810,7 @@ class OnboardService:
         if len(faults) > self._fault_reported:
             for f in faults[self._fault_reported:]:
                 self.event("ERROR", f"drive fault: {f}")
-                self.link.statustext(SEV_CRITICAL, str(f)[:50])
+                self.link.statustext(SEV_CRITICAL, str(f))
             self._fault_reported = len(faults)
             self.coordinator.cancel("drive fault")
         elif not faults:

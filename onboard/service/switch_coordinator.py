@@ -208,9 +208,9 @@ class SwitchCoordinator:
                 if cmd is not None:
                     ok = st.state == DONE
                     self.link.ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_FAILED,
-                                  text=("switch done" if ok else f"switch failed: {st.reason}")[:50])
+                                  text="switch done" if ok else f"switch failed: {st.reason}")
                 elif st.state == FAILED:
-                    self.link.statustext(MAV_SEVERITY_WARNING, f"switch failed: {st.reason}"[:50])
+                    self.link.statustext(MAV_SEVERITY_WARNING, f"switch failed: {st.reason}")
                 self._rid = 0
                 return
         if cmd is not None and now - self._last_progress_ack_s >= 0.5:
