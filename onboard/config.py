@@ -230,9 +230,9 @@ class ModelConfig:
     """Where the robot description lives: paths relative to the repository's ``models/``, absolute, or
     ``package://NAME/...`` (a ROS package, see :func:`resolve_package_url`)."""
 
-    urdf: str = "dualarm.urdf"
-    srdf: str = "dualarm.srdf"
-    presets: str = "presets.toml"
+    urdf: str = "dualarm/dualarm.urdf"
+    srdf: str = "dualarm/dualarm.srdf"
+    presets: str = "dualarm/presets.toml"
 
     def path(self, name: str) -> Path:
         if name.startswith("package://"):

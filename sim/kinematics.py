@@ -10,7 +10,7 @@ from onboard.model.robot_model import URDF_PATH
 
 
 class PybulletRobot:
-    """A fixed-base pybullet instance of ``models/dualarm.urdf`` on its own DIRECT connection."""
+    """A fixed-base pybullet instance of ``models/dualarm/dualarm.urdf`` on its own DIRECT connection."""
 
     def __init__(self, urdf_path=URDF_PATH, client: int | None = None) -> None:
         self.client = p.connect(p.DIRECT) if client is None else client

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
-from onboard.config import MODELS_DIR
+from onboard.config import MODELS_DIR, default_value
 
-DEFAULT_URDF = MODELS_DIR / "dualarm.urdf"
+DEFAULT_URDF = MODELS_DIR / default_value("model", "urdf")   # the project robot's (models/default.toml)
 
 # Motor loop gains of pybullet's POSITION_CONTROL (error = kp (q* - q) + kd (dq* - dq), per step); chosen
 # so that

@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         ax.imshow(render(robot, 800, 600))
         ax.set_title(f"preset '{name}'")
         ax.axis("off")
-    fig.suptitle("dual-arm tracked robot (models/dualarm.urdf): long arm on the turret (orange), "
+    fig.suptitle("dual-arm tracked robot (models/dualarm/dualarm.urdf): long arm on the turret (orange), "
                  "short arm at the front (blue)")
     fig.tight_layout()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

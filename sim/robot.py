@@ -1,5 +1,5 @@
 """The simulated robot: one CiA 402 drive emulator per configured node, on the configured CAN buses, driving
-the pybullet joints of models/dualarm.urdf, all stepped by one thread at ``physics_hz`` (1 kHz by default).
+the pybullet joints of models/dualarm/dualarm.urdf, all stepped by one thread at ``physics_hz`` (1 kHz by default).
 
 Each loop iteration (one physics step of 1/physics_hz s):
   1. run queued fault-injection commands (so they act in the loop thread, no locks on drive state);

@@ -1,4 +1,4 @@
-"""The robots the suite runs on (issue 15): ours (``models/dualarm.urdf``) and Baxter as published in
+"""The robots the suite runs on (issue 15): ours (``models/dualarm/dualarm.urdf``) and Baxter as published in
 ``example-robot-data`` with its hand-written ``models/baxter/robot.toml``. A test module takes the ``robot``
 fixture (``tests/conftest.py``, parametrised over :data:`ROBOTS`) to run on each; the four-arm test robot
 (``models/quadarm``) is the third."""

@@ -135,7 +135,7 @@ def test_a_urdf_that_does_not_load_is_named(tmp_path, capsys):
 
 
 def test_on_our_robot_it_disables_exactly_the_arm_pairs_of_the_committed_srdf():
-    """models/dualarm.srdf was made by tools/make_srdf.py (20,000 samples, pairs with an arm link only); the
+    """models/dualarm/dualarm.srdf was made by tools/make_srdf.py (20,000 samples, pairs with an arm link only); the
     generic command with 3,000 samples disables every pair that file does (two as Rigid where it says Never),
     the same pairs with an arm link, and adds only pairs of the base with itself (tracks, sprockets, flippers),
     which the supervisor never checks."""

@@ -41,7 +41,7 @@ def _codes(st: SupervisorStatus) -> set[str]:
 
 
 def _ours(m) -> bool:
-    """Our robot (models/dualarm.urdf): the one the exact strings were written for."""
+    """Our robot (models/dualarm/dualarm.urdf): the one the exact strings were written for."""
     return m.urdf_path == URDF_PATH
 
 

@@ -338,7 +338,7 @@ def _jaw_opening(m, gripper: str):
 
 def test_the_gripper_buttons_close_and_open_the_jaw(robot):
     """On every arm with a gripper: ``gripper_close`` narrows the jaw and ``gripper_open`` widens it, judged by
-    the URDF's geometry (:func:`_jaw_opening`). Ours closes as the joint's value grows (models/presets.toml: 0 =
+    the URDF's geometry (:func:`_jaw_opening`). Ours closes as the joint's value grows (models/dualarm/presets.toml: 0 =
     fully open; found inverted in round 3); Baxter's fingers open as theirs grows (baxter/presets.toml: open =
     the upper limit), so a fixed sign closed ours and opened Baxter's (found here, 2026-12-21)."""
     from onboard.teleop.controller import TeleopController

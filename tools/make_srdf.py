@@ -1,4 +1,4 @@
-"""Compute ``models/dualarm.srdf``: the collision pairs the arms never need to check.
+"""Compute ``models/dualarm/dualarm.srdf``: the collision pairs the arms never need to check.
 
 As MoveIt's setup assistant does (moveit_setup_srdf_plugins, "default self-collision matrix"), a pair of links
 is disabled when it is
@@ -122,7 +122,7 @@ def render(reasons: dict[frozenset[str], str]) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true", help="exit 1 if models/dualarm.srdf is not up to date")
+    ap.add_argument("--check", action="store_true", help="exit 1 if models/dualarm/dualarm.srdf is not up to date")
     ap.add_argument("--samples", type=int, default=SAMPLES)
     args = ap.parse_args()
     text = render(compute(args.samples))

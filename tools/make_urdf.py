@@ -1,4 +1,4 @@
-"""Generate ``models/dualarm.urdf``: the dual-arm tracked robot, from the dimensions below.
+"""Generate ``models/dualarm/dualarm.urdf``: the dual-arm tracked robot, from the dimensions below.
 
 The URDF is committed; this script is how it was made (``python tools/make_urdf.py`` rewrites it, byte for
 byte the same). Geometry is primitives only (box, cylinder, sphere): Pinocchio's urdfdom drops ``<capsule>``.
@@ -15,7 +15,7 @@ import math
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-OUT = Path(__file__).resolve().parent.parent / "models" / "dualarm.urdf"
+OUT = Path(__file__).resolve().parent.parent / "models" / "dualarm" / "dualarm.urdf"
 
 COLORS = {
     "chassis": "0.42 0.45 0.30 1",

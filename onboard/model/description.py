@@ -9,7 +9,7 @@ From the SRDF:
 - its gripper is the ``<end_effector parent_group="ARM" group="G">`` whose group ``G`` lists the gripper's
   ``<joint>`` (none: an arm without a gripper);
 - ``<group_state name="N" group="ARM">`` with a ``<joint name value>`` for each arm joint is a preset
-  (optional: ``models/presets.toml`` otherwise).
+  (optional: ``models/dualarm/presets.toml`` otherwise).
 
 From ``[robot]`` (``onboard.config.RobotConfig``): ``arms`` (which groups are teleoperated arms, in order; empty:
 every group with a chain), ``base`` (``tracked``, ``wheeled`` or ``fixed``), ``flippers`` and ``tracks`` (joints

@@ -1,4 +1,4 @@
-"""Named arm configurations from ``models/presets.toml`` and the SRDF's ``<group_state>`` entries (paper 4.4:
+"""Named arm configurations from ``models/dualarm/presets.toml`` and the SRDF's ``<group_state>`` entries (paper 4.4:
 folded for driving, extended for ground work), validated against the model at load: right joint count, within
 limits."""
 
@@ -8,15 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.config import MODELS_DIR, ConfigError, read_toml
+from onboard.config import MODELS_DIR, ConfigError, default_value, read_toml
 from onboard.model.robot_model import RobotModel
 
-PRESETS_PATH = MODELS_DIR / "presets.toml"
+PRESETS_PATH = MODELS_DIR / default_value("model", "presets")   # the project robot's (models/default.toml)
 DIALECT_PRESETS = ("folded", "extended")   # the dialect's preset numbers 0 and 1 by name (DUALARM_PRESET)
 
 
 class UnknownPresetError(KeyError):
-    """A preset name that ``models/presets.toml`` does not define for that arm."""
+    """A preset name that ``models/dualarm/presets.toml`` does not define for that arm."""
 
 
 class Presets:

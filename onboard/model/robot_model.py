@@ -1,10 +1,10 @@
-"""The robot model: Pinocchio kinematics + coal collision geometry of ``models/dualarm.urdf``.
+"""The robot model: Pinocchio kinematics + coal collision geometry of ``models/dualarm/dualarm.urdf``.
 
 One object answers every geometric question the other layers ask: forward kinematics of named frames, frame
 and point Jacobians, per-arm groups, and the minimum distance between one arm and everything else (the other
 arm, the base, tracks, flippers, its own non-adjacent links, and the ground plane) with witness points and the
 names of the closest pair (paper 4.3: "the shortest distance between the manipulator and the other parts of the
-robot"). Pairs listed in ``models/dualarm.srdf`` (adjacent, always or never in contact) are skipped, as MoveIt
+robot"). Pairs listed in ``models/dualarm/dualarm.srdf`` (adjacent, always or never in contact) are skipped, as MoveIt
 does.
 
 The track joints are continuous (nq = 2 each in Pinocchio) and do not change the geometry (the sprockets are
@@ -34,7 +34,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from onboard.config import DEFAULT_CONFIG_PATH, MODELS_DIR, RobotConfig, load_section, read_toml
+from onboard.config import DEFAULT_CONFIG_PATH, MODELS_DIR, RobotConfig, default_value, load_section, read_toml
 from onboard.model.description import RobotDescription
 from onboard.model.meshes import (
     MeshCover,
@@ -48,8 +48,8 @@ from onboard.model.meshes import (
 )
 from onboard.model.meshes import cover as mesh_cover
 
-URDF_PATH = MODELS_DIR / "dualarm.urdf"
-SRDF_PATH = MODELS_DIR / "dualarm.srdf"
+URDF_PATH = MODELS_DIR / default_value("model", "urdf")   # the project robot's (models/default.toml)
+SRDF_PATH = MODELS_DIR / default_value("model", "srdf")
 
 # The default robot's arms, grippers, flippers and tracks, read from its SRDF and the [robot] table of
 # models/default.toml (onboard/model/description.py). The rest of the code still reads these module constants;

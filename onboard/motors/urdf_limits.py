@@ -8,9 +8,9 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-from onboard.config import MODELS_DIR
+from onboard.config import MODELS_DIR, default_value
 
-DEFAULT_URDF = MODELS_DIR / "dualarm.urdf"
+DEFAULT_URDF = MODELS_DIR / default_value("model", "urdf")   # the project robot's (models/default.toml)
 
 
 @dataclass(frozen=True)

@@ -242,7 +242,7 @@ def _check_geometry(
         rep.notes.append(f"walls and distances not checked: the logged URDF's geometry does not load here ({e})")
         return
     if urdf is None:
-        rep.notes.append("no /robot_description in the log: geometry from models/dualarm.urdf")
+        rep.notes.append("no /robot_description in the log: geometry from models/dualarm/dualarm.urdf")
     d0 = lim.d0_m
     ground_d0 = _number(safety, "ground_d0_m", None)
     if d0 is not None and ground_d0 is None:
