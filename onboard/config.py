@@ -181,9 +181,11 @@ class LoopConfig:
     # --sim only: the CAN heartbeat consumer times (both ways) at least 0.4 s and the PDO timeout at least 60
     # cycles (sim/rig.py TOLERANT_*), for a twin sharing a virtual machine whose hypervisor takes the CPU away in
     # bursts (26 % steal measured on this project's 2-core machines, whole-process stalls of 100-300 ms, in which
-    # the twin's heartbeats and TPDOs stop with everything else). The tests and the demo set it; a robot has
-    # no twin and always runs its configured times
-    sim_tolerant_timeouts: bool = False
+    # the twin's heartbeats and TPDOs stop with everything else); also the SDO and bring-up timeouts. On by
+    # default: a plain `onboard run --sim` on such a host failed its start-up on one SDO answer of the twin later
+    # than 200 ms. False: the configured times, as on the robot. A robot has no twin and always runs its
+    # configured times
+    sim_tolerant_timeouts: bool = True
     # --sim only: the in-process twin advances exactly one loop period per tick, however long the tick took (a
     # paced run of the whole system on a host too slow to run its loop in real time: the drives and the physics
     # see the nominal rate, and the CAN master keeps the twin's clock; the operator's heartbeat, the link and the
