@@ -21,7 +21,8 @@ pytestmark = pytest.mark.serial
 
 def test_a_failed_start_leaves_no_thread_running(tmp_path):
     before = {t.ident for t in threading.enumerate()}
-    cfg = load_config(overrides={"motors": {"bring_up_timeout_s": 0.05}})   # too short for 18 drives
+    # too short for 18 drives; the configured time itself (the twin's tolerant times would raise it to 20 s)
+    cfg = load_config(overrides={"motors": {"bring_up_timeout_s": 0.05}, "loop": {"sim_tolerant_timeouts": False}})
     svc = OnboardService(cfg, sim=True, mavlink_url=f"udpin:127.0.0.1:{free_udp_port()}",
                          log_path=tmp_path / "run.mcap", param_file=tmp_path / "params.json")
     with pytest.raises(StartupError, match="bring-up"):
